@@ -1,0 +1,38 @@
+"""The drive emulator's configuration (``configs/drive.yaml``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hw.plant import PlantParams
+from hw.sensors import SensorParams
+from smofc_common.config import ConfigError, param
+
+DEFAULT_CAN: dict[str, Any] = {"interface": "localbus", "channel": "imdu"}
+
+
+def check_can_section(can: dict[str, Any], key: str = "can") -> None:
+    iface = can.get("interface")
+    if not isinstance(iface, str) or not iface:
+        raise ConfigError(f"{key}.interface: {iface!r} is not allowed (allowed: a python-can interface name, e.g. localbus or socketcan)")
+
+
+@dataclass
+class DriveSection:
+    cmd_timeout: float = param(0.02, "s", "no valid VOLTAGE_CMD for this long -> 0 V, WATCHDOG latched", gt=0, max=10)
+    heartbeat_period: float = param(0.1, "s", gt=0, max=10)
+    allow_fault_injection: bool = param(True, doc="honour FAULT_INJECT frames")
+    send_truth: bool = param(True, doc="send DRIVE_TRUTH (simulation only)")
+    realtime_priority: int = param(0, "", "SCHED_FIFO priority; 0 = normal scheduling", min=0, max=99)
+
+
+@dataclass
+class DriveConfig:
+    can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
+    plant: PlantParams = field(default_factory=PlantParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    drive: DriveSection = field(default_factory=DriveSection)
+
+    def validate(self, prefix: str) -> None:
+        check_can_section(self.can)

@@ -1,0 +1,27 @@
+"""``smofc drive``: run the simulated IMDU drive node."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from smofc_common.cli import add_can_overrides, can_kwargs
+from smofc_common.config import load
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("drive", help="run the simulated IMDU drive (plant + DS1104-like I/O) on the bus",
+                       description="Run the simulated IMDU drive node: answers SYNC with encoder and current "
+                                   "samples, applies VOLTAGE_CMD, honours FAULT_INJECT if allowed.")
+    p.add_argument("--config", metavar="FILE", help="drive YAML config (default: built-in, same as configs/drive.yaml)")
+    add_can_overrides(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from hw.config import DriveConfig, check_can_section
+    from hw.drive import run
+
+    cfg = load(DriveConfig, args.config)
+    cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
+    check_can_section(cfg.can)
+    return run(cfg)

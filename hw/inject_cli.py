@@ -1,0 +1,120 @@
+"""``smofc inject KIND``: send a sensor fault to the drive as FAULT_INJECT frames."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import secrets
+import sys
+import time
+
+from hw.faults import FAULT_KINDS, FaultError, make_fault
+from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail
+from smofc_common.config import ConfigError, load_yaml
+
+# The drive reports refusals in DRIVE_DIAG at 10 Hz; wait a little more than a period.
+_CONFIRM_S = 0.25
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "inject",
+        help="inject a speed-sensor fault into the drive",
+        description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see hw/imdu.dbc). "
+        "The fault acts on speed_meas only.",
+    )
+    kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=OneLineParser)
+    kinds.required = True
+    for name, spec in FAULT_KINDS.items():
+        k = kinds.add_parser(name, help=spec.doc, description=f"{name}: {spec.doc}")
+        for ps in spec.params:
+            lo = "(" if ps.lo_open else "["
+            unit = f" {ps.unit}" if ps.unit else ""
+            rng = f"{lo}{ps.lo:g}, {ps.hi:g}]{unit}"
+            req = "" if ps.required else " (optional)"
+            k.add_argument(f"--{ps.name}", type=_number, required=ps.required, metavar="VALUE",
+                           help=f"{ps.doc}, in {rng}{req}")
+        k.add_argument("--at", type=_number, default=0.0, metavar="SECONDS",
+                       help="start this many seconds after the drive receives it (default 0: at once)")
+        k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus 'imdu')")
+        k.add_argument("--no-confirm", action="store_true", help="do not wait for the drive's DRIVE_DIAG")
+        add_can_overrides(k)
+        k.set_defaults(func=_run)
+
+
+def _number(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return v
+
+
+def _can_section(path: str | None) -> dict:
+    from hw.config import DEFAULT_CAN, check_can_section
+
+    if path is None:
+        return dict(DEFAULT_CAN)
+    data = load_yaml(path)
+    can = data.get("can", DEFAULT_CAN)
+    if not isinstance(can, dict):
+        raise ConfigError(f"{path}: can: {can!r} is not allowed (allowed: a mapping of can.Bus keyword arguments)")
+    check_can_section(can)
+    return dict(can)
+
+
+def _run(args) -> int:
+    import can
+
+    from hw.protocol import Codec, multiframe
+
+    prog = f"smofc inject {args.kind}"
+    spec = FAULT_KINDS[args.kind]
+    values = [getattr(args, ps.name) for ps in spec.params]
+    try:
+        fault = make_fault(args.kind, {ps.name: v for ps, v in zip(spec.params, values) if v is not None}, start=args.at)
+    except FaultError as exc:
+        fail(prog, str(exc))
+    params = [fault.params[ps.name] for ps in spec.params if ps.name in fault.params]
+    codec = Codec(accept={"DRIVE_DIAG"})
+    frames = multiframe(codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": spec.code, "delay": fault.start}, params)
+
+    bus = can.Bus(**can_kwargs(_can_section(args.config), args))
+    try:
+        before = None if args.no_confirm else _next_diag(bus, codec, _CONFIRM_S)
+        for f in frames:
+            bus.send(f)
+        after = None
+        if not args.no_confirm:
+            # The first DIAG after sending may have left the drive before our frames
+            # arrived; the second one was certainly made after them.
+            first = _next_diag(bus, codec, _CONFIRM_S)
+            after = _next_diag(bus, codec, _CONFIRM_S) if first is not None else None
+    finally:
+        bus.shutdown()
+    desc = " ".join(f"{k}={v:g}" for k, v in fault.params.items())
+    when = f" in {fault.start:g} s" if fault.start else ""
+    if args.no_confirm:
+        print(f"sent {args.kind} {desc}{when}".rstrip())
+        return 0
+    if before is not None and after is not None and after["refused_inject"] != before["refused_inject"]:
+        fail(prog, "refused by the drive (allow_fault_injection is false in its config)", code=1)
+    if after is None:
+        sys.stderr.write(f"{prog}: warning: sent, but no drive answered on the bus to confirm\n")
+        return 0
+    print(f"injected {args.kind} {desc}{when}".rstrip())
+    return 0
+
+
+def _next_diag(bus, codec, timeout: float) -> dict | None:
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(timeout=left)
+        if msg is None:
+            break
+        d = codec.decode(msg)
+        if d is not None and d[0] == "DRIVE_DIAG":
+            return d[1]
+    return None

@@ -1,0 +1,304 @@
+"""The IMDU plant: a brushed DC motor driving a belt-coupled inertial load.
+
+Paper eq. (1)-(2) (Kommuri et al., IEEE TIE 2017)::
+
+    di/dt = -(R/L) i - (Kb/L) w + V/L
+    dw/dt =  (Kt/J) i - (B/J) w - Delta/J
+
+with Delta = Stribeck/Coulomb friction (smooth through zero speed) + belt torque
+ripple (a function of shaft angle) + load-torque events. The voltage reaching the
+armature comes from a linear amplifier with voltage rails and a current limit.
+
+Integration: the linear part (i, w, theta) is solved exactly over each sub-step for
+inputs held over it (zero-order hold of V and of Delta), so the electrical mode is
+exact whatever its time constant; Delta is re-evaluated every sub-step (default 50 us),
+which keeps friction through zero speed and ripple accurate between samples.
+
+Table I of the paper (its motor parameters) is lost in our copy. The defaults are a
+24 V, ~100 W class brushed servo (Pittman 14204S006 datasheet: R, Kt = Kb, rotor J,
+friction), total J and B for a belt-coupled disc (mechanical time constant ~0.2 s),
+and an *effective* armature inductance of 10 mH (the motor's own 1.6 mH plus the
+series choke a linear-amplifier rig uses), so that L/R = 10 ms is well above the
+2 ms sample; see ``../shared/notes/algorithm.md``. Units are SI throughout: V, A,
+ohm, H, N m, rad, rad/s, kg m^2, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from smofc_common.config import ConfigError, param
+
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+
+
+@dataclass
+class MotorParams:
+    """Nominal electrical and mechanical constants (before scaling)."""
+
+    R: float = param(1.01, "ohm", "armature resistance at ambient temperature", gt=0)
+    L: float = param(10e-3, "H", "effective armature inductance", gt=0)
+    Kt: float = param(0.0612, "N m/A", "torque constant", gt=0)
+    Kb: float = param(0.0612, "V s/rad", "back-emf constant", gt=0)
+    J: float = param(6.5e-4, "kg m^2", "total inertia, rotor + belt + disc", gt=0)
+    B: float = param(1e-4, "N m s/rad", "total viscous friction", min=0)
+
+
+@dataclass
+class FrictionParams:
+    """Stribeck + Coulomb friction, smoothed through zero by tanh(w/eps)."""
+
+    Tc: float = param(0.02, "N m", "Coulomb friction", min=0)
+    Ts: float = param(0.026, "N m", "static (breakaway) friction", min=0)
+    ws: float = param(0.5, "rad/s", "Stribeck velocity", gt=0)
+    eps: float = param(0.05, "rad/s", "zero-speed smoothing width", gt=0)
+
+
+@dataclass
+class RippleHarmonic:
+    """One harmonic of position-dependent belt torque: a sin(n theta + phase)."""
+
+    amplitude: float = param(0.0, "N m", min=0)
+    cycles_per_rev: float = param(1.0, "1/rev", gt=0)
+    phase: float = param(0.0, "rad")
+
+
+@dataclass
+class LoadEvent:
+    """A load-torque event (opposing positive rotation when positive)."""
+
+    kind: str = param("step", choices=["step", "pulse", "periodic"])
+    at: float = param(0.0, "s", "start time", min=0)
+    magnitude: float = param(0.0, "N m")
+    duration: float = param(0.1, "s", "pulse length", gt=0)
+    period: float = param(1.0, "s", "period of a periodic load", gt=0)
+    shape: str = param("sine", choices=["sine", "square"])
+
+
+@dataclass
+class AmplifierParams:
+    """100 W linear amplifier: voltage rails and current limit."""
+
+    v_max: float = param(24.0, "V", gt=0)
+    i_max: float = param(4.0, "A", gt=0)
+    tau_current_limit: float = param(2e-4, "s", "time constant of the current-limit loop", gt=0)
+
+
+@dataclass
+class ThermalParams:
+    """First-order winding temperature: C dT/dt = i^2 R - (T - T_amb)/R_th."""
+
+    enabled: bool = param(False)
+    alpha: float = param(0.00393, "1/K", "copper resistance coefficient", min=0)
+    R_th: float = param(8.0, "K/W", "winding-to-ambient thermal resistance", gt=0)
+    C_th: float = param(40.0, "J/K", "winding heat capacity", gt=0)
+    T_amb: float = param(25.0, "degC")
+    T_start: float = param(25.0, "degC", "initial winding temperature")
+
+
+@dataclass
+class ScaleParams:
+    """Multiplicative factors for robustness studies (1 = nominal)."""
+
+    r_scale: float = param(1.0, gt=0, max=10)
+    l_scale: float = param(1.0, gt=0, max=10)
+    k_scale: float = param(1.0, "", "scales Kt and Kb together", gt=0, max=10)
+    j_scale: float = param(1.0, gt=0, max=10)
+    b_scale: float = param(1.0, min=0, max=10)
+
+
+def _default_ripple() -> list[RippleHarmonic]:
+    # Pulley eccentricity once per revolution and a belt-tooth harmonic.
+    return [RippleHarmonic(0.003, 1.0, 0.0), RippleHarmonic(0.0015, 20.0, 0.0)]
+
+
+@dataclass
+class PlantParams:
+    motor: MotorParams = field(default_factory=MotorParams)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    ripple: list[RippleHarmonic] = field(default_factory=_default_ripple)
+    loads: list[LoadEvent] = field(default_factory=list)
+    amplifier: AmplifierParams = field(default_factory=AmplifierParams)
+    thermal: ThermalParams = field(default_factory=ThermalParams)
+    scale: ScaleParams = field(default_factory=ScaleParams)
+    substep_us: float = param(50.0, "us", "integration sub-step", min=1, max=2000)
+
+    def validate(self, prefix: str) -> None:
+        if self.friction.Ts < self.friction.Tc:
+            key = f"{prefix}.friction.Ts" if prefix else "friction.Ts"
+            raise ConfigError(f"{key}: {self.friction.Ts!r} is out of range (allowed: >= friction.Tc = {self.friction.Tc})")
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small matrices)."""
+    norm = float(np.max(np.sum(np.abs(a), axis=1))) if a.size else 0.0
+    squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    m = a / (2.0**squarings)
+    result = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for k in range(1, 20):
+        term = term @ m / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+@dataclass
+class PlantState:
+    i: float = 0.0  #: armature current, A
+    w: float = 0.0  #: shaft speed, rad/s
+    theta: float = 0.0  #: shaft angle, rad (unwrapped)
+    temp: float = 25.0  #: winding temperature, degC
+    t: float = 0.0  #: plant time, s
+
+
+class Plant:
+    """Deterministic IMDU model advanced in fixed sub-steps of ``substep_us``."""
+
+    def __init__(self, p: PlantParams):
+        self.p = p
+        s = p.scale
+        self.R0 = p.motor.R * s.r_scale
+        self.L = p.motor.L * s.l_scale
+        self.Kt = p.motor.Kt * s.k_scale
+        self.Kb = p.motor.Kb * s.k_scale
+        self.J = p.motor.J * s.j_scale
+        self.B = p.motor.B * s.b_scale
+        self.h = p.substep_us * 1e-6
+        self.state = PlantState(temp=p.thermal.T_start if p.thermal.enabled else p.thermal.T_amb)
+        self.R = self._resistance()
+        self._discretise()
+        #: what the amplifier put on the armature during the last sub-step, V
+        self.voltage_applied = 0.0
+        self.current_limited = False
+        self.voltage_saturated = False
+        #: load + ripple + friction torque of the last sub-step, N m (Delta of eq. 2)
+        self.delta = 0.0
+        self.load_torque = 0.0
+        self._ripple = [(r.amplitude, r.cycles_per_rev, r.phase) for r in p.ripple if r.amplitude > 0]
+
+    # ----------------------------------------------------------- parameters
+    def _resistance(self) -> float:
+        th = self.p.thermal
+        if not th.enabled:
+            return self.R0
+        return self.R0 * (1.0 + th.alpha * (self.state.temp - th.T_amb))
+
+    def _discretise(self) -> None:
+        """Exact ZOH transition of x = (i, w, theta) for inputs u = (V, Delta)."""
+        R, L, Kb, Kt, J, B = self.R, self.L, self.Kb, self.Kt, self.J, self.B
+        m = np.zeros((5, 5))
+        m[0, 0], m[0, 1], m[0, 3] = -R / L, -Kb / L, 1.0 / L
+        m[1, 0], m[1, 1], m[1, 4] = Kt / J, -B / J, -1.0 / J
+        m[2, 1] = 1.0
+        e = expm(m * self.h)
+        self._phi = tuple(tuple(float(v) for v in row[:3]) for row in e[:3])
+        self._gam = tuple(tuple(float(v) for v in row[3:]) for row in e[:3])
+        self._R_disc = R
+
+    # -------------------------------------------------------------- torques
+    def friction_torque(self, w: float) -> float:
+        """Nonlinear friction (viscous B w is in the linear part), N m."""
+        f = self.p.friction
+        if f.Tc == 0.0 and f.Ts == 0.0:
+            return 0.0
+        return (f.Tc + (f.Ts - f.Tc) * math.exp(-((w / f.ws) ** 2))) * math.tanh(w / f.eps)
+
+    def ripple_torque(self, theta: float) -> float:
+        return sum(a * math.sin(n * theta + ph) for a, n, ph in self._ripple)
+
+    def load(self, t: float) -> float:
+        total = 0.0
+        for ev in self.p.loads:
+            if t < ev.at:
+                continue
+            if ev.kind == "step":
+                total += ev.magnitude
+            elif ev.kind == "pulse":
+                if t < ev.at + ev.duration:
+                    total += ev.magnitude
+            else:
+                phase = 2.0 * math.pi * (t - ev.at) / ev.period
+                if ev.shape == "sine":
+                    total += ev.magnitude * math.sin(phase)
+                else:
+                    total += ev.magnitude if math.sin(phase) >= 0 else -ev.magnitude
+        return total
+
+    # ------------------------------------------------------------ stepping
+    def substep(self, v_cmd: float) -> None:
+        st = self.state
+        amp = self.p.amplifier
+        i, w = st.i, st.w
+        va = v_cmd
+        sat = False
+        if va > amp.v_max:
+            va, sat = amp.v_max, True
+        elif va < -amp.v_max:
+            va, sat = -amp.v_max, True
+        # The current limit acts like a fast inner loop of the amplifier: it takes away
+        # whatever voltage would push |i| past i_max within tau_current_limit.
+        back = self.R * i + self.Kb * w
+        gain = self.L / amp.tau_current_limit
+        hi = back + gain * (amp.i_max - i)
+        lo = back + gain * (-amp.i_max - i)
+        limited = False
+        if va > hi:
+            va, limited = hi, True
+        elif va < lo:
+            va, limited = lo, True
+        if va > amp.v_max:
+            va, sat = amp.v_max, True
+        elif va < -amp.v_max:
+            va, sat = -amp.v_max, True
+
+        self.load_torque = self.load(st.t) if self.p.loads else 0.0
+        delta = self.friction_torque(w) + self.load_torque
+        if self._ripple:
+            delta += self.ripple_torque(st.theta)
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
+        (g00, g01), (g10, g11), (g20, g21) = self._gam
+        th = st.theta
+        st.i = p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta
+        st.w = p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta
+        st.theta = p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta
+        st.t += self.h
+        self.voltage_applied = va
+        self.current_limited = limited
+        self.voltage_saturated = sat
+        self.delta = delta
+
+        thp = self.p.thermal
+        if thp.enabled:
+            heat = i * i * self.R - (st.temp - thp.T_amb) / thp.R_th
+            st.temp += self.h * heat / thp.C_th
+            self.R = self._resistance()
+            if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
+                self._discretise()
+
+    def advance(self, v_cmd: float, duration: float) -> int:
+        """Hold ``v_cmd`` (V) for ``duration`` (s), rounded to whole sub-steps."""
+        n = int(round(duration / self.h))
+        for _ in range(n):
+            self.substep(v_cmd)
+        return n
+
+    def advance_to(self, t: float, v_cmd: float) -> int:
+        """Hold ``v_cmd`` until plant time reaches ``t`` (s), to the nearest sub-step below."""
+        n = int((t - self.state.t) / self.h + 1e-9)
+        for _ in range(n):
+            self.substep(v_cmd)
+        return max(n, 0)
+
+    @property
+    def finite(self) -> bool:
+        st = self.state
+        return math.isfinite(st.i) and math.isfinite(st.w) and math.isfinite(st.theta)
+
+    def steady_speed(self, v: float) -> float:
+        """Speed under constant ``v`` without friction, ripple or load, rad/s."""
+        return self.Kt * v / (self.R * self.B + self.Kt * self.Kb)

@@ -1,0 +1,159 @@
+"""The CAN protocol, read from ``hw/imdu.dbc``: the only place frame layouts live.
+
+Both sides encode and decode by message and signal name through cantools. A receive
+path calls :meth:`Codec.decode`, which never raises: a frame that is not ours, has the
+wrong length, a mux or choice value the DBC does not define, or a value that is not
+finite or lies outside the DBC's [min|max] is counted by kind in :attr:`Codec.errors`
+and returns ``None``.
+
+FAULT_INJECT and SPEED_REF carry more parameters than one frame holds: frame 0 (the
+header) names the kind or profile and ``n_params``; frames 1..n carry one IEEE float
+each; all share a 4-bit ``token``. :func:`multiframe` builds such a sequence and
+:class:`Assembler` puts it back together.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+
+DBC_PATH = Path(__file__).with_name("imdu.dbc")
+
+#: Error kinds counted by :meth:`Codec.decode`.
+ERROR_KINDS = ("unknown_id", "bad_length", "bad_mux", "unknown_kind", "bad_value")
+
+
+def load_dbc(path: str | Path = DBC_PATH) -> cantools.database.can.Database:
+    return cantools.database.load_file(str(path))
+
+
+@dataclass(frozen=True)
+class _Limits:
+    lo: float
+    hi: float
+
+
+class Codec:
+    """Encode and decode frames of the IMDU DBC, counting what it refuses."""
+
+    def __init__(self, accept: set[str] | None = None, path: str | Path = DBC_PATH):
+        self.db = load_dbc(path)
+        self.by_id = {m.frame_id: m for m in self.db.messages}
+        self.by_name = {m.name: m for m in self.db.messages}
+        #: names this node consumes; frames on other known IDs are ignored uncounted
+        self.accept = set(accept) if accept is not None else set(self.by_name)
+        self.accept_ids = {self.by_name[n].frame_id for n in self.accept}
+        self.errors: Counter[str] = Counter()
+        self._limits = {
+            m.name: {s.name: _Limits(s.minimum, s.maximum) for s in m.signals if s.minimum is not None}
+            for m in self.db.messages
+        }
+        self._choices = {
+            m.name: {s.name: set(s.choices) for s in m.signals if s.choices} for m in self.db.messages
+        }
+        self.ids = {m.name: m.frame_id for m in self.db.messages}
+
+    def message(self, name: str) -> cantools.database.can.Message:
+        return self.by_name[name]
+
+    def encode(self, name: str, **values: Any) -> can.Message:
+        m = self.by_name[name]
+        data = m.encode(values, scaling=True, padding=False, strict=True)
+        return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+
+    def decode(self, msg: can.Message) -> tuple[str, dict[str, Any]] | None:
+        """(message name, signal values) or ``None`` (counted) for a frame we refuse."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            if msg.arbitration_id in self.accept_ids:
+                self.errors["bad_length"] += 1
+            return None
+        m = self.by_id.get(msg.arbitration_id)
+        if m is None:
+            self.errors["unknown_id"] += 1
+            return None
+        if m.name not in self.accept:
+            return None
+        if len(msg.data) != m.length:
+            self.errors["bad_length"] += 1
+            return None
+        try:
+            values = m.decode(bytes(msg.data), decode_choices=False, scaling=True)
+        except Exception:  # noqa: BLE001 - cantools raises several kinds for bad mux ids
+            self.errors["bad_mux"] += 1
+            return None
+        lim = self._limits[m.name]
+        for sig, v in values.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                self.errors["bad_value"] += 1
+                return None
+            b = lim.get(sig)
+            # Half an LSB of slack: the DBC's limits are the scaled end points.
+            if b is not None and not (b.lo - 1e-9 * abs(b.lo) - 1e-12 <= v <= b.hi + 1e-9 * abs(b.hi) + 1e-12):
+                self.errors["bad_value"] += 1
+                return None
+        ch = self._choices[m.name]
+        for sig, allowed in ch.items():
+            if sig in values and values[sig] not in allowed:
+                self.errors["unknown_kind"] += 1
+                return None
+        return m.name, values
+
+    def choices(self, message: str, signal: str) -> dict[int, str]:
+        sig = self.by_name[message].get_signal_by_name(signal)
+        return {int(k): str(v) for k, v in sig.choices.items()}
+
+    def choice_code(self, message: str, signal: str, name: str) -> int:
+        for k, v in self.choices(message, signal).items():
+            if v == name:
+                return k
+        raise KeyError(f"{message}.{signal} has no value {name!r}")
+
+
+def multiframe(codec: Codec, message: str, token: int, header: dict[str, Any], params: list[float]) -> list[can.Message]:
+    """Frames of one FAULT_INJECT / SPEED_REF request: a header and one frame per parameter."""
+    tok = token & 0xF
+    frames = [codec.encode(message, frame=0, token=tok, n_params=len(params), **header)]
+    for n, value in enumerate(params, start=1):
+        frames.append(codec.encode(message, frame=n, token=tok, **{f"param{n}": float(value)}))
+    return frames
+
+
+class Assembler:
+    """Collects the frames of one multi-frame request (see :func:`multiframe`).
+
+    A header opens a request; parameter frames with its token fill it; the request is
+    returned when complete. A parameter frame with another token, or one that arrives
+    with no open request, is counted in ``orphans``; a header that replaces an
+    unfinished request counts that request in ``incomplete``.
+    """
+
+    def __init__(self) -> None:
+        self._header: dict[str, Any] | None = None
+        self._params: dict[int, float] = {}
+        self.orphans = 0
+        self.incomplete = 0
+
+    def feed(self, values: dict[str, Any]) -> tuple[dict[str, Any], list[float]] | None:
+        n = values["frame"]
+        if n == 0:
+            if self._header is not None:
+                self.incomplete += 1
+            self._header, self._params = values, {}
+        else:
+            h = self._header
+            if h is None or values["token"] != h["token"] or n > h["n_params"]:
+                self.orphans += 1
+                return None
+            # IEEE single precision on the wire: keep the 7 significant digits it carries.
+            self._params[n] = float(f"{values[f'param{n}']:.7g}")
+        h = self._header
+        if h is not None and len(self._params) == h["n_params"]:
+            self._header = None
+            return h, [self._params[k] for k in range(1, h["n_params"] + 1)]
+        return None

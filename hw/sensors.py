@@ -1,0 +1,73 @@
+"""The drive's sensors: quadrature encoder and armature-current ADC.
+
+Defaults and their source:
+
+* Encoder 40,000 counts/rev (a 10,000-line encoder read in 4x quadrature). Speed is
+  the count difference over the sample interval, so at 2 ms one count is 0.75 rpm:
+  finer than 1 rpm, as ``algorithm.md`` asks, or quantisation alone would approach an
+  8 rpm threshold.
+* Current: the DS1104's 16-bit ADC over a +-10 A sensor range (0.31 mA per LSB) and
+  5 mA RMS of white noise from the shunt amplifier; 5 mA is the figure the observer
+  trade-off in ``algorithm.md`` was measured with (realistic, not optimistic).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from smofc_common.config import param
+
+
+@dataclass
+class SensorParams:
+    encoder_cpr: int = param(40000, "counts/rev", min=100, max=10_000_000)
+    current_noise_rms: float = param(0.005, "A", min=0)
+    adc_bits: int = param(16, "bit", min=8, max=24)
+    adc_full_scale: float = param(10.0, "A", "current at ADC full scale (+-)", gt=0)
+    seed: int = param(1, "", "seed of every random draw of the drive", min=0)
+
+
+class Encoder:
+    """Counts from shaft angle; speed from count differences (rpm)."""
+
+    def __init__(self, cpr: int):
+        self.cpr = cpr
+        self._last_count: int | None = None
+        self._last_t = 0.0
+
+    def count(self, theta: float) -> int:
+        return math.floor(theta * self.cpr / (2.0 * math.pi))
+
+    def sample(self, theta: float, t: float) -> tuple[int, float]:
+        """(count, speed in rpm over the interval since the previous sample)."""
+        c = self.count(theta)
+        if self._last_count is None or t <= self._last_t:
+            speed = 0.0
+        else:
+            speed = (c - self._last_count) / self.cpr * 60.0 / (t - self._last_t)
+        self._last_count, self._last_t = c, t
+        return c, speed
+
+
+class CurrentSensor:
+    """Noisy, quantised, clipped current measurement (A)."""
+
+    def __init__(self, p: SensorParams, rng: random.Random):
+        self.noise = p.current_noise_rms
+        self.lsb = 2.0 * p.adc_full_scale / (1 << p.adc_bits)
+        self.full_scale = p.adc_full_scale
+        self.rng = rng
+
+    def sample(self, i: float) -> float:
+        x = i + (self.rng.gauss(0.0, self.noise) if self.noise > 0 else 0.0)
+        x = max(-self.full_scale, min(self.full_scale - self.lsb, x))
+        return round(x / self.lsb) * self.lsb
+
+
+def wrap_signed(value: int, bits: int) -> int:
+    """Two's-complement wrap of a counter to ``bits`` bits (the encoder register)."""
+    m = 1 << bits
+    v = value % m
+    return v - m if v >= m >> 1 else v

@@ -1,0 +1,34 @@
+"""Shared command-line plumbing: one-line errors and exit code 2 for bad input."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line and exits 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        raise SystemExit(2)
+
+
+def fail(prog: str, message: str, code: int = 2) -> NoReturn:
+    sys.stderr.write(f"{prog}: error: {message}\n")
+    raise SystemExit(code)
+
+
+def add_can_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--can-interface", metavar="NAME", help="python-can interface (overrides can.interface of the config)")
+    p.add_argument("--can-channel", metavar="CHANNEL", help="python-can channel (overrides can.channel of the config)")
+
+
+def can_kwargs(section: dict, args: argparse.Namespace) -> dict:
+    out = dict(section)
+    if getattr(args, "can_interface", None):
+        out["interface"] = args.can_interface
+    if getattr(args, "can_channel", None):
+        out["channel"] = args.can_channel
+    return out

@@ -1,0 +1,10 @@
+"""A host-local, brokerless, multi-process CAN bus for python-can.
+
+Each node of a channel listens on a Unix SOCK_SEQPACKET socket in the channel's
+directory and keeps one connection to every other node, so a frame costs one kernel
+hop from sender to receiver. See :mod:`smofc_localbus.bus` for the semantics.
+"""
+
+from smofc_localbus.bus import LocalBus, default_bus_dir
+
+__all__ = ["LocalBus", "default_bus_dir"]

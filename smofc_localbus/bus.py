@@ -1,0 +1,386 @@
+"""python-can interface ``localbus``: a vcan-like bus shared by processes on one host.
+
+Semantics, chosen to match Linux vcan:
+
+* every node on a channel receives every other node's frames; frames of one sender
+  arrive in the order they were sent, frames of several senders read in one go are
+  merged by send time;
+* ``receive_own_messages`` is honoured, frame timestamps are the receive time,
+  ``can_filters`` are honoured (in Python, by :class:`can.BusABC`);
+* nodes join and leave at any time; there is no broker: a channel is a directory
+  under :func:`default_bus_dir`, created by the first node that opens it, and it
+  outlives every node.
+
+Why SOCK_SEQPACKET and a full mesh rather than datagrams or a broker: a broker
+doubles the hops (two kernel crossings and a scheduler wake-up more per frame, which
+alone breaks a 150 us p99 one-way budget here), and unbound AF_UNIX datagram
+receivers are limited to ``net.unix.max_dgram_qlen`` frames (10 by default), which a
+2 ms hiccup at 5,000 frames/s overflows. A connected SEQPACKET pair is limited by the
+sender's socket buffer instead (raised to 1 MiB, about a thousand frames), keeps
+message boundaries and tells the sender at once when the peer is gone.
+
+A sender never blocks: if a receiver's queue is full (a node that stopped reading)
+the frame is dropped for that receiver only and counted in :attr:`LocalBus.tx_dropped`.
+"""
+
+from __future__ import annotations
+
+import collections
+import grp
+import os
+import re
+import secrets
+import select
+import socket
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+from can import BusABC, Message
+
+#: Wire header: send time (CLOCK_REALTIME, s), arbitration id, flags, data length.
+WIRE_HEADER = struct.Struct("<dIBB")
+_F_EXT, _F_RTR, _F_ERR, _F_FD, _F_BRS, _F_ESI = 1, 2, 4, 8, 16, 32
+_MAX_DATA = 64
+_SNDBUF = 1 << 20
+#: How often a sender re-reads the channel directory even if its mtime did not move:
+#: directory mtimes are coarse (a jiffy), two joins within one tick look like one.
+_RESCAN_S = 0.1
+_CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
+
+
+def default_bus_dir() -> Path:
+    """Directory that holds one sub-directory per channel.
+
+    ``$SMOFC_BUS_DIR`` if set; ``/run/smofc-bus`` for root; else
+    ``$XDG_RUNTIME_DIR/smofc-bus`` or ``/tmp/smofc-bus-<uid>``.
+    """
+    env = os.environ.get("SMOFC_BUS_DIR")
+    if env:
+        return Path(env)
+    if os.geteuid() == 0 and os.path.isdir("/run"):
+        return Path("/run/smofc-bus")
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    if xdg and os.path.isdir(xdg):
+        return Path(xdg) / "smofc-bus"
+    return Path(f"/tmp/smofc-bus-{os.geteuid()}")
+
+
+def _make_private_dir(path: Path, gid: int | None) -> None:
+    """Create ``path`` (and parents) as rwx for owner and group only."""
+    if not path.is_dir():
+        path.mkdir(mode=0o770, parents=True, exist_ok=True)
+    st = path.stat()
+    if st.st_uid == os.geteuid():
+        if gid is not None and st.st_gid != gid:
+            os.chown(path, -1, gid)
+        if st.st_mode & 0o7777 != 0o770:
+            os.chmod(path, 0o770)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class LocalBus(BusABC):
+    """A node on a host-local CAN channel (see the module docstring)."""
+
+    def __init__(
+        self,
+        channel: Any = "imdu",
+        can_filters: Any = None,
+        receive_own_messages: bool = False,
+        bus_dir: str | os.PathLike | None = None,
+        group: str | int | None = None,
+        fd: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        channel = str(channel if channel is not None else "imdu")
+        if not _CHANNEL_RE.match(channel):
+            raise can.CanInitializationError(
+                f"localbus: channel {channel!r} is not allowed (letters, digits, '_', '.', '-'; at most 48)"
+            )
+        gid = None
+        if group is not None:
+            gid = group if isinstance(group, int) else grp.getgrnam(group).gr_gid
+        base = Path(bus_dir) if bus_dir else default_bus_dir()
+        self._dir = base / channel
+        _make_private_dir(base, gid)
+        _make_private_dir(self._dir, gid)
+
+        self.channel = channel
+        self.channel_info = f"localbus channel {channel!r} in {self._dir}"
+        self._receive_own = bool(receive_own_messages)
+        self._fd_allowed = bool(fd)
+        self._name = f"{os.getpid()}-{secrets.token_hex(4)}"
+        self._path = self._dir / f"{self._name}.sock"
+
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._listener.bind(str(self._path))
+        os.chmod(self._path, 0o660)
+        if gid is not None:
+            os.chown(self._path, -1, gid)
+        self._listener.listen(128)
+        self._listener.setblocking(False)
+        self._epoll = select.epoll()
+        self._epoll.register(self._listener.fileno(), select.EPOLLIN)
+        self._incoming: dict[int, socket.socket] = {}
+        self._peers: dict[str, socket.socket] = {}
+        self._rx: collections.deque[Message] = collections.deque()
+        self._dir_mtime = -1
+        self._next_scan = 0.0
+        self._rescan_now = True
+
+        #: frames not delivered to some receiver because its queue was full
+        self.tx_dropped = 0
+        #: wire records that were not a frame (should stay 0)
+        self.rx_malformed = 0
+
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+        # Connect to every node already there, so they learn of us on accept.
+        self._scan_peers()
+
+    # ------------------------------------------------------------------ peers
+    def _scan_peers(self) -> None:
+        now = time.monotonic()
+        self._next_scan = now + _RESCAN_S
+        self._rescan_now = False
+        try:
+            self._dir_mtime = os.stat(self._dir).st_mtime_ns
+            names = {n[:-5] for n in os.listdir(self._dir) if n.endswith(".sock")}
+        except FileNotFoundError:
+            names = set()
+        names.discard(self._name)
+        for gone in [n for n in self._peers if n not in names]:
+            self._drop_peer(gone)
+        for name in names - self._peers.keys():
+            self._connect_peer(name)
+
+    def _connect_peer(self, name: str) -> None:
+        path = self._dir / f"{name}.sock"
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            s.setsockopt(socket.SOL_SOCKET, 32, _SNDBUF)  # SO_SNDBUFFORCE: root may exceed wmem_max
+        except OSError:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SNDBUF)
+        s.setblocking(False)
+        try:
+            s.connect(str(path))
+        except (BlockingIOError, InterruptedError):
+            s.close()  # listener backlog full: try again at the next scan
+            return
+        except ConnectionRefusedError:
+            s.close()
+            # Nobody listens: the node died without cleaning up. Remove its socket file
+            # only when its process is really gone (the name starts with its pid).
+            try:
+                pid = int(name.split("-", 1)[0])
+            except ValueError:
+                return
+            if not _pid_alive(pid):
+                try:
+                    path.unlink()
+                except FileNotFoundError:
+                    pass
+            return
+        except (FileNotFoundError, PermissionError, OSError):
+            s.close()
+            return
+        s.shutdown(socket.SHUT_RD)  # outgoing only: the peer sends to us on its own link
+        self._peers[name] = s
+
+    def _drop_peer(self, name: str) -> None:
+        s = self._peers.pop(name, None)
+        if s is not None:
+            s.close()
+
+    # ------------------------------------------------------------------- send
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        data = bytes(msg.data or b"")
+        if len(data) > (_MAX_DATA if (msg.is_fd and self._fd_allowed) else 8):
+            raise can.CanOperationError(f"localbus: {len(data)} data bytes do not fit a frame")
+        if msg.is_fd and not self._fd_allowed:
+            raise can.CanOperationError("localbus: CAN FD frame on a bus opened without fd=True")
+        limit = 0x1FFFFFFF if msg.is_extended_id else 0x7FF
+        if not 0 <= msg.arbitration_id <= limit:
+            raise can.CanOperationError(f"localbus: arbitration id {msg.arbitration_id:#x} out of range")
+        flags = (
+            (_F_EXT if msg.is_extended_id else 0)
+            | (_F_RTR if msg.is_remote_frame else 0)
+            | (_F_ERR if msg.is_error_frame else 0)
+            | (_F_FD if msg.is_fd else 0)
+            | (_F_BRS if msg.bitrate_switch else 0)
+            | (_F_ESI if msg.error_state_indicator else 0)
+        )
+        dlc = len(data) if not msg.is_remote_frame else (msg.dlc or 0)
+        wire = WIRE_HEADER.pack(time.time(), msg.arbitration_id, flags, dlc) + data
+
+        now = time.monotonic()
+        if self._rescan_now or now >= self._next_scan:
+            self._scan_peers()
+        else:
+            try:
+                if os.stat(self._dir).st_mtime_ns != self._dir_mtime:
+                    self._scan_peers()
+            except FileNotFoundError:
+                pass
+        dead = None
+        for name, s in self._peers.items():
+            try:
+                s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+            except BlockingIOError:
+                self.tx_dropped += 1
+            except OSError:
+                dead = dead or []
+                dead.append(name)
+        if dead:
+            for name in dead:
+                self._drop_peer(name)
+        if self._receive_own:
+            self._rx.append(self._to_message(wire, is_rx=False))
+
+    # ---------------------------------------------------------------- receive
+    def _to_message(self, wire: bytes, is_rx: bool = True) -> Message | None:
+        if len(wire) < WIRE_HEADER.size:
+            return None
+        _ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
+        data = wire[WIRE_HEADER.size :]
+        remote = bool(flags & _F_RTR)
+        if (not remote and len(data) != dlc) or len(data) > _MAX_DATA:
+            return None
+        return Message(
+            timestamp=time.time(),
+            arbitration_id=arb,
+            is_extended_id=bool(flags & _F_EXT),
+            is_remote_frame=remote,
+            is_error_frame=bool(flags & _F_ERR),
+            is_fd=bool(flags & _F_FD),
+            bitrate_switch=bool(flags & _F_BRS),
+            error_state_indicator=bool(flags & _F_ESI),
+            dlc=dlc,
+            data=data,
+            channel=self.channel,
+            is_rx=is_rx,
+        )
+
+    def _accept_all(self) -> None:
+        while True:
+            try:
+                conn, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            conn.setblocking(False)
+            self._incoming[conn.fileno()] = conn
+            self._epoll.register(conn.fileno(), select.EPOLLIN | select.EPOLLRDHUP)
+            # A node that connects to us is new: connect back at our next send.
+            self._rescan_now = True
+
+    def _close_incoming(self, fd: int) -> None:
+        conn = self._incoming.pop(fd, None)
+        if conn is not None:
+            try:
+                self._epoll.unregister(fd)
+            except (OSError, ValueError):
+                pass
+            conn.close()
+
+    def _pump(self, timeout: float | None) -> None:
+        """Move what the kernel holds into ``self._rx``, waiting at most ``timeout`` s."""
+        deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
+        while not self._rx:
+            wait = -1.0 if deadline is None else max(deadline - time.monotonic(), 0.0)
+            try:
+                events = self._epoll.poll(wait)
+            except InterruptedError:
+                events = []
+            batch: list[tuple[float, int, bytes]] = []
+            sources = 0
+            for fd, ev in events:
+                if fd == self._listener.fileno():
+                    self._accept_all()
+                    continue
+                conn = self._incoming.get(fd)
+                if conn is None:
+                    continue
+                got = 0
+                while True:
+                    try:
+                        wire = conn.recv(WIRE_HEADER.size + _MAX_DATA + 1)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        wire = b""
+                    if not wire:
+                        self._close_incoming(fd)
+                        break
+                    if len(wire) < WIRE_HEADER.size:
+                        self.rx_malformed += 1
+                        continue
+                    batch.append((WIRE_HEADER.unpack_from(wire)[0], len(batch), wire))
+                    got += 1
+                if got:
+                    sources += 1
+                elif ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
+                    self._close_incoming(fd)
+            if sources > 1:
+                batch.sort()
+            for _ts, _n, wire in batch:
+                msg = self._to_message(wire)
+                if msg is None:
+                    self.rx_malformed += 1
+                else:
+                    self._rx.append(msg)
+            if deadline is not None and time.monotonic() >= deadline:
+                return
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        if not self._rx:
+            self._pump(timeout)
+        if self._rx:
+            return self._rx.popleft(), False
+        return None, False
+
+    def fileno(self) -> int:
+        """The epoll descriptor: readable when any link has frames."""
+        return self._epoll.fileno()
+
+    @property
+    def peer_count(self) -> int:
+        """Nodes this node currently sends to."""
+        return len(self._peers)
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        for name in list(self._peers):
+            self._drop_peer(name)
+        for fd in list(self._incoming):
+            self._close_incoming(fd)
+        try:
+            self._epoll.close()
+        except OSError:
+            pass
+        self._listener.close()
+        try:
+            self._path.unlink()
+        except FileNotFoundError:
+            pass
+
+    @staticmethod
+    def _detect_available_configs() -> list[dict[str, Any]]:
+        base = default_bus_dir()
+        try:
+            names = sorted(p.name for p in base.iterdir() if p.is_dir())
+        except OSError:
+            return []
+        return [{"interface": "localbus", "channel": n} for n in names]
+

@@ -1,0 +1,86 @@
+"""Fixtures: a private bus directory per test, and processes stopped by pid."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+
+
+@pytest.fixture
+def bus_env(tmp_path, monkeypatch):
+    """A bus directory of this test's own, for this process and every child."""
+    d = tmp_path / "bus"
+    monkeypatch.setenv("SMOFC_BUS_DIR", str(d))
+    return d
+
+
+@pytest.fixture
+def channel():
+    return "t" + uuid.uuid4().hex[:10]
+
+
+class Procs:
+    """Processes a test started; all are stopped by pid at teardown."""
+
+    def __init__(self, tmp_path: Path):
+        self.tmp = tmp_path
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, args: list[str], name: str = "proc", **kw) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
+        p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=os.environ.copy(), **kw)
+        p.log_path = log.name  # type: ignore[attr-defined]
+        self.procs.append(p)
+        return p
+
+    def stop(self, p: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> int:
+        if p.poll() is None:
+            os.kill(p.pid, sig)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.kill(p.pid, signal.SIGKILL)
+                p.wait()
+        return p.returncode
+
+    def stop_all(self) -> None:
+        for p in reversed(self.procs):
+            self.stop(p)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    yield ps
+    ps.stop_all()
+
+
+def write_config(tmp_path: Path, name: str, data: dict) -> Path:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def run_cli(args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run(SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy())
+
+
+def wait_for(pred, timeout: float, step: float = 0.01):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    return pred()

@@ -1,0 +1,33 @@
+"""Start a real `smofc drive` process on a test's private channel."""
+
+from __future__ import annotations
+
+import copy
+
+from tests.conftest import SMOFC, write_config
+from tests.helpers import BusNode
+
+NO_FRICTION = {"friction": {"Tc": 0.0, "Ts": 0.0}, "ripple": []}
+
+
+def deep_update(base: dict, extra: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in extra.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_update(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive"):
+    """Start the drive and return (process, node) once its first heartbeat is heard."""
+    cfg = deep_update({"can": {"interface": "localbus", "channel": channel}}, extra or {})
+    path = write_config(tmp_path, f"{name}.yaml", cfg)
+    node = BusNode(channel)
+    p = procs.start(SMOFC + ["drive", "--config", str(path)], name=name)
+    hb = node.wait_for("DRIVE_HEARTBEAT", timeout=15.0)
+    if hb is None:
+        node.close()
+        raise AssertionError(f"drive sent no heartbeat; log: {open(p.log_path).read()[-2000:]}")
+    return p, node

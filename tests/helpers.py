@@ -1,0 +1,91 @@
+"""A test's own bus node: plays the controller (SYNC master) or a CAN tool."""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import can
+
+from hw.protocol import Codec
+
+
+@dataclass
+class Sample:
+    counter: int
+    t: float  #: SYNC send time, test clock (monotonic, s)
+    frames: dict = field(default_factory=dict)  #: message name -> decoded values
+
+
+class BusNode:
+    def __init__(self, channel: str, **kw):
+        self.bus = can.Bus(interface="localbus", channel=channel, **kw)
+        self.codec = Codec()
+        self.seen: dict[str, list] = defaultdict(list)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def send(self, name: str, **values) -> None:
+        self.bus.send(self.codec.encode(name, **values))
+
+    def pump(self, until: float) -> None:
+        """Receive and record everything until monotonic time ``until``."""
+        while (left := until - time.monotonic()) > 0:
+            msg = self.bus.recv(timeout=left)
+            if msg is None:
+                return
+            self._record(msg)
+
+    def _record(self, msg: can.Message):
+        d = self.codec.decode(msg)
+        if d is not None:
+            self.seen[d[0]].append((time.monotonic(), d[1]))
+        return d
+
+    def wait_for(self, name: str, timeout: float, pred=lambda v: True):
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.bus.recv(timeout=left)
+            if msg is None:
+                break
+            d = self._record(msg)
+            if d is not None and d[0] == name and pred(d[1]):
+                return d[1]
+        return None
+
+    def run_sync(self, duration: float, voltage=lambda k, s: 0.0, period: float = 0.002,
+                 enable: int = 1, send_cmd=lambda k: True, counter0: int = 0) -> list[Sample]:
+        """Be the SYNC master for ``duration`` s: SYNC, wait for the answers, VOLTAGE_CMD."""
+        samples: list[Sample] = []
+        t_next = time.monotonic()
+        n = int(round(duration / period))
+        for k in range(n):
+            counter = (counter0 + k) & 0xFFFF
+            now = time.monotonic()
+            if t_next > now:
+                time.sleep(t_next - now)
+            s = Sample(counter, time.monotonic())
+            self.send("SYNC", counter=counter)
+            deadline = t_next + 0.8 * period
+            while (left := deadline - time.monotonic()) > 0 and not ("DRIVE_ENCODER" in s.frames and "DRIVE_CURRENT" in s.frames and "DRIVE_TRUTH" in s.frames):
+                msg = self.bus.recv(timeout=left)
+                if msg is None:
+                    break
+                d = self._record(msg)
+                if d is not None and d[1].get("counter") == counter and d[0].startswith("DRIVE_"):
+                    s.frames[d[0]] = d[1]
+            samples.append(s)
+            if send_cmd(k):
+                self.send("VOLTAGE_CMD", voltage=voltage(k, s), counter=counter, enable=enable)
+            t_next += period
+            if time.monotonic() > t_next + 10 * period:  # we stalled: do not burst
+                t_next = time.monotonic()
+        return samples

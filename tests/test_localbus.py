@@ -1,0 +1,197 @@
+"""The host-local bus, between real processes (python-can API only)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+
+import can
+import pytest
+
+from tests.conftest import ROOT, wait_for
+
+
+def _child(code: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(code), *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ.copy())
+
+
+SENDER = """
+import sys, time, can, struct
+ch, n, rate = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+bus = can.Bus(interface="localbus", channel=ch)
+# wait for the receiver to be there
+deadline = time.monotonic() + 10
+while bus.peer_count == 0 and time.monotonic() < deadline:
+    bus.send(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False)); time.sleep(0.01)
+bus.send(can.Message(arbitration_id=0x7FE, data=b"", is_extended_id=False))
+t = time.monotonic(); batch = max(1, int(rate * 0.002))
+for k in range(n):
+    bus.send(can.Message(arbitration_id=0x100 + (k % 16), data=struct.pack("<I", k), is_extended_id=False))
+    if (k + 1) % batch == 0:
+        t += batch / rate
+        d = t - time.monotonic()
+        if d > 0: time.sleep(d)
+print(bus.tx_dropped)
+bus.shutdown()
+"""
+
+
+def test_no_frame_lost_at_5000_per_second_and_order_kept(bus_env, channel):
+    """10,000 frames at 5,000 frames/s from another process: all arrive, in order."""
+    rx = can.Bus(interface="localbus", channel=channel)
+    p = _child(SENDER, channel, "10000", "5000")
+    got = []
+    try:
+        deadline = time.monotonic() + 60
+        started = False
+        while len(got) < 10000 and time.monotonic() < deadline:
+            m = rx.recv(timeout=1.0)
+            if m is None:
+                continue
+            if m.arbitration_id == 0x7FE:
+                started = True
+            elif started and 0x100 <= m.arbitration_id < 0x110:
+                got.append(int.from_bytes(m.data, "little"))
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        rx.shutdown()
+    assert p.returncode == 0, err
+    assert int(out.strip()) == 0, "the sender had to drop frames"
+    assert got == list(range(10000))
+
+
+def test_every_node_sees_every_other_nodes_frames(bus_env, channel):
+    a = can.Bus(interface="localbus", channel=channel)
+    b = can.Bus(interface="localbus", channel=channel)
+    c = can.Bus(interface="localbus", channel=channel, receive_own_messages=True)
+    try:
+        for n, bus in enumerate((a, b, c)):
+            bus.send(can.Message(arbitration_id=0x10 + n, data=bytes([n]), is_extended_id=False))
+        seen = {}
+        for name, bus in (("a", a), ("b", b), ("c", c)):
+            ids = []
+            while (m := bus.recv(timeout=0.3)) is not None:
+                ids.append((m.arbitration_id, m.is_rx))
+                assert m.timestamp > 0 and m.channel == channel
+            seen[name] = sorted(ids)
+        assert seen["a"] == [(0x11, True), (0x12, True)]
+        assert seen["b"] == [(0x10, True), (0x12, True)]
+        # c asked for its own frames: it gets its own with is_rx False
+        assert seen["c"] == [(0x10, True), (0x11, True), (0x12, False)]
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+
+
+def test_filters_are_honoured(bus_env, channel):
+    a = can.Bus(interface="localbus", channel=channel)
+    b = can.Bus(interface="localbus", channel=channel, can_filters=[{"can_id": 0x180, "can_mask": 0x7F0}])
+    try:
+        for i in (0x080, 0x181, 0x200, 0x18F):
+            a.send(can.Message(arbitration_id=i, is_extended_id=False))
+        ids = []
+        while (m := b.recv(timeout=0.3)) is not None:
+            ids.append(m.arbitration_id)
+        assert ids == [0x181, 0x18F]
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_channel_outlives_nodes_and_nodes_join_any_time(bus_env, channel):
+    a = can.Bus(interface="localbus", channel=channel)
+    a.send(can.Message(arbitration_id=1, is_extended_id=False))  # nobody there: not an error
+    a.shutdown()
+    b = can.Bus(interface="localbus", channel=channel)
+    c = can.Bus(interface="localbus", channel=channel)
+    try:
+        c.send(can.Message(arbitration_id=2, is_extended_id=False))
+        m = b.recv(timeout=1.0)
+        assert m is not None and m.arbitration_id == 2
+        d = can.Bus(interface="localbus", channel=channel)  # joins late
+        try:
+            b.send(can.Message(arbitration_id=3, is_extended_id=False))
+            assert d.recv(timeout=1.0).arbitration_id == 3
+            assert c.recv(timeout=1.0).arbitration_id == 3
+        finally:
+            d.shutdown()
+        b.send(can.Message(arbitration_id=4, is_extended_id=False))  # d has left: not an error
+        assert c.recv(timeout=1.0).arbitration_id == 4
+    finally:
+        b.shutdown()
+        c.shutdown()
+
+
+LISTENER = """
+import sys, can, time
+bus = can.Bus(interface="localbus", channel=sys.argv[1])
+print("up", flush=True)
+while True:
+    bus.recv(timeout=1.0)
+"""
+
+
+def test_a_killed_peer_disturbs_nobody_and_its_socket_is_cleaned(bus_env, channel):
+    a = can.Bus(interface="localbus", channel=channel)
+    b = can.Bus(interface="localbus", channel=channel)
+    p = _child(LISTENER, channel)
+    try:
+        assert p.stdout.readline().strip() == b"up"
+        chan_dir = bus_env / channel
+        assert wait_for(lambda: len(list(chan_dir.glob("*.sock"))) == 3, 5.0)
+        a.send(can.Message(arbitration_id=5, is_extended_id=False))
+        assert wait_for(lambda: a.peer_count == 2, 2.0)
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        # Its socket file stays behind (no clean-up on SIGKILL) until a sender notices.
+        for k in range(5):
+            a.send(can.Message(arbitration_id=6, data=bytes([k]), is_extended_id=False))
+        got = [b.recv(timeout=1.0) for _ in range(6)]
+        assert [m.arbitration_id for m in got] == [5, 6, 6, 6, 6, 6]
+        time.sleep(0.15)  # past the periodic rescan
+        a.send(can.Message(arbitration_id=7, is_extended_id=False))
+        assert wait_for(lambda: len(list(chan_dir.glob("*.sock"))) == 2, 2.0)
+        assert a.peer_count == 1
+        assert a.tx_dropped == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+        a.shutdown()
+        b.shutdown()
+
+
+def test_bus_directory_is_private(bus_env, channel):
+    a = can.Bus(interface="localbus", channel=channel)
+    try:
+        for d in (bus_env, bus_env / channel):
+            assert stat.S_IMODE(os.stat(d).st_mode) == 0o770
+        (sock,) = (bus_env / channel).glob("*.sock")
+        assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
+    finally:
+        a.shutdown()
+    assert not list((bus_env / channel).glob("*.sock")), "a clean shutdown removes its socket"
+
+
+def test_bad_channel_name_and_oversize_frame_are_refused(bus_env):
+    with pytest.raises(can.CanInitializationError):
+        can.Bus(interface="localbus", channel="../etc")
+    a = can.Bus(interface="localbus", channel="ok")
+    try:
+        with pytest.raises(can.CanOperationError):
+            a.send(can.Message(arbitration_id=1, data=bytes(9), is_extended_id=False, check=False))
+        with pytest.raises(can.CanOperationError):
+            a.send(can.Message(arbitration_id=0x800, is_extended_id=False, check=False))
+    finally:
+        a.shutdown()
+
+
+def test_python_can_finds_the_plugin():
+    assert "localbus" in can.interfaces.VALID_INTERFACES
