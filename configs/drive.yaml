@@ -37,6 +37,7 @@ plant:
 
 sensors:
   encoder_cpr: 40000      # counts/rev: 10,000 lines x4 -> 0.75 rpm per count at 2 ms
+  speed_window: 0.002     # s, count difference over this fixed window gives speed_meas
   current_noise_rms: 0.005  # A
   adc_bits: 16            # DS1104 16-bit ADC
   adc_full_scale: 10.0    # A at full scale (+-)

@@ -59,6 +59,7 @@ class DriveNode:
         self.cfg = cfg
         self.codec = Codec(accept=CONSUMED)
         self.plant = Plant(cfg.plant)
+        self.plant.keep_history(cfg.sensors.speed_window)
         rng = random.Random(cfg.sensors.seed)
         self.encoder = Encoder(cfg.sensors.encoder_cpr)
         self.current_sensor = CurrentSensor(cfg.sensors, rng)
@@ -81,6 +82,8 @@ class DriveNode:
         return self.v_cmd if self.state == ENABLED else 0.0
 
     def _advance(self, now: float) -> None:
+        # Bus times can lie a sub-step behind the plant (frames read late): the plant
+        # never goes back, the event takes effect at the plant's present.
         self.plant.advance_to(now, self.v_out)
         if not self.plant.finite:
             log.error("plant state is not finite; FAULT, 0 V, plant reset to rest")
@@ -118,11 +121,14 @@ class DriveNode:
         return []
 
     def _on_sync(self, counter: int, now: float) -> list[can.Message]:
+        # The watchdog is judged at the SYNC's bus time: a command that was on the bus
+        # before this SYNC has been handled already, however late this process reads.
         self.poll_watchdog(now)
         self._advance(now)
         self.counters.syncs += 1
         st, p = self.plant.state, self.plant
-        count, speed_rpm = self.encoder.sample(st.theta, st.t)
+        window = self.cfg.sensors.speed_window
+        count, speed_rpm = self.encoder.sample(st.theta, p.theta_ago(window), window)
         meas = self.faults.apply(st.t, speed_rpm)
         i_meas = self.current_sensor.sample(st.i)
         c = self.codec
@@ -282,6 +288,13 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
     apply_realtime(cfg.drive.realtime_priority)
     freeze_gc()
     t0 = time.monotonic()
+
+    def bus_time(msg: can.Message) -> float:
+        """Drive time at which ``msg`` entered the bus (its timestamp), else now."""
+        now = time.monotonic() - t0
+        age = time.time() - msg.timestamp
+        return now - age if 0.0 <= age < 1.0 else now
+
     log.info("drive up on %s (injection %s)", bus.channel_info,
              "allowed" if cfg.drive.allow_fault_injection else "refused")
     for f in node.heartbeat(0.0):
@@ -291,10 +304,18 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
             now = time.monotonic() - t0
             wait = min(node.next_deadline() - now, 0.05)
             msg = bus.recv(timeout=max(wait, 0.0))
+            # Drain what is queued before judging the watchdog: a stall of this process
+            # must not look like a silent controller.
+            drained = 0
+            while msg is not None:
+                for f in node.handle(msg, bus_time(msg)):
+                    bus.send(f)
+                drained += 1
+                # bounded, so that a flood cannot starve the heartbeat and the watchdog
+                msg = bus.recv(timeout=0.0) if drained < 256 else None
             now = time.monotonic() - t0
-            out = node.handle(msg, now) if msg is not None else []
             hb_due = now >= node.next_heartbeat
-            out += node.poll(now)
+            out = node.poll(now)
             if hb_due:
                 gc.collect(0)  # young generation only: tens of microseconds, once per heartbeat
             for f in out:

@@ -25,6 +25,7 @@ ohm, H, N m, rad, rad/s, kg m^2, s.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
@@ -180,6 +181,18 @@ class Plant:
         self.delta = 0.0
         self.load_torque = 0.0
         self._ripple = [(r.amplitude, r.cycles_per_rev, r.phase) for r in p.ripple if r.amplitude > 0]
+        #: shaft angle at the end of each recent sub-step (for fixed-window encoders), rad
+        self.theta_history: collections.deque[float] = collections.deque([0.0], maxlen=1)
+
+    def keep_history(self, duration: float) -> None:
+        """Remember the shaft angle over the last ``duration`` s (whole sub-steps)."""
+        n = int(round(duration / self.h)) + 1
+        self.theta_history = collections.deque([self.state.theta], maxlen=n)
+
+    def theta_ago(self, duration: float) -> float:
+        """Shaft angle ``duration`` s ago (as far back as the history goes), rad."""
+        n = min(int(round(duration / self.h)), len(self.theta_history) - 1)
+        return self.theta_history[-1 - n]
 
     # ----------------------------------------------------------- parameters
     def _resistance(self) -> float:
@@ -267,6 +280,7 @@ class Plant:
         st.w = p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta
         st.theta = p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta
         st.t += self.h
+        self.theta_history.append(st.theta)
         self.voltage_applied = va
         self.current_limited = limited
         self.voltage_saturated = sat

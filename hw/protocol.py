@@ -87,6 +87,11 @@ class Codec:
         except Exception:  # noqa: BLE001 - cantools raises several kinds for bad mux ids
             self.errors["bad_mux"] += 1
             return None
+        ch = self._choices[m.name]
+        for sig, allowed in ch.items():
+            if sig in values and values[sig] not in allowed:
+                self.errors["unknown_kind"] += 1
+                return None
         lim = self._limits[m.name]
         for sig, v in values.items():
             if isinstance(v, float) and not math.isfinite(v):
@@ -96,11 +101,6 @@ class Codec:
             # Half an LSB of slack: the DBC's limits are the scaled end points.
             if b is not None and not (b.lo - 1e-9 * abs(b.lo) - 1e-12 <= v <= b.hi + 1e-9 * abs(b.hi) + 1e-12):
                 self.errors["bad_value"] += 1
-                return None
-        ch = self._choices[m.name]
-        for sig, allowed in ch.items():
-            if sig in values and values[sig] not in allowed:
-                self.errors["unknown_kind"] += 1
                 return None
         return m.name, values
 

@@ -3,9 +3,11 @@
 Defaults and their source:
 
 * Encoder 40,000 counts/rev (a 10,000-line encoder read in 4x quadrature). Speed is
-  the count difference over the sample interval, so at 2 ms one count is 0.75 rpm:
-  finer than 1 rpm, as ``algorithm.md`` asks, or quantisation alone would approach an
-  8 rpm threshold.
+  the count difference over a fixed window ending at the sample (``speed_window``,
+  default one 2 ms period), so at 2 ms one count is 0.75 rpm: finer than 1 rpm, as
+  ``algorithm.md`` asks, or quantisation alone would approach an 8 rpm threshold. A
+  fixed window is what the DS1104's encoder interface, latched by its own 500 Hz
+  timer, delivers; it keeps the quantisation independent of SYNC jitter.
 * Current: the DS1104's 16-bit ADC over a +-10 A sensor range (0.31 mA per LSB) and
   5 mA RMS of white noise from the shunt amplifier; 5 mA is the figure the observer
   trade-off in ``algorithm.md`` was measured with (realistic, not optimistic).
@@ -23,6 +25,7 @@ from smofc_common.config import param
 @dataclass
 class SensorParams:
     encoder_cpr: int = param(40000, "counts/rev", min=100, max=10_000_000)
+    speed_window: float = param(0.002, "s", "window of the count difference that gives speed", gt=0, max=1.0)
     current_noise_rms: float = param(0.005, "A", min=0)
     adc_bits: int = param(16, "bit", min=8, max=24)
     adc_full_scale: float = param(10.0, "A", "current at ADC full scale (+-)", gt=0)
@@ -34,21 +37,14 @@ class Encoder:
 
     def __init__(self, cpr: int):
         self.cpr = cpr
-        self._last_count: int | None = None
-        self._last_t = 0.0
 
     def count(self, theta: float) -> int:
         return math.floor(theta * self.cpr / (2.0 * math.pi))
 
-    def sample(self, theta: float, t: float) -> tuple[int, float]:
-        """(count, speed in rpm over the interval since the previous sample)."""
+    def sample(self, theta: float, theta_past: float, window: float) -> tuple[int, float]:
+        """(count now, speed in rpm from the counts over the last ``window`` s)."""
         c = self.count(theta)
-        if self._last_count is None or t <= self._last_t:
-            speed = 0.0
-        else:
-            speed = (c - self._last_count) / self.cpr * 60.0 / (t - self._last_t)
-        self._last_count, self._last_t = c, t
-        return c, speed
+        return c, (c - self.count(theta_past)) / self.cpr * 60.0 / window
 
 
 class CurrentSensor:

@@ -5,8 +5,10 @@ Semantics, chosen to match Linux vcan:
 * every node on a channel receives every other node's frames; frames of one sender
   arrive in the order they were sent, frames of several senders read in one go are
   merged by send time;
-* ``receive_own_messages`` is honoured, frame timestamps are the receive time,
-  ``can_filters`` are honoured (in Python, by :class:`can.BusABC`);
+* ``receive_own_messages`` is honoured; ``can_filters`` are honoured (in Python, by
+  :class:`can.BusABC`); a frame's timestamp is the time it entered the bus
+  (CLOCK_REALTIME), like SocketCAN's kernel receive stamps on vcan: it does not move
+  when the receiving process is late to read it;
 * nodes join and leave at any time; there is no broker: a channel is a directory
   under :func:`default_bus_dir`, created by the first node that opens it, and it
   outlives every node.
@@ -251,13 +253,13 @@ class LocalBus(BusABC):
     def _to_message(self, wire: bytes, is_rx: bool = True) -> Message | None:
         if len(wire) < WIRE_HEADER.size:
             return None
-        _ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
+        ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
         data = wire[WIRE_HEADER.size :]
         remote = bool(flags & _F_RTR)
         if (not remote and len(data) != dlc) or len(data) > _MAX_DATA:
             return None
         return Message(
-            timestamp=time.time(),
+            timestamp=ts,
             arbitration_id=arb,
             is_extended_id=bool(flags & _F_EXT),
             is_remote_frame=remote,

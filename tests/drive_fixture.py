@@ -20,9 +20,17 @@ def deep_update(base: dict, extra: dict) -> dict:
     return out
 
 
+#: The test process plays the controller in plain Python next to the drive and the CLI
+#: on two cores; a 20 ms stall of the test is possible, so tests that are not about the
+#: watchdog give it more room. Its 20 ms default is tested with exact times in process
+#: (tests/test_drive_node.py) and over the bus with a margin (test_watchdog_...).
+TEST_CMD_TIMEOUT = 0.5
+
+
 def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive"):
     """Start the drive and return (process, node) once its first heartbeat is heard."""
-    cfg = deep_update({"can": {"interface": "localbus", "channel": channel}}, extra or {})
+    base = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout": TEST_CMD_TIMEOUT}}
+    cfg = deep_update(base, extra or {})
     path = write_config(tmp_path, f"{name}.yaml", cfg)
     node = BusNode(channel)
     p = procs.start(SMOFC + ["drive", "--config", str(path)], name=name)

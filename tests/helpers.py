@@ -64,6 +64,17 @@ class BusNode:
     def run_sync(self, duration: float, voltage=lambda k, s: 0.0, period: float = 0.002,
                  enable: int = 1, send_cmd=lambda k: True, counter0: int = 0) -> list[Sample]:
         """Be the SYNC master for ``duration`` s: SYNC, wait for the answers, VOLTAGE_CMD."""
+        import gc
+
+        gc_was = gc.isenabled()
+        gc.disable()  # a full collection in the test process would look like a dead controller
+        try:
+            return self._run_sync(duration, voltage, period, enable, send_cmd, counter0)
+        finally:
+            if gc_was:
+                gc.enable()
+
+    def _run_sync(self, duration, voltage, period, enable, send_cmd, counter0) -> list[Sample]:
         samples: list[Sample] = []
         t_next = time.monotonic()
         n = int(round(duration / period))
@@ -85,7 +96,7 @@ class BusNode:
             samples.append(s)
             if send_cmd(k):
                 self.send("VOLTAGE_CMD", voltage=voltage(k, s), counter=counter, enable=enable)
-            t_next += period
-            if time.monotonic() > t_next + 10 * period:  # we stalled: do not burst
-                t_next = time.monotonic()
+            # Never faster than one SYNC a period, even after a stall of ours: the
+            # watchdog test counts SYNCs.
+            t_next = max(t_next + period, time.monotonic())
         return samples
