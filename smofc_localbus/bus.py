@@ -50,6 +50,7 @@ _SNDBUF = 1 << 20
 #: How often a sender re-reads the channel directory even if its mtime did not move:
 #: directory mtimes are coarse (a jiffy), two joins within one tick look like one.
 _RESCAN_S = 0.1
+_STAT_S = 0.002
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
 
@@ -139,6 +140,7 @@ class LocalBus(BusABC):
         self._rx: collections.deque[Message] = collections.deque()
         self._dir_mtime = -1
         self._next_scan = 0.0
+        self._next_stat = 0.0
         self._rescan_now = True
 
         #: frames not delivered to some receiver because its queue was full
@@ -228,7 +230,10 @@ class LocalBus(BusABC):
         now = time.monotonic()
         if self._rescan_now or now >= self._next_scan:
             self._scan_peers()
-        else:
+        elif now >= self._next_stat:
+            # A directory stat (~1 us) at most every few ms: joins show within one
+            # control period without paying for a stat on every frame.
+            self._next_stat = now + _STAT_S
             try:
                 if os.stat(self._dir).st_mtime_ns != self._dir_mtime:
                     self._scan_peers()

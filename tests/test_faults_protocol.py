@@ -153,3 +153,13 @@ def test_decode_never_raises_and_never_returns_a_non_finite_value(arb, data, ext
         if s.name in values:
             v = values[s.name]
             assert math.isfinite(v) and s.minimum - 1e-6 <= v <= s.maximum + 1e-6
+
+
+def test_readme_protocol_table_is_generated_from_the_dbc():
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    r = subprocess.run([sys.executable, "scripts/gen_protocol_table.py", "--check"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

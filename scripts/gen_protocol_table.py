@@ -1,0 +1,59 @@
+"""Write the README's CAN protocol table from hw/imdu.dbc (the single source of truth).
+
+Usage: python scripts/gen_protocol_table.py [--check]
+With --check, exit 1 if README.md is not up to date (the test suite runs this).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from hw.protocol import load_dbc
+
+ROOT = Path(__file__).resolve().parents[1]
+BEGIN, END = "<!-- protocol-table:begin (generated from hw/imdu.dbc) -->", "<!-- protocol-table:end -->"
+
+
+def table() -> str:
+    db = load_dbc()
+    rows = ["| ID | message | DLC | sender | period | signal | bits | scale | range | unit | values |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in sorted(db.messages, key=lambda m: m.frame_id):
+        cyc = m.dbc.attributes.get("GenMsgCycleTime") if m.dbc else None
+        period = f"{cyc.value} ms" if cyc and cyc.value else "on demand"
+        sim = m.dbc.attributes.get("SimulationOnly") if m.dbc else None
+        name = f"**{m.name}**" + (" (simulation only)" if sim and sim.value else "")
+        first = True
+        for s in m.signals:
+            mux = ""
+            if s.is_multiplexer:
+                mux = " (mux)"
+            elif s.multiplexer_ids:
+                mux = f" [frame {','.join(map(str, s.multiplexer_ids))}]"
+            kind = "float32" if s.is_float else ("signed" if s.is_signed else "unsigned")
+            rng = f"{s.minimum:.10g} .. {s.maximum:.10g}" if s.minimum is not None else ""
+            vals = ", ".join(f"{k}={v}" for k, v in s.choices.items()) if s.choices else ""
+            lead = f"| 0x{m.frame_id:03X} | {name} | {m.length} | {', '.join(m.senders)} | {period} " if first \
+                else "| | | | | "
+            rows.append(f"{lead}| `{s.name}`{mux} | {s.start}\\|{s.length} {kind} | {s.scale:g} | {rng} | {s.unit or ''} | {vals} |")
+            first = False
+    return "\n".join(rows)
+
+
+def main() -> int:
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
+    new = text[:a] + "\n" + table() + "\n" + text[b:]
+    if "--check" in sys.argv:
+        if new != text:
+            print("README.md protocol table is stale: run python scripts/gen_protocol_table.py", file=sys.stderr)
+            return 1
+        return 0
+    readme.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
