@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import random
 import signal
 import time
 from dataclasses import dataclass
@@ -28,10 +27,11 @@ from dataclasses import dataclass
 import can
 
 from hw.config import DriveConfig
-from hw.faults import KIND_BY_CODE, FaultError, SensorFaultChannel, make_fault
-from hw.plant import RPM_PER_RAD_S, Plant, PlantState
+from hw.faults import KIND_BY_CODE, FaultError, make_fault
+from hw.drive_io import DriveIO
+from hw.plant import PlantState
 from hw.protocol import Assembler, Codec
-from hw.sensors import CurrentSensor, Encoder, wrap_signed
+from hw.sensors import wrap_signed
 
 log = logging.getLogger("smofc.drive")
 
@@ -58,12 +58,9 @@ class DriveNode:
     def __init__(self, cfg: DriveConfig):
         self.cfg = cfg
         self.codec = Codec(accept=CONSUMED)
-        self.plant = Plant(cfg.plant)
-        self.plant.keep_history(cfg.sensors.speed_window)
-        rng = random.Random(cfg.sensors.seed)
-        self.encoder = Encoder(cfg.sensors.encoder_cpr)
-        self.current_sensor = CurrentSensor(cfg.sensors, rng)
-        self.faults = SensorFaultChannel(seed=cfg.sensors.seed + 1)
+        self.io = DriveIO(cfg)
+        self.plant = self.io.plant
+        self.faults = self.io.faults
         self.assembler = Assembler()
         self.state = DISABLED
         self.v_cmd = 0.0
@@ -126,34 +123,31 @@ class DriveNode:
         self.poll_watchdog(now)
         self._advance(now)
         self.counters.syncs += 1
-        st, p = self.plant.state, self.plant
-        window = self.cfg.sensors.speed_window
-        count, speed_rpm = self.encoder.sample(st.theta, p.theta_ago(window), window)
-        meas = self.faults.apply(st.t, speed_rpm)
-        i_meas = self.current_sensor.sample(st.i)
+        sm = self.io.sample()
         c = self.codec
         out = [
-            c.encode("DRIVE_ENCODER", position=wrap_signed(count, 24), speed_meas=_clip(meas, 83886.0), counter=counter),
+            c.encode("DRIVE_ENCODER", position=wrap_signed(sm.count, 24), speed_meas=_clip(sm.speed_meas, 83886.0),
+                     counter=counter),
             c.encode(
                 "DRIVE_CURRENT",
-                current=_clip(i_meas, 52.0),
-                voltage_applied=_clip(p.voltage_applied, 524.0),
+                current=_clip(sm.current, 52.0),
+                voltage_applied=_clip(sm.voltage_applied, 524.0),
                 counter=counter,
-                current_limited=int(p.current_limited),
-                voltage_saturated=int(p.voltage_saturated),
+                current_limited=int(sm.current_limited),
+                voltage_saturated=int(sm.voltage_saturated),
             ),
         ]
-        if p.current_limited:
+        if sm.current_limited:
             self._flags_since_hb |= F_CURRENT_LIMIT
-        if p.voltage_saturated:
+        if sm.voltage_saturated:
             self._flags_since_hb |= F_VOLTAGE_SAT
         if self.cfg.drive.send_truth:
             out.append(
                 c.encode(
                     "DRIVE_TRUTH",
-                    speed_true=_clip(st.w * RPM_PER_RAD_S, 214748.0),
+                    speed_true=_clip(sm.speed_true, 214748.0),
                     counter=counter,
-                    load_torque=_clip(p.load_torque, 3.2767),
+                    load_torque=_clip(sm.load_torque, 3.2767),
                 )
             )
         return out

@@ -213,6 +213,13 @@ class Plant:
         self._gam = tuple(tuple(float(v) for v in row[3:]) for row in e[:3])
         self._R_disc = R
 
+    def set_resistance_scale(self, factor: float) -> None:
+        """Scale the ambient resistance to ``factor`` x nominal (drift studies)."""
+        self.R0 = self.p.motor.R * self.p.scale.r_scale * factor
+        self.R = self._resistance()
+        if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
+            self._discretise()
+
     # -------------------------------------------------------------- torques
     def friction_torque(self, w: float) -> float:
         """Nonlinear friction (viscous B w is in the linear part), N m."""

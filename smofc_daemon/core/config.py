@@ -1,0 +1,142 @@
+"""Configuration of the control core (shared by the daemon and the simulator).
+
+Units: SI (rad/s, A, V, s) unless a key says rpm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from smofc_common.config import ConfigError, param
+
+
+@dataclass
+class ModelParams:
+    """The controller's nominal model of the plant (eq. 1-2): what it believes, not the truth."""
+
+    R: float = param(1.01, "ohm", gt=0)
+    L: float = param(10e-3, "H", gt=0)
+    Kt: float = param(0.0612, "N m/A", gt=0)
+    Kb: float = param(0.0612, "V s/rad", gt=0)
+    J: float = param(6.5e-4, "kg m^2", gt=0)
+    B: float = param(1e-4, "N m s/rad", min=0)
+    Tc: float = param(0.02, "N m", "nominal Coulomb friction (observer feed-forward)", min=0)
+    friction_eps: float = param(0.05, "rad/s", "zero-speed smoothing of the friction model", gt=0)
+    v_max: float = param(24.0, "V", "amplifier rail: the voltage command saturates here", gt=0)
+    command_delay: float = param(250e-6, "s", "sample -> command latency: the old voltage holds this long into each step", min=0)
+    i_max: float = param(4.0, "A", "current reference limit", gt=0)
+
+
+@dataclass
+class ObserverConfig:
+    """Generalised super-twisting observer on the current dynamics (Moreno & Osorio 2012)."""
+
+    k1: float = param(8.0, "(rad/s)/A^0.5", "kappa11: gain of the |s|^1/2 term", gt=0)
+    k2: float = param(80.0, "(rad/s^2)", "kappa12: gain of the integral (sign) term; must exceed the unmodelled acceleration", gt=0)
+    k3: float = param(0.0, "1/A^0.5", "kappa13: linear-term weight of phi1/phi2", min=0)
+    acceleration_feedforward: bool = param(True, doc="feed the model acceleration (Kt i - B w - Tc)/J into the integral state")
+    load_adaptation: float = param(3.0, "1/s", "rate at which the persistent part of the unmodelled torque is learnt into a_ff (0: off)", min=0, max=100)
+    max_unmodelled_accel: float = param(20.0, "rad/s^2", "bound C on |dw/dt - a_ff| the gains must dominate (start-up check)", gt=0)
+
+
+@dataclass
+class FdiConfig:
+    """Residual evaluation and feedback switching (paper Sec. III-B, and ours)."""
+
+    threshold_rpm: float = param(8.0, "rpm", "absolute threshold (threshold_mode: absolute)", gt=0)
+    threshold_mode: str = param("absolute", choices=["absolute", "relative"])
+    threshold_percent: float = param(8.0, "%", "of |w_ref| (threshold_mode: relative)", gt=0, max=100)
+    threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
+    detector: str = param("threshold", choices=["threshold", "cusum"])
+    cusum_drift_rpm: float = param(3.0, "rpm", "nu: residual allowance per sample", gt=0)
+    cusum_h_rpm_s: float = param(1.0, "rpm s", "alarm level of the CUSUM sum", gt=0)
+    policy: str = param("paper", choices=["paper", "robust"])
+    debounce_s: float = param(0.01, "s", "robust: alarm must persist this long", min=0)
+    hysteresis: float = param(0.5, "", "robust: re-admission below this fraction of the threshold", gt=0, max=1)
+    readmit_s: float = param(1.0, "s", "robust: residual low this long before the sensor is trusted again", min=0)
+    latch: bool = param(False, doc="robust: stay on the estimate until an operator clear")
+
+
+@dataclass
+class SpeedLoopGains:
+    gamma: float = param(5.0, "1/s^(1-alpha)", "Gamma_w", min=0)
+    alpha: float = param(0.6, "", "alpha = p/q, 0 < alpha < 1 for finite time", gt=0, lt=1)
+    k21: float = param(20.0, "", "kappa21", min=0)
+    k22: float = param(200.0, "", "kappa22", min=0)
+
+
+@dataclass
+class CurrentLoopGains:
+    gamma: float = param(150.0, "", "Gamma_i", min=0)
+    beta: float = param(0.6, "", "beta = p/q, 0 < beta < 1", gt=0, lt=1)
+    k31: float = param(10.0, "", "kappa31", min=0)
+    k32: float = param(500.0, "", "kappa32", min=0)
+    di_ref_filter_s: float = param(0.004, "s", "time constant of the filtered difference giving di_ref/dt", gt=0)
+
+
+@dataclass
+class PiGains:
+    kp_w: float = param(0.08, "A s/rad", min=0)
+    ki_w: float = param(1.6, "A/rad", min=0)
+    kp_i: float = param(8.0, "V/A", min=0)
+    ki_i: float = param(600.0, "V/(A s)", min=0)
+
+
+@dataclass
+class SmcGains:
+    k_w: float = param(400.0, "rad/s^2", "switching gain of the speed surface", min=0)
+    phi_w: float = param(4.0, "rad/s", "boundary layer of the speed surface", gt=0)
+    k_i: float = param(600.0, "A/s", "switching gain of the current surface", min=0)
+    phi_i: float = param(0.2, "A", "boundary layer of the current surface", gt=0)
+
+
+@dataclass
+class ControllerConfig:
+    kind: str = param("itsm", choices=["itsm", "pi", "smc"])
+    speed: SpeedLoopGains = field(default_factory=SpeedLoopGains)
+    current: CurrentLoopGains = field(default_factory=CurrentLoopGains)
+    pi: PiGains = field(default_factory=PiGains)
+    smc: SmcGains = field(default_factory=SmcGains)
+
+
+@dataclass
+class RlsConfig:
+    """Online identification of R (and Kb) while the sensor is trusted."""
+
+    enabled: bool = param(False)
+    identify_kb: bool = param(False, doc="also identify Kb (needs speed excitation)")
+    forgetting: float = param(0.998, "", "lambda (memory h/(1 - lambda) = 1 s at 2 ms)", gt=0.9, max=1.0)
+    freeze_fraction: float = param(0.5, "", "freeze while the filtered residual exceeds this fraction of the threshold", gt=0, max=1)
+    freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
+    min_current: float = param(0.05, "A", "no update below this |i| (no information on R)", min=0)
+    bounds: float = param(0.5, "", "estimates are kept within +-bounds of nominal (fraction)", gt=0, max=0.9)
+
+
+@dataclass
+class ReferenceConfig:
+    """Speed reference profile (rpm, s). See smofc_daemon/core/reference.py."""
+
+    profile: str = param("ramp_hold", choices=["stop", "step", "ramp_hold", "trapezoid", "reversal", "sine", "staircase"])
+    speed_rpm: float = param(100.0, "rpm", "target / amplitude", min=-3000, max=3000)
+    start_s: float = param(0.0, "s", min=0)
+    ramp_s: float = param(2.0, "s", "ramp time (ramp_hold, trapezoid)", gt=0)
+    hold_s: float = param(4.0, "s", "hold time (trapezoid, reversal, staircase step)", gt=0)
+    accel_rpm_s: float = param(1000.0, "rpm/s", "reversal acceleration", gt=0)
+    period_s: float = param(2.0, "s", "sine period", gt=0)
+    offset_rpm: float = param(0.0, "rpm", "sine offset", min=-3000, max=3000)
+    steps: int = param(4, "", "staircase: number of steps", min=1, max=100)
+
+
+@dataclass
+class CoreConfig:
+    period: float = param(0.002, "s", "control period", gt=0, max=0.1)
+    model: ModelParams = field(default_factory=ModelParams)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    fdi: FdiConfig = field(default_factory=FdiConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    rls: RlsConfig = field(default_factory=RlsConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+
+    def validate(self, prefix: str) -> None:
+        if self.fdi.threshold_mode == "relative" and self.fdi.threshold_floor_rpm <= 0:
+            raise ConfigError(f"{prefix}fdi.threshold_floor_rpm: must be > 0 in relative mode")

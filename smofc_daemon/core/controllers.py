@@ -1,0 +1,157 @@
+"""Speed/current cascades: ITSM + super-twisting (the paper), PI and first-order SMC.
+
+Each cascade maps (w_ref, dw_ref, w_c, i) to (i_ref, V). :meth:`output` computes the
+command from the present integral states and changes nothing; :meth:`update` then
+advances the integrals (after the command has left), with anti-windup: an integral
+does not move while its loop's output is saturated in the direction it would push.
+
+ITSM (paper eq. 9-12, current loop eq. 19-21 as in algorithm.md)::
+
+    e_w = w_ref - w_c,  sigma_w = e_w + Gamma_w Int(|e_w|^alpha sign e_w)
+    i_ref = (J/Kt) [dw_ref + (B/J) w_c + Gamma_w |e_w|^alpha sign e_w
+                    + k21 |sigma_w|^1/2 sign sigma_w + k22 Int(sign sigma_w)]
+
+With i = i_ref, eq. (2) gives dsigma_w/dt = -k21 |sigma|^1/2 sign sigma
+- k22 Int(sign sigma) + Delta/J: a super-twisting loop whose integral absorbs the load
+(tests/test_controllers.py checks the sign). Likewise for the current:
+V = L [di_ref + (R/L) i + (Kb/L) w_c + Gamma_i |e_i|^beta sign e_i
++ k31 |sigma_i|^1/2 sign sigma_i + k32 Int(sign sigma_i)].
+
+alpha, beta: our copy reads "p > q > 0" (alpha > 1) but the finite-time claim needs
+0 < alpha < 1 (the reaching law |e|^alpha with alpha < 1): we use p/q = 3/5.
+"""
+
+from __future__ import annotations
+
+import math
+
+from smofc_daemon.core.config import ControllerConfig, ModelParams
+
+
+def spow(x: float, a: float) -> float:
+    """|x|^a sign(x)."""
+    return math.copysign(abs(x) ** a, x) if x != 0.0 else 0.0
+
+
+def sign(x: float) -> float:
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+def _clamp(x: float, lim: float) -> tuple[float, int]:
+    """(clamped value, +1/-1 when clipped at the upper/lower limit, else 0)."""
+    if x > lim:
+        return lim, 1
+    if x < -lim:
+        return -lim, -1
+    return x, 0
+
+
+class _Cascade:
+    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float):
+        self.m, self.cfg, self.h = model, cfg, h
+        self.i_ref = 0.0
+        self.v = 0.0
+        self.sigma_w = 0.0
+        self.sigma_i = 0.0
+        self._i_ref_prev = 0.0
+        self.di_ref = 0.0  #: filtered di_ref/dt, A/s
+        self._sat_i = 0
+        self._sat_v = 0
+
+    def _di_ref_update(self) -> None:
+        tau = self.cfg.current.di_ref_filter_s
+        raw = (self.i_ref - self._i_ref_prev) / self.h
+        self.di_ref += self.h / (tau + self.h) * (raw - self.di_ref)
+        self._i_ref_prev = self.i_ref
+
+
+class ItsmCascade(_Cascade):
+    def __init__(self, model, cfg, h):
+        super().__init__(model, cfg, h)
+        self.I_ew = 0.0  #: Int |e_w|^alpha sign e_w
+        self.I_sw = 0.0  #: Int sign sigma_w
+        self.I_ei = 0.0
+        self.I_si = 0.0
+
+    def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
+        m, g, gi = self.m, self.cfg.speed, self.cfg.current
+        e = w_ref - w_c
+        pe = spow(e, g.alpha)
+        s = e + g.gamma * self.I_ew
+        self._e, self._pe, self.sigma_w = e, pe, s
+        u = dw_ref + (m.B / m.J) * w_c + g.gamma * pe + g.k21 * spow(s, 0.5) + g.k22 * self.I_sw
+        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
+        ei = self.i_ref - i
+        pei = spow(ei, gi.beta)
+        si = ei + gi.gamma * self.I_ei
+        self._ei, self._pei, self.sigma_i = ei, pei, si
+        # di_ref/dt: the filtered difference of i_ref up to the previous sample.
+        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + gi.gamma * pei + gi.k31 * spow(si, 0.5) + gi.k32 * self.I_si
+        self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
+        return self.v
+
+    def update(self) -> None:
+        h = self.h
+        # Anti-windup by conditional integration: hold an integral that would push a
+        # saturated output further into its limit.
+        if not (self._sat_i and sign(self._e) == self._sat_i):
+            self.I_ew += h * self._pe
+        if not (self._sat_i and sign(self.sigma_w) == self._sat_i):
+            self.I_sw += h * sign(self.sigma_w)
+        if not (self._sat_v and sign(self._ei) == self._sat_v):
+            self.I_ei += h * self._pei
+        if not (self._sat_v and sign(self.sigma_i) == self._sat_v):
+            self.I_si += h * sign(self.sigma_i)
+        self._di_ref_update()
+
+
+class PiCascade(_Cascade):
+    """The paper's PI baseline: speed PI -> current reference, current PI -> voltage."""
+
+    def __init__(self, model, cfg, h):
+        super().__init__(model, cfg, h)
+        self.I_w = 0.0
+        self.I_i = 0.0
+
+    def output(self, w_ref, dw_ref, w_c, i):
+        p, m = self.cfg.pi, self.m
+        e = w_ref - w_c
+        self._e, self.sigma_w = e, e
+        self.i_ref, self._sat_i = _clamp(p.kp_w * e + p.ki_w * self.I_w, m.i_max)
+        ei = self.i_ref - i
+        self._ei, self.sigma_i = ei, ei
+        self.v, self._sat_v = _clamp(p.kp_i * ei + p.ki_i * self.I_i, m.v_max)
+        return self.v
+
+    def update(self):
+        if not (self._sat_i and sign(self._e) == self._sat_i):
+            self.I_w += self.h * self._e
+        if not (self._sat_v and sign(self._ei) == self._sat_v):
+            self.I_i += self.h * self._ei
+        self._di_ref_update()
+
+
+class SmcCascade(_Cascade):
+    """First-order sliding mode with a boundary layer (sat instead of sign), both loops."""
+
+    def output(self, w_ref, dw_ref, w_c, i):
+        g, m = self.cfg.smc, self.m
+        e = w_ref - w_c
+        self.sigma_w = e
+        u = dw_ref + (m.B / m.J) * w_c + g.k_w * max(-1.0, min(1.0, e / g.phi_w))
+        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
+        ei = self.i_ref - i
+        self.sigma_i = ei
+        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + g.k_i * max(-1.0, min(1.0, ei / g.phi_i))
+        self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
+        return self.v
+
+    def update(self):
+        self._di_ref_update()
+
+
+CASCADES = {"itsm": ItsmCascade, "pi": PiCascade, "smc": SmcCascade}
+
+
+def make_cascade(model: ModelParams, cfg: ControllerConfig, h: float) -> _Cascade:
+    return CASCADES[cfg.kind](model, cfg, h)

@@ -1,0 +1,108 @@
+"""The whole control core as one step function per sample.
+
+Per sample k (the daemon's tick, the simulator's step), in this order:
+
+1. observer: the current i_k and the voltage held over the last step give w_hat_k;
+2. reference: w_ref(t_k), dw_ref(t_k);
+3. detection: residual |w_meas - w_hat| against the threshold -> feedback mode;
+4. feedback w_c = w_meas (SENSOR) or w_hat (ESTIMATED);
+5. cascade output -> V_k (saturated).
+
+:meth:`ControlCore.step` does 1-5 and returns the command; :meth:`ControlCore.update`
+does the bookkeeping after the command has left (cascade integrals, RLS). Nothing here
+reads a clock or a socket. All speeds inside are rad/s; rpm only at the edges.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from smofc_daemon.core.config import CoreConfig
+from smofc_daemon.core.controllers import make_cascade
+from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector, FdiEvent
+from smofc_daemon.core.observer import SuperTwistingObserver
+from smofc_daemon.core.reference import Reference
+from smofc_daemon.core.rls import ResistanceIdentifier
+
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+
+
+@dataclass
+class CoreOutput:
+    voltage: float  #: V, the command
+    i_ref: float  #: A
+    w_ref: float  #: rad/s
+    w_meas: float  #: rad/s
+    w_hat: float  #: rad/s
+    w_c: float  #: rad/s, the speed fed back
+    residual_rpm: float
+    threshold_rpm: float
+    mode: int  #: SENSOR / ESTIMATED
+    sigma_w: float
+    sigma_i: float
+    event: FdiEvent | None
+    finite: bool
+
+
+class ControlCore:
+    def __init__(self, cfg: CoreConfig):
+        self.cfg = cfg
+        h = cfg.period
+        self.h = h
+        self.observer = SuperTwistingObserver(cfg.model, cfg.observer, h)
+        self.fdi = FaultDetector(cfg.fdi)
+        self.cascade = make_cascade(cfg.model, cfg.controller, h)
+        self.reference = Reference(cfg.reference)
+        self.rls = ResistanceIdentifier(cfg.model, cfg.rls, h) if cfg.rls.enabled else None
+        self.v_held = 0.0  #: the last command, V (applies from command_delay into the step)
+        self.v_before = 0.0  #: the command before it, V (holds for command_delay)
+        self.tick = 0
+        self.residual_filtered = 0.0  #: rpm, for the RLS freeze
+        self._last: CoreOutput | None = None
+
+    def set_reference(self, reference: Reference) -> None:
+        self.reference = reference
+
+    def step(self, t: float, w_meas: float, i_meas: float) -> CoreOutput:
+        """One sample: ``w_meas`` rad/s and ``i_meas`` A at time ``t`` s -> the command."""
+        w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
+        w_ref, dw_ref = self.reference(t)
+        ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,
+                             w_ref * RPM_PER_RAD_S)
+        mode = self.fdi.mode
+        w_c = w_meas if mode == SENSOR else w_hat
+        v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)
+        c = self.cascade
+        finite = all(math.isfinite(x) for x in (v, w_hat, c.i_ref, c.sigma_w, c.sigma_i))
+        out = CoreOutput(v if finite else 0.0, c.i_ref, w_ref, w_meas, w_hat, w_c,
+                         self.fdi.residual_rpm, self.fdi.threshold_rpm, mode, c.sigma_w, c.sigma_i, ev, finite)
+        self._last = out
+        self._i_meas = i_meas
+        return out
+
+    def update(self) -> None:
+        """Bookkeeping after the command of :meth:`step` has been sent."""
+        out = self._last
+        if out is None:
+            return
+        self.cascade.update()
+        if self.rls is not None:
+            cfg = self.cfg
+            # Freeze on the filtered residual: single noise peaks must not stop learning,
+            # a growing fault must.
+            a = self.h / (cfg.rls.freeze_filter_s + self.h)
+            self.residual_filtered += a * (out.residual_rpm - self.residual_filtered)
+            trusted = out.mode == SENSOR and self.residual_filtered < cfg.rls.freeze_fraction * out.threshold_rpm
+            d = min(cfg.model.command_delay, self.h) / self.h
+            v_avg = d * self.v_before + (1.0 - d) * self.v_held
+            if self.rls.update(self._i_meas, v_avg, out.w_meas, trusted):
+                self.observer.set_electrical(self.rls.R, self.rls.Kb)
+        self.v_before, self.v_held = self.v_held, out.voltage
+        self.tick += 1
+
+    def clear(self, t: float) -> FdiEvent:
+        return self.fdi.clear(self.tick, t)
+
+
+__all__ = ["ControlCore", "CoreOutput", "SENSOR", "ESTIMATED"]

@@ -1,0 +1,111 @@
+"""Fault detection and feedback switching (paper Sec. III-B, and the robust variant).
+
+Residual r = |w_meas - w_hat| (rpm). Threshold: absolute (the paper's 8 rpm = 8 % of
+100 rpm) or relative to |w_ref| with a floor. Detectors:
+
+* ``threshold`` (the paper): alarm while r > threshold.
+* ``cusum``: a one-sided CUSUM g = max(0, g + (r - nu) h), alarm while g > H. A slowly
+  growing fault (incipient) raises g long before r reaches a fixed threshold that must
+  sit above every fault-free transient; nu and H set the false-alarm rate.
+
+Policies: ``paper`` follows the alarm sample by sample (which reproduces the paper's
+back-and-forth switching at a 4 rpm threshold, Fig. 9c); ``robust`` debounces the
+alarm, re-admits the sensor only after the residual stayed below ``hysteresis`` x
+threshold for ``readmit_s``, and can latch until an operator clear.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from smofc_daemon.core.config import FdiConfig
+
+SENSOR, ESTIMATED, SAFE_STOP = 0, 1, 2
+MODE_NAMES = ("SENSOR", "ESTIMATED", "SAFE_STOP")
+
+
+@dataclass(frozen=True)
+class FdiEvent:
+    tick: int
+    t: float  #: s
+    kind: str  #: "detection", "readmission" or "clear"
+    residual_rpm: float
+    threshold_rpm: float
+    reason: str
+
+
+class FaultDetector:
+    def __init__(self, cfg: FdiConfig):
+        self.cfg = cfg
+        self.mode = SENSOR
+        self.g = 0.0  #: CUSUM sum, rpm s
+        self.residual_rpm = 0.0
+        self.threshold_rpm = cfg.threshold_rpm
+        self.alarm = False
+        self._alarm_since: float | None = None
+        self._low_since: float | None = None
+        self.events: list[FdiEvent] = []
+
+    def threshold(self, w_ref_rpm: float) -> float:
+        c = self.cfg
+        if c.threshold_mode == "absolute":
+            return c.threshold_rpm
+        return max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
+
+    def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float) -> FdiEvent | None:
+        """One sample; returns the event it caused, if any. ``self.mode`` is the feedback."""
+        c = self.cfg
+        r = abs(w_meas_rpm - w_hat_rpm)
+        thr = self.threshold(w_ref_rpm)
+        self.residual_rpm, self.threshold_rpm = r, thr
+        if c.detector == "threshold":
+            alarm = r > thr
+            why = f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
+        else:
+            self.g = min(max(0.0, self.g + (r - c.cusum_drift_rpm) * h), 2.0 * c.cusum_h_rpm_s)
+            alarm = self.g > c.cusum_h_rpm_s
+            why = f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
+        self.alarm = alarm
+        ev = None
+        if c.policy == "paper":
+            if alarm and self.mode == SENSOR:
+                self.mode = ESTIMATED
+                ev = FdiEvent(tick, t, "detection", r, thr, why)
+            elif not alarm and self.mode == ESTIMATED:
+                self.mode = SENSOR
+                ev = FdiEvent(tick, t, "readmission", r, thr, "alarm gone")
+        else:
+            if self.mode == SENSOR:
+                if alarm:
+                    if self._alarm_since is None:
+                        self._alarm_since = t
+                    if t - self._alarm_since >= c.debounce_s - 1e-12:
+                        self.mode = ESTIMATED
+                        self._low_since = None
+                        ev = FdiEvent(tick, t, "detection", r, thr, why + f" for {c.debounce_s * 1e3:.0f} ms")
+                else:
+                    self._alarm_since = None
+            elif self.mode == ESTIMATED and not c.latch:
+                if r < c.hysteresis * thr:
+                    if self._low_since is None:
+                        self._low_since = t
+                    if t - self._low_since >= c.readmit_s - 1e-12:
+                        self.mode = SENSOR
+                        self._alarm_since = None
+                        self.g = 0.0
+                        ev = FdiEvent(tick, t, "readmission", r, thr,
+                                      f"residual < {c.hysteresis:g} x threshold for {c.readmit_s:g} s")
+                else:
+                    self._low_since = None
+        if ev is not None:
+            self.events.append(ev)
+        return ev
+
+    def clear(self, tick: int, t: float) -> FdiEvent:
+        """Operator clear: back to the sensor (a latched detection included)."""
+        self.mode = SENSOR
+        self.g = 0.0
+        self._alarm_since = self._low_since = None
+        ev = FdiEvent(tick, t, "clear", self.residual_rpm, self.threshold_rpm, "operator clear")
+        self.events.append(ev)
+        return ev

@@ -1,0 +1,66 @@
+"""Speed reference profiles: w_ref(t) and its derivative, analytic (rad/s, rad/s^2).
+
+``ramp_hold`` is the paper's 0 -> 100 rpm ramp-and-hold; ``reversal`` its -500 <-> +500 rpm
+test (Fig. 7). Steps have a zero derivative (the impulse is left to the feedback).
+"""
+
+from __future__ import annotations
+
+import math
+
+from smofc_daemon.core.config import ReferenceConfig
+
+RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+
+
+class Reference:
+    def __init__(self, cfg: ReferenceConfig):
+        self.cfg = cfg
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        """(w_ref rad/s, dw_ref/dt rad/s^2) at time ``t`` s."""
+        c = self.cfg
+        a = c.speed_rpm * RAD_S_PER_RPM
+        tau = t - c.start_s
+        p = c.profile
+        if p == "stop" or tau < 0:
+            return 0.0, 0.0
+        if p == "step":
+            return a, 0.0
+        if p == "ramp_hold":
+            if tau < c.ramp_s:
+                return a * tau / c.ramp_s, a / c.ramp_s
+            return a, 0.0
+        if p == "trapezoid":
+            cyc = 2 * c.ramp_s + 2 * c.hold_s
+            x = tau % cyc
+            if x < c.ramp_s:
+                return a * x / c.ramp_s, a / c.ramp_s
+            if x < c.ramp_s + c.hold_s:
+                return a, 0.0
+            if x < 2 * c.ramp_s + c.hold_s:
+                return a * (1 - (x - c.ramp_s - c.hold_s) / c.ramp_s), -a / c.ramp_s
+            return 0.0, 0.0
+        if p == "reversal":
+            acc = c.accel_rpm_s * RAD_S_PER_RPM
+            t_up = a / acc  # 0 -> +a first
+            if tau < t_up:
+                return acc * tau, acc
+            x = tau - t_up
+            t_rev = 2 * a / acc
+            half = c.hold_s + t_rev
+            k, y = divmod(x, half)
+            sign = 1.0 if int(k) % 2 == 0 else -1.0
+            if y < c.hold_s:
+                return sign * a, 0.0
+            y -= c.hold_s
+            return sign * (a - acc * y), -sign * acc
+        if p == "sine":
+            om = 2 * math.pi / c.period_s
+            return c.offset_rpm * RAD_S_PER_RPM + a * math.sin(om * tau), a * om * math.cos(om * tau)
+        if p == "staircase":
+            n = c.steps
+            k = int(tau // c.hold_s) % (2 * n)
+            level = k + 1 if k < n else 2 * n - k - 1
+            return a * level / n, 0.0
+        raise ValueError(f"unknown profile {p!r}")

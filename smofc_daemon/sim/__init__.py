@@ -1,0 +1,1 @@
+"""Lockstep simulation: the drive's plant and sensors and the control core in one process."""

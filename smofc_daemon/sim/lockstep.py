@@ -1,0 +1,166 @@
+"""Run a scenario in lockstep: hw's plant and sensors, then the control core, per sample.
+
+The same code as the real-time stack on both sides of the bus: hw.drive_io.DriveIO
+(plant, encoder, current ADC, fault stage) and smofc_daemon.core.ControlCore; only the
+bus and the clock are left out. The command reaches the plant ``command_delay_us``
+after the sample, as it does over the bus. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hw.drive_io import DriveIO
+from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
+from smofc_daemon.core.fdi import MODE_NAMES
+from smofc_daemon.sim.scenario import Scenario
+
+RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
+SIGNALS = ("t", "w_ref", "w_meas", "w_hat", "w_true", "residual", "threshold", "mode", "i_ref", "i", "V",
+           "sigma_w", "sigma_i")
+
+
+@dataclass
+class Result:
+    scenario: Scenario
+    signals: dict[str, list[float]]
+    events: list
+    summary: dict = field(default_factory=dict)
+
+
+def simulate(sc: Scenario, sink=None) -> Result:
+    """Run ``sc``; ``sink(k, t, row_dict)`` is called per sample if given (e.g. Rerun)."""
+    drive_cfg = sc.drive_config()
+    io = DriveIO(drive_cfg)
+    core = ControlCore(sc.core_config())
+    spec = sc.fault.spec()
+    if spec is not None:
+        io.faults.schedule(spec)
+    h = sc.period
+    n = int(round(sc.duration / h))
+    delay = sc.plant.command_delay_us * 1e-6
+    sub = sc.plant.substep_us * 1e-6
+    delay = round(delay / sub) * sub
+    plant = io.plant
+    sig = {k: [0.0] * n for k in SIGNALS}
+    t_ref, w_ref_, w_meas_, w_hat_, w_true_ = sig["t"], sig["w_ref"], sig["w_meas"], sig["w_hat"], sig["w_true"]
+    res_, thr_, mode_, iref_, i_, v_ = sig["residual"], sig["threshold"], sig["mode"], sig["i_ref"], sig["i"], sig["V"]
+    sw_, si_ = sig["sigma_w"], sig["sigma_i"]
+    r_drift = sc.plant.r_drift
+    v_old = 0.0
+    wall0 = time.perf_counter()
+    k_done = n
+    for k in range(n):
+        t = k * h
+        if r_drift:
+            plant.set_resistance_scale(1.0 + r_drift * t / sc.duration)
+        sm = io.sample()
+        out = core.step(t, sm.speed_meas * RAD_S_PER_RPM, sm.current)
+        if not out.finite:
+            k_done = k
+            break
+        if delay > 0:
+            plant.advance(v_old, delay)
+            plant.advance(out.voltage, h - delay)
+        else:
+            plant.advance(out.voltage, h)
+        v_old = out.voltage
+        core.update()
+        t_ref[k] = t
+        w_ref_[k] = out.w_ref * RPM_PER_RAD_S
+        w_meas_[k] = sm.speed_meas
+        w_hat_[k] = out.w_hat * RPM_PER_RAD_S
+        w_true_[k] = sm.speed_true
+        res_[k] = out.residual_rpm
+        thr_[k] = out.threshold_rpm
+        mode_[k] = out.mode
+        iref_[k] = out.i_ref
+        i_[k] = sm.current
+        v_[k] = out.voltage
+        sw_[k] = out.sigma_w
+        si_[k] = out.sigma_i
+        if sink is not None:
+            sink(k, t, out, sm)
+    wall = time.perf_counter() - wall0
+    if k_done < n:
+        for key in sig:
+            del sig[key][k_done:]
+    res = Result(sc, sig, list(core.fdi.events))
+    res.summary = summarise(sc, sig, res.events, wall, finite=k_done == n)
+    if core.rls is not None:
+        res.summary["rls_R_final"] = core.rls.R
+        res.summary["rls_Kb_final"] = core.rls.Kb
+    return res
+
+
+def _rms(xs):
+    return math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else None
+
+
+def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> dict:
+    t = sig["t"]
+    fault_at = sc.fault.at if sc.fault.kind not in ("none", "clear") else None
+    detections = [e for e in events if e.kind == "detection"]
+    after = [e for e in detections if fault_at is not None and e.t >= fault_at]
+    before = [e for e in detections if fault_at is None or e.t < fault_at]
+    settled = [k for k, tk in enumerate(t) if tk >= sc.settle_s]
+    healthy_end = fault_at if fault_at is not None else float("inf")
+    est = [sig["w_hat"][k] - sig["w_true"][k] for k in settled if t[k] < healthy_end]
+    trk = [sig["w_true"][k] - sig["w_ref"][k] for k in settled]
+    out = {
+        "scenario": sc.name,
+        "fault_kind": sc.fault.kind,
+        "fault_at_s": fault_at,
+        "detected_at_s": after[0].t if after else None,
+        "detection_delay_s": (after[0].t - fault_at) if after else None,
+        "detections": len(detections),
+        "readmissions": sum(1 for e in events if e.kind == "readmission"),
+        "false_alarms": len(before),
+        "estimate_rms_rpm": _rms(est),
+        "tracking_rms_rpm": _rms(trk),
+        "max_speed_error_rpm": max((abs(x) for x in trk), default=None),
+        "sim_seconds": len(t) * sc.period,
+        "wall_seconds": wall,
+        "realtime_factor": (len(t) * sc.period / wall) if wall > 0 else None,
+        "finite": finite,
+    }
+    if fault_at is not None:
+        post = [k for k, tk in enumerate(t) if tk >= fault_at]
+        ref = max(abs(sig["w_ref"][post[0]]), 1e-9) if post else 1.0
+        dev = [sig["w_true"][k] - sig["w_ref"][k] for k in post]
+        out["post_fault_peak_deviation_rpm"] = max((abs(x) for x in dev), default=None)
+        out["post_fault_min_true_over_ref"] = min((sig["w_true"][k] / ref for k in post), default=None) if ref > 1e-6 else None
+        det = after[0].t if after else None
+        if det is not None:
+            tail = [k for k, tk in enumerate(t) if tk >= det]
+            out["tracking_rms_after_detection_rpm"] = _rms([sig["w_true"][k] - sig["w_ref"][k] for k in tail])
+            # recovery: first time after detection from which |w_true - w_ref| stays < 2 % of |w_ref| (min 1 rpm)
+            rec = None
+            for k in reversed(tail):
+                if abs(sig["w_true"][k] - sig["w_ref"][k]) > max(0.02 * abs(sig["w_ref"][k]), 1.0):
+                    rec = (t[k] + sc.period - det) if k + 1 < len(t) else None
+                    break
+            else:
+                rec = 0.0
+            out["recovery_time_s"] = rec
+    return out
+
+
+def write_outputs(res: Result, out_dir: str | Path) -> None:
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    sig = res.signals
+    cols = ("t", "w_ref", "w_meas", "w_hat", "w_true", "residual", "threshold", "mode", "i_ref", "i", "V")
+    with open(d / "signals.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for k in range(len(sig["t"])):
+            w.writerow([f"{sig[c][k]:.6g}" if c != "mode" else MODE_NAMES[int(sig[c][k])] for c in cols])
+    summary = dict(res.summary)
+    summary["events"] = [e.__dict__ for e in res.events]
+    (d / "summary.json").write_text(json.dumps(summary, indent=2))
