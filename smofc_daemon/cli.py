@@ -16,6 +16,7 @@ from smofc_common.config import ConfigError
 SUBCOMMANDS = (
     ("drive", "hw.drive_cli"),
     ("inject", "hw.inject_cli"),
+    ("sim", "smofc_daemon.sim.sim_cli"),
 )
 
 

@@ -23,7 +23,7 @@ class ModelParams:
     Tc: float = param(0.02, "N m", "nominal Coulomb friction (observer feed-forward)", min=0)
     friction_eps: float = param(0.05, "rad/s", "zero-speed smoothing of the friction model", gt=0)
     v_max: float = param(24.0, "V", "amplifier rail: the voltage command saturates here", gt=0)
-    command_delay: float = param(250e-6, "s", "sample -> command latency: the old voltage holds this long into each step", min=0)
+    command_delay: float = param(500e-6, "s", "sample -> command latency: the old voltage holds this long into each step", min=0)
     i_max: float = param(4.0, "A", "current reference limit", gt=0)
 
 
@@ -48,7 +48,7 @@ class FdiConfig:
     threshold_percent: float = param(8.0, "%", "of |w_ref| (threshold_mode: relative)", gt=0, max=100)
     threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
     detector: str = param("threshold", choices=["threshold", "cusum"])
-    cusum_drift_rpm: float = param(3.0, "rpm", "nu: residual allowance per sample", gt=0)
+    cusum_drift_rpm: float = param(2.0, "rpm", "nu: residual allowance per sample", gt=0)
     cusum_h_rpm_s: float = param(1.0, "rpm s", "alarm level of the CUSUM sum", gt=0)
     policy: str = param("paper", choices=["paper", "robust"])
     debounce_s: float = param(0.01, "s", "robust: alarm must persist this long", min=0)
@@ -86,7 +86,7 @@ class PiGains:
 class SmcGains:
     k_w: float = param(400.0, "rad/s^2", "switching gain of the speed surface", min=0)
     phi_w: float = param(4.0, "rad/s", "boundary layer of the speed surface", gt=0)
-    k_i: float = param(600.0, "A/s", "switching gain of the current surface", min=0)
+    k_i: float = param(100.0, "A/s", "switching gain of the current surface (k_i h / phi_i < 2 for a stable discrete loop)", min=0)
     phi_i: float = param(0.2, "A", "boundary layer of the current surface", gt=0)
 
 

@@ -72,8 +72,8 @@ class PlantScenario:
     ripple: bool = param(True)
     loads: list[LoadEvent] = param([])
     current_noise_rms: float = param(0.005, "A", min=0)
-    substep_us: float = param(250.0, "us", "plant sub-step (the real-time drive uses 50)", min=1, max=2000)
-    command_delay_us: float = param(250.0, "us", "SYNC -> VOLTAGE_CMD latency modelled", min=0, max=1900)
+    substep_us: float = param(500.0, "us", "plant sub-step (the real-time drive uses 50; tests show both agree)", min=1, max=2000)
+    command_delay_us: float = param(500.0, "us", "SYNC -> VOLTAGE_CMD latency modelled (rounded to sub-steps)", min=0, max=1900)
 
 
 @dataclass

@@ -1,0 +1,72 @@
+"""``smofc sim``: run a scenario in lockstep, as fast as the machine goes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+
+from hw.faults import FaultError
+from smofc_common.cli import fail
+from smofc_common.config import ConfigError, override
+
+
+def add_parser(sub) -> None:
+    from smofc_daemon.sim.scenario import BUILTIN
+
+    p = sub.add_parser(
+        "sim",
+        help="run a scenario in lockstep (plant + control core in one process, no sleeping)",
+        description="Run a scenario deterministically and faster than real time. Built-in scenarios: "
+        + ", ".join(BUILTIN) + ". Writes DIR/signals.csv and DIR/summary.json.",
+    )
+    p.add_argument("--scenario", required=True, metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a dotted key, e.g. fault.at=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
+    p.add_argument("--seed", type=int, help="random seed of the drive's sensors")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--force", action="store_true", help="run even if the observer gains fail their start-up check")
+    p.set_defaults(func=_run)
+
+
+def build(args) -> "object":
+    from smofc_daemon.sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    for item in args.set:
+        key, eq, raw = item.partition("=")
+        if not eq or not key:
+            raise ConfigError(f"--set: {item!r} is not allowed (allowed: KEY=VALUE)")
+        sc = override(sc, key.strip(), raw)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise ConfigError(f"--seed: {args.seed} is out of range (allowed: an integer >= 0)")
+        sc = dataclasses.replace(sc, seed=args.seed)
+    if args.duration is not None:
+        sc = override(sc, "duration", str(args.duration))
+    sc.validate("")
+    return sc
+
+
+def _run(args) -> int:
+    from smofc_daemon.core.observer import check_gains
+    from smofc_daemon.sim.lockstep import simulate, write_outputs
+
+    try:
+        sc = build(args)
+    except FaultError as exc:
+        fail("smofc sim", f"fault.{exc}")
+    problems = check_gains(sc.model, sc.observer)
+    if problems:
+        if not args.force:
+            fail("smofc sim", problems[0] + " (use --force to run anyway)")
+        for pr in problems:
+            sys.stderr.write(f"smofc sim: warning: {pr}\n")
+    res = simulate(sc)
+    write_outputs(res, args.out)
+    keep = ("scenario", "fault_at_s", "detected_at_s", "detection_delay_s", "detections", "false_alarms",
+            "estimate_rms_rpm", "tracking_rms_rpm", "max_speed_error_rpm", "sim_seconds", "wall_seconds",
+            "realtime_factor")
+    print(json.dumps({k: res.summary.get(k) for k in keep}))
+    return 0 if res.summary["finite"] else 1

@@ -1,0 +1,160 @@
+"""Detection/switching logic, the cascades' signs, and the reference profiles."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from smofc_daemon.core.config import ControllerConfig, FdiConfig, ModelParams, ReferenceConfig
+from smofc_daemon.core.controllers import ItsmCascade, PiCascade, SmcCascade
+from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector
+from smofc_daemon.core.reference import Reference
+
+H = 0.002
+
+
+def feed(det: FaultDetector, residuals, w_ref=100.0):
+    modes = []
+    for k, r in enumerate(residuals):
+        det.update(k, k * H, H, 100.0 + r, 100.0, w_ref)
+        modes.append(det.mode)
+    return modes
+
+
+def test_paper_policy_follows_the_residual_sample_by_sample():
+    det = FaultDetector(FdiConfig(threshold_rpm=4.0, policy="paper"))
+    modes = feed(det, [3.9, 4.1, 3.9, 4.1, 4.2, 3.0])
+    assert modes == [SENSOR, ESTIMATED, SENSOR, ESTIMATED, ESTIMATED, SENSOR]
+    kinds = [e.kind for e in det.events]
+    assert kinds == ["detection", "readmission", "detection", "readmission"]
+    e = det.events[0]
+    assert e.tick == 1 and e.t == pytest.approx(0.002) and e.residual_rpm == pytest.approx(4.1) and "threshold 4.00" in e.reason
+
+
+def test_robust_policy_debounces_holds_and_readmits():
+    cfg = FdiConfig(threshold_rpm=4.0, policy="robust", debounce_s=0.01, hysteresis=0.5, readmit_s=0.1)
+    det = FaultDetector(cfg)
+    # a 4-sample spike (8 ms < 10 ms debounce) is ignored
+    assert feed(det, [5.0] * 4 + [0.0])[-1] == SENSOR and not det.events
+    det = FaultDetector(cfg)
+    modes = feed(det, [5.0] * 6 + [3.0] * 100 + [1.0] * 60)
+    assert modes[5] == ESTIMATED  # 6th sample: 10 ms of alarm
+    assert all(m == ESTIMATED for m in modes[5:106])  # 3 rpm is above the 2 rpm hysteresis level
+    k_back = modes.index(SENSOR, 6)
+    assert k_back == 106 + 50  # 0.1 s below 2 rpm
+    assert [e.kind for e in det.events] == ["detection", "readmission"]
+
+
+def test_latch_needs_an_operator_clear():
+    det = FaultDetector(FdiConfig(threshold_rpm=4.0, policy="robust", debounce_s=0.0, latch=True))
+    assert feed(det, [5.0] + [0.0] * 2000)[-1] == ESTIMATED
+    ev = det.clear(2001, 4.002)
+    assert det.mode == SENSOR and ev.kind == "clear"
+
+
+def test_relative_threshold_has_a_floor():
+    det = FaultDetector(FdiConfig(threshold_mode="relative", threshold_percent=8.0, threshold_floor_rpm=4.0))
+    assert det.threshold(100.0) == pytest.approx(8.0)
+    assert det.threshold(-500.0) == pytest.approx(40.0)
+    assert det.threshold(10.0) == pytest.approx(4.0)
+
+
+def test_cusum_accumulates_a_small_persistent_residual():
+    """3 rpm forever is never above an 8 rpm threshold; the CUSUM (nu 2, H 1 rpm s)
+    alarms after (1 rpm s)/(3 - 2 rpm) = 1 s."""
+    thr = FaultDetector(FdiConfig(threshold_rpm=8.0))
+    cus = FaultDetector(FdiConfig(threshold_rpm=8.0, detector="cusum", cusum_drift_rpm=2.0, cusum_h_rpm_s=1.0))
+    assert ESTIMATED not in feed(thr, [3.0] * 1000)
+    modes = feed(cus, [3.0] * 1000)
+    k = modes.index(ESTIMATED)
+    assert k * H == pytest.approx(1.0, abs=2 * H)
+
+
+def ideal_loop(cascade, load: float, w_ref_fn, duration=3.0):
+    """Speed loop only: eq. (2) with i = i_ref (ideal current loop), constant load torque."""
+    m = cascade.m
+    w, out = 0.0, []
+    for k in range(int(duration / H)):
+        t = k * H
+        w_ref, dw_ref = w_ref_fn(t)
+        cascade.output(w_ref, dw_ref, w, 0.0)
+        i = cascade.i_ref
+        cascade.update()
+        for _ in range(20):
+            w += H / 20 * ((m.Kt / m.J) * i - (m.B / m.J) * w - load / m.J)
+        out.append((t, w_ref, w, cascade))
+    return out
+
+
+def test_itsm_speed_loop_signs_and_load_absorption():
+    """Below the reference the current reference is positive; with a constant load the
+    STA integral k22 Int(sign sigma) converges to Delta/J and the error to zero."""
+    m = ModelParams()
+    c = ItsmCascade(m, ControllerConfig(), H)
+    c.output(10.0, 0.0, 5.0, 0.0)
+    assert c.i_ref > 0 and c.sigma_w > 0
+    c2 = ItsmCascade(m, ControllerConfig(), H)
+    c2.output(5.0, 0.0, 10.0, 0.0)
+    assert c2.i_ref < 0
+    load = 0.03
+    run = ideal_loop(ItsmCascade(m, ControllerConfig(), H), load, lambda t: (10.0, 0.0), 4.0)
+    cas = run[-1][3]
+    assert abs(run[-1][2] - 10.0) < 0.01  # rad/s
+    assert cas.cfg.speed.k22 * cas.I_sw == pytest.approx(load / m.J, rel=0.05)
+
+
+@pytest.mark.parametrize("cls", [ItsmCascade, PiCascade, SmcCascade])
+def test_every_cascade_tracks_a_ramp_and_saturates_cleanly(cls):
+    m = ModelParams()
+    ramp = lambda t: (min(t, 1.0) * 10.0, 10.0 if t < 1.0 else 0.0)  # noqa: E731
+    run = ideal_loop(cls(m, ControllerConfig(), H), 0.01, ramp, 3.0)
+    assert abs(run[-1][2] - 10.0) < (0.5 if cls is SmcCascade else 0.05)  # SMC: boundary-layer offset
+    # a huge step saturates i_ref at i_max; the integrals do not wind up past it
+    c = cls(m, ControllerConfig(), H)
+    for _ in range(500):
+        c.output(1000.0, 0.0, 0.0, 0.0)
+        c.update()
+    assert c.i_ref == pytest.approx(m.i_max)
+    assert abs(c.v) <= m.v_max
+
+
+@pytest.mark.parametrize("kind", ["itsm", "pi", "smc"])
+def test_full_cascade_on_the_plant_current_follows_its_reference(kind):
+    """Eq. (1)-(2) (hw.plant, friction and ripple off, a 0.02 N m load): the current
+    loop holds i at i_ref and the speed loop holds w at 100 rpm. Tolerances: 20 mA
+    (the steady current is 0.33 A) and 0.5 rpm (SMC: its boundary layer leaves an
+    offset, 3 rpm)."""
+    from hw.plant import FrictionParams, LoadEvent, Plant, PlantParams
+
+    plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
+                              loads=[LoadEvent(kind="step", magnitude=0.02)]))
+    m = ModelParams(command_delay=0.0)
+    c = {"itsm": ItsmCascade, "pi": PiCascade, "smc": SmcCascade}[kind](m, ControllerConfig(kind=kind), H)
+    w_ref = 100 / (60 / (2 * math.pi))
+    for _ in range(int(3.0 / H)):
+        st = plant.state
+        v = c.output(w_ref, 0.0, st.w, st.i)
+        c.update()
+        plant.advance(v, H)
+    st = plant.state
+    assert abs(st.i - c.i_ref) < 0.02
+    assert abs(st.w - w_ref) * 60 / (2 * math.pi) < (3.0 if kind == "smc" else 0.5)
+
+
+def test_reference_profiles_and_their_derivatives():
+    for prof in ("ramp_hold", "trapezoid", "reversal", "sine"):
+        ref = Reference(ReferenceConfig(profile=prof, speed_rpm=500.0 if prof == "reversal" else 100.0))
+        for t in (0.3, 1.1, 2.7, 5.2, 7.9):
+            w1, d1 = ref(t)
+            w2, _ = ref(t + 1e-5)
+            assert (w2 - w1) / 1e-5 == pytest.approx(d1, rel=1e-3, abs=1e-6)
+    rev = Reference(ReferenceConfig(profile="reversal", speed_rpm=500.0, accel_rpm_s=1000.0, hold_s=2.0))
+    rpm = 60 / (2 * math.pi)
+    assert rev(0.5)[0] * rpm == pytest.approx(500.0)
+    # up in 0.5 s, hold 2 s, reverse in 1 s (1000 rpm at 1000 rpm/s), hold 2 s, ...
+    assert rev(3.0)[0] * rpm == pytest.approx(0.0, abs=1e-6) and rev(3.0)[1] * rpm == pytest.approx(-1000.0)
+    assert rev(4.0)[0] * rpm == pytest.approx(-500.0)
+    assert rev(6.0)[1] * rpm == pytest.approx(1000.0)
+    st = Reference(ReferenceConfig(profile="staircase", speed_rpm=100.0, steps=4, hold_s=1.0))
+    assert [round(st(t)[0] * rpm) for t in (0.5, 1.5, 3.5, 4.5, 7.5)] == [25, 50, 100, 75, 0]

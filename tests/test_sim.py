@@ -1,0 +1,160 @@
+"""Closed-loop behaviour in the lockstep simulator (the plant of hw/ + the control core)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from smofc_common.config import override
+from smofc_daemon.core.fdi import ESTIMATED
+from smofc_daemon.sim.lockstep import simulate
+from smofc_daemon.sim.scenario import load_scenario
+from tests.conftest import run_cli
+
+LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"
+
+
+def sim(name: str, **sets):
+    sc = load_scenario(name)
+    for k, v in sets.items():
+        sc = override(sc, k.replace("__", "."), str(v))
+    sc.validate("")
+    return simulate(sc)
+
+
+def test_fault_free_estimate_accuracy_with_the_default_noise():
+    """100 rpm, 5 mA current noise (drive default): estimate RMS < 1 rpm (the issue)."""
+    r = sim("fault-free")
+    assert r.summary["estimate_rms_rpm"] < 1.0
+    assert r.summary["detections"] == 0
+    assert r.summary["tracking_rms_rpm"] < 1.0
+
+
+@pytest.mark.parametrize("policy", ["paper", "robust"])
+def test_no_false_alarm_in_60_s_of_reversals_and_load_events(policy):
+    """+-500 rpm at 1000 rpm/s, load steps, pulses and a periodic load, noise on, 8 rpm."""
+    r = sim("reversal", duration=60, plant__loads=LOADS, fdi__policy=policy)
+    assert r.summary["finite"]
+    assert r.summary["detections"] == 0, r.events[:3]
+    # and the estimate follows the speed through the reversals (Fig. 7)
+    assert r.summary["estimate_rms_rpm"] < 2.0
+
+
+def test_abrupt_disconnect_is_detected_within_two_samples_and_tracked_on_the_estimate():
+    r = sim("abrupt")
+    s = r.summary
+    assert s["detected_at_s"] is not None and s["detected_at_s"] - 10.0 <= 2 * 0.002 + 1e-9
+    assert s["false_alarms"] == 0
+    assert s["post_fault_min_true_over_ref"] > 0.95  # dip below 5 % of the reference
+    assert s["tracking_rms_after_detection_rpm"] < 2.0
+    modes = r.signals["mode"]
+    k10 = int(10.0 / 0.002)
+    assert all(m == ESTIMATED for m in modes[k10 + 2:])
+
+
+def test_incipient_paper_policy_chatters_at_4_rpm_and_robust_does_not():
+    paper = sim("incipient", fdi__threshold_rpm=4)
+    robust = sim("incipient", fdi__threshold_rpm=4, fdi__policy="robust")
+    assert paper.summary["detections"] >= 3  # repeated reconfiguration (Fig. 9c)
+    assert robust.summary["detections"] == 1
+    assert paper.summary["false_alarms"] == robust.summary["false_alarms"] == 0
+
+
+def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
+    d8 = sim("incipient").summary["detection_delay_s"]
+    d12 = sim("incipient", fdi__threshold_rpm=12).summary["detection_delay_s"]
+    dc = sim("incipient", fdi__detector="cusum").summary["detection_delay_s"]
+    assert d8 is not None and d12 is not None and dc is not None
+    assert d12 > d8 > dc
+    # the ideal-observer delays at U = 1 rpm/s are 4.08 s and 5.0 s (algorithm.md);
+    # residual noise makes the first crossing earlier, never later than ideal + 0.5 s
+    ideal = lambda thr: math.log(1 + thr * 0.3 / 1.0) / 0.3  # noqa: E731
+    assert d8 < ideal(8) + 0.5 and d12 < ideal(12) + 0.5
+
+
+@pytest.mark.parametrize("drift", [0.3, -0.3])
+def test_resistance_drift_needs_online_identification(drift):
+    """+-30 % R over 60 s: RLS keeps zero false alarms, the fixed model does not."""
+    with_rls = sim("drift", plant__r_drift=drift)
+    fixed = sim("drift", plant__r_drift=drift, rls__enabled="false")
+    assert with_rls.summary["detections"] == 0
+    assert fixed.summary["false_alarms"] > 0
+    assert with_rls.summary["rls_R_final"] == pytest.approx(1.01 * (1 + drift), rel=0.03)
+
+
+def test_intermittent_faults_switch_in_and_out_and_keep_tracking():
+    r = sim("intermittent", fdi__policy="robust")
+    kinds = [e.kind for e in r.events]
+    assert kinds.count("detection") >= 2 and kinds.count("readmission") >= 1
+    assert r.summary["false_alarms"] == 0
+    assert r.summary["max_speed_error_rpm"] < 10.0
+
+
+def test_deterministic_for_a_seed_and_sensitive_to_it():
+    a = sim("abrupt", duration=4)
+    b = sim("abrupt", duration=4)
+    c = sim("abrupt", duration=4, seed=7)
+    assert a.signals["w_hat"] == b.signals["w_hat"]
+    assert a.signals["w_hat"] != c.signals["w_hat"]
+
+
+def test_coarse_simulator_substep_agrees_with_the_drive_s_50_us():
+    """The simulator's 500 us sub-step against the real-time drive's 50 us: the
+    estimate and tracking figures agree within 0.3 rpm (noise of a 10 s run)."""
+    fine = sim("fault-free", duration=10, plant__substep_us=50, plant__command_delay_us=500).summary
+    coarse = sim("fault-free", duration=10).summary
+    for k in ("estimate_rms_rpm", "tracking_rms_rpm"):
+        assert coarse[k] == pytest.approx(fine[k], abs=0.3)
+
+
+@pytest.mark.parametrize("kind", ["itsm", "pi", "smc"])
+def test_every_controller_survives_the_abrupt_fault(kind):
+    r = sim("abrupt", controller__kind=kind)
+    assert r.summary["detected_at_s"] is not None
+    assert r.summary["tracking_rms_after_detection_rpm"] < 5.0
+
+
+def test_sim_cli_writes_signals_and_summary(tmp_path):
+    out = tmp_path / "run"
+    r = run_cli(["sim", "--scenario", "abrupt", "--set", "fault.at=3", "--duration", "5", "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("fault_at_s", "detected_at_s", "detections", "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm",
+                "max_speed_error_rpm", "sim_seconds", "wall_seconds"):
+        assert key in s
+    assert s["fault_at_s"] == 3.0 and s["sim_seconds"] == pytest.approx(5.0)
+    header = (out / "signals.csv").read_text().splitlines()[0]
+    assert header == "t,w_ref,w_meas,w_hat,w_true,residual,threshold,mode,i_ref,i,V"
+    assert len((out / "signals.csv").read_text().splitlines()) == 2501
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--scenario", "nope"], "scenario: 'nope' is not allowed"),
+        (["--scenario", "abrupt", "--set", "fdi.polcy=robust"], "did you mean 'policy'"),
+        (["--scenario", "abrupt", "--set", "fault.kind=melt"], "fault.kind: 'melt' is out of range"),
+        (["--scenario", "abrupt", "--set", "controller.kind=lqr"], "controller.kind: 'lqr' is out of range (allowed: one of itsm, pi, smc)"),
+        (["--scenario", "abrupt", "--set", "plant.r_scale=-1"], "plant.r_scale: -1.0 is out of range"),
+        (["--scenario", "abrupt", "--set", "noequals"], "--set: 'noequals' is not allowed"),
+        (["--scenario", "abrupt", "--set", "observer.k2=10"], "observer.k2: 10 is too small"),
+        (["--scenario", "abrupt", "--set", "reference.speed_rpm=fast"], "reference.speed_rpm: 'fast' is not allowed"),
+    ],
+)
+def test_bad_scenario_values_are_one_line_exit_2(tmp_path, args, needle):
+    r = run_cli(["sim", *args, "--out", str(tmp_path / "x")])
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_scenario_file_with_a_base(tmp_path):
+    f = tmp_path / "mine.yaml"
+    f.write_text("base: incipient\nduration: 8\nfault: {slope: 0.7}\nplant: {r_scale: 1.2}\n")
+    out = tmp_path / "o"
+    r = run_cli(["sim", "--scenario", str(f), "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sim_seconds"] == pytest.approx(8.0) and s["fault_kind"] == "incipient"
