@@ -309,16 +309,71 @@ class Plant:
     def advance(self, v_cmd: float, duration: float) -> int:
         """Hold ``v_cmd`` (V) for ``duration`` (s), rounded to whole sub-steps."""
         n = int(round(duration / self.h))
-        for _ in range(n):
-            self.substep(v_cmd)
+        if self.p.thermal.enabled or self.p.loads:
+            for _ in range(n):
+                self.substep(v_cmd)
+        elif n > 0:
+            self._run_fast(v_cmd, n)
         return n
+
+    def _run_fast(self, v_cmd: float, n: int) -> None:
+        """:meth:`substep` ``n`` times with the state in locals (no thermal model, no
+        load events): the same arithmetic, a third of the cost. Tests compare the two."""
+        st, amp, f = self.state, self.p.amplifier, self.p.friction
+        i, w, th, t = st.i, st.w, st.theta, st.t
+        R, Kb, h = self.R, self.Kb, self.h
+        gain = self.L / amp.tau_current_limit
+        vmax, imax = amp.v_max, amp.i_max
+        Tc, dT, ws, eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
+        has_fric = bool(f.Tc or f.Ts)
+        ripple = self._ripple
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
+        (g00, g01), (g10, g11), (g20, g21) = self._gam
+        hist = self.theta_history
+        exp, tanh, sin = math.exp, math.tanh, math.sin
+        va = v_cmd
+        sat = limited = False
+        delta = 0.0
+        for _ in range(n):
+            va = v_cmd
+            sat = False
+            if va > vmax:
+                va, sat = vmax, True
+            elif va < -vmax:
+                va, sat = -vmax, True
+            back = R * i + Kb * w
+            hi = back + gain * (imax - i)
+            lo = back + gain * (-imax - i)
+            limited = False
+            if va > hi:
+                va, limited = hi, True
+            elif va < lo:
+                va, limited = lo, True
+            if va > vmax:
+                va, sat = vmax, True
+            elif va < -vmax:
+                va, sat = -vmax, True
+            delta = 0.0
+            if has_fric:
+                x = w / ws
+                delta = (Tc + dT * exp(-x * x)) * tanh(w / eps)
+            for a, nn, ph in ripple:
+                delta += a * sin(nn * th + ph)
+            i, w, th = (p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta,
+                        p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta,
+                        p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta)
+            t += h
+            hist.append(th)
+        st.i, st.w, st.theta, st.t = i, w, th, t
+        self.voltage_applied, self.current_limited, self.voltage_saturated = va, limited, sat
+        self.delta, self.load_torque = delta, 0.0
 
     def advance_to(self, t: float, v_cmd: float) -> int:
         """Hold ``v_cmd`` until plant time reaches ``t`` (s), to the nearest sub-step below."""
         n = int((t - self.state.t) / self.h + 1e-9)
-        for _ in range(n):
-            self.substep(v_cmd)
-        return max(n, 0)
+        if n <= 0:
+            return 0
+        return self.advance(v_cmd, n * self.h)
 
     @property
     def finite(self) -> bool:

@@ -175,3 +175,15 @@ def test_deterministic():
         a.advance(3.0 + math.sin(k / 10), 0.002)
         b.advance(3.0 + math.sin(k / 10), 0.002)
     assert dataclasses.astuple(a.state) == dataclasses.astuple(b.state)
+
+
+def test_fast_path_is_the_same_arithmetic_as_substep():
+    """advance() without thermal model or loads runs an inlined loop: same numbers."""
+    a, b = Plant(PlantParams()), Plant(PlantParams())
+    for k in range(400):
+        v = 30.0 * math.sin(k / 25)  # through saturation and the current limit
+        a.advance(v, 0.002)
+        for _ in range(40):
+            b.substep(v)
+    assert dataclasses.astuple(a.state) == pytest.approx(dataclasses.astuple(b.state), rel=1e-12, abs=1e-12)
+    assert a.voltage_applied == pytest.approx(b.voltage_applied) and a.current_limited == b.current_limited

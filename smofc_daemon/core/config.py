@@ -76,10 +76,13 @@ class CurrentLoopGains:
 
 @dataclass
 class PiGains:
-    kp_w: float = param(0.08, "A s/rad", min=0)
-    ki_w: float = param(1.6, "A/rad", min=0)
-    kp_i: float = param(8.0, "V/A", min=0)
-    ki_i: float = param(600.0, "V/(A s)", min=0)
+    """Tuned on the default plant for a fair baseline: speed loop crossover ~47 rad/s
+    (kp_w Kt/J), current loop ~300 rad/s (kp_i/L)."""
+
+    kp_w: float = param(0.5, "A s/rad", min=0)
+    ki_w: float = param(5.0, "A/rad", min=0)
+    kp_i: float = param(3.0, "V/A", min=0)
+    ki_i: float = param(300.0, "V/(A s)", min=0)
 
 
 @dataclass

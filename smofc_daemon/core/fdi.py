@@ -42,6 +42,7 @@ class FaultDetector:
         self.residual_rpm = 0.0
         self.threshold_rpm = cfg.threshold_rpm
         self.alarm = False
+        self.alarm_prev = False
         self._alarm_since: float | None = None
         self._low_since: float | None = None
         self.events: list[FdiEvent] = []
@@ -60,13 +61,15 @@ class FaultDetector:
         self.residual_rpm, self.threshold_rpm = r, thr
         if c.detector == "threshold":
             alarm = r > thr
-            why = f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
         else:
             self.g = min(max(0.0, self.g + (r - c.cusum_drift_rpm) * h), 2.0 * c.cusum_h_rpm_s)
             alarm = self.g > c.cusum_h_rpm_s
-            why = f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
         self.alarm = alarm
         ev = None
+        if alarm == self.alarm_prev and self.mode == SENSOR and not alarm:
+            return None  # the common case, kept cheap: healthy and quiet
+        self.alarm_prev = alarm
+        why = self._why(r, thr)
         if c.policy == "paper":
             if alarm and self.mode == SENSOR:
                 self.mode = ESTIMATED
@@ -100,6 +103,12 @@ class FaultDetector:
         if ev is not None:
             self.events.append(ev)
         return ev
+
+    def _why(self, r: float, thr: float) -> str:
+        c = self.cfg
+        if c.detector == "threshold":
+            return f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
+        return f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
 
     def clear(self, tick: int, t: float) -> FdiEvent:
         """Operator clear: back to the sensor (a latched detection included)."""

@@ -139,14 +139,20 @@ def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> di
         if det is not None:
             tail = [k for k, tk in enumerate(t) if tk >= det]
             out["tracking_rms_after_detection_rpm"] = _rms([sig["w_true"][k] - sig["w_ref"][k] for k in tail])
-            # recovery: first time after detection from which |w_true - w_ref| stays < 2 % of |w_ref| (min 1 rpm)
-            rec = None
-            for k in reversed(tail):
-                if abs(sig["w_true"][k] - sig["w_ref"][k]) > max(0.02 * abs(sig["w_ref"][k]), 1.0):
-                    rec = (t[k] + sc.period - det) if k + 1 < len(t) else None
+            # recovery: from detection until the 0.1 s mean of |w_true - w_ref| stays
+            # within 2 % of |w_ref| (at least 1 rpm) to the end of the run
+            win = max(1, int(round(0.1 / sc.period)))
+            err = [abs(sig["w_true"][k] - sig["w_ref"][k]) for k in tail]
+            band = [max(0.02 * abs(sig["w_ref"][k]), 1.0) for k in tail]
+            acc, rec = 0.0, 0.0
+            means = []
+            for n, e in enumerate(err):
+                acc += e - (err[n - win] if n >= win else 0.0)
+                means.append(acc / min(n + 1, win))
+            for n in range(len(means) - 1, -1, -1):
+                if means[n] > band[n]:
+                    rec = (n + 1) * sc.period if n + 1 < len(means) else None
                     break
-            else:
-                rec = 0.0
             out["recovery_time_s"] = rec
     return out
 
