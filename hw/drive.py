@@ -32,6 +32,7 @@ from hw.drive_io import DriveIO
 from hw.plant import PlantState
 from hw.protocol import Assembler, Codec
 from hw.sensors import wrap_signed
+from smofc_common.timing import LoopTiming
 
 log = logging.getLogger("smofc.drive")
 
@@ -42,6 +43,8 @@ STATE_NAMES = ("DISABLED", "ENABLED", "WATCHDOG", "ESTOP", "FAULT")
 F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = (1 << k for k in range(6))
 
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
+#: idle integration step of the real-time shell, s
+IDLE_ADVANCE_S = 0.0005
 
 
 @dataclass
@@ -89,6 +92,14 @@ class DriveNode:
             self.v_cmd = 0.0
             self._flags_since_hb |= F_NONFINITE
 
+    def advance_idle(self, now: float) -> None:
+        """Keep the plant near the present while waiting for frames, so that a SYNC
+        finds little left to integrate and is answered sooner. The voltage is held
+        until the next command anyway, so this changes nothing but when the work is
+        done (a command in flight is applied a transit time later, as on a real bus)."""
+        if now - self.plant.state.t > IDLE_ADVANCE_S:
+            self._advance(now)
+
     def next_deadline(self) -> float:
         """The next time :meth:`poll` has work: heartbeat or watchdog expiry."""
         t = self.next_heartbeat
@@ -126,10 +137,11 @@ class DriveNode:
         sm = self.io.sample()
         c = self.codec
         out = [
-            c.encode("DRIVE_ENCODER", position=wrap_signed(sm.count, 24), speed_meas=_clip(sm.speed_meas, 83886.0),
+            c.encode("DRIVE_ENCODER", strict=False, position=wrap_signed(sm.count, 24), speed_meas=_clip(sm.speed_meas, 83886.0),
                      counter=counter),
             c.encode(
                 "DRIVE_CURRENT",
+                strict=False,
                 current=_clip(sm.current, 52.0),
                 voltage_applied=_clip(sm.voltage_applied, 524.0),
                 counter=counter,
@@ -145,6 +157,7 @@ class DriveNode:
             out.append(
                 c.encode(
                     "DRIVE_TRUTH",
+                    strict=False,
                     speed_true=_clip(sm.speed_true, 214748.0),
                     counter=counter,
                     load_torque=_clip(sm.load_torque, 3.2767),
@@ -279,7 +292,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
     own_bus = bus is None
     bus = bus or open_bus(cfg.can)
     node = DriveNode(cfg)
-    apply_realtime(cfg.drive.realtime_priority)
+    apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None)
     freeze_gc()
     t0 = time.monotonic()
 
@@ -289,6 +302,11 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
         age = time.time() - msg.timestamp
         return now - age if 0.0 <= age < 1.0 else now
 
+    latency = LoopTiming()
+    sync_id = node.codec.ids["SYNC"]
+    spin = cfg.drive.spin_us * 1e-6
+    last_sync: float | None = None
+    sync_period = 0.002
     log.info("drive up on %s (injection %s)", bus.channel_info,
              "allowed" if cfg.drive.allow_fault_injection else "refused")
     for f in node.heartbeat(0.0):
@@ -296,18 +314,37 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
     try:
         while not stop:
             now = time.monotonic() - t0
-            wait = min(node.next_deadline() - now, 0.05)
+            wait = min(node.next_deadline() - now, IDLE_ADVANCE_S)
+            if spin > 0 and last_sync is not None:
+                # Busy-poll from `spin` before the SYNC we expect until it comes (or
+                # a period later): a sleeping process answers 150 us later on this VM
+                # (wake-up plus cold caches), a polling one at once. Costs ~spin/period
+                # of a core.
+                expected = last_sync + sync_period
+                if expected - spin <= now <= expected + sync_period:
+                    wait = 0.0
+                else:
+                    wait = min(wait, max(expected - spin - now, 0.0))
             msg = bus.recv(timeout=max(wait, 0.0))
             # Drain what is queued before judging the watchdog: a stall of this process
             # must not look like a silent controller.
             drained = 0
             while msg is not None:
+                age_in = time.time() - msg.timestamp
                 for f in node.handle(msg, bus_time(msg)):
                     bus.send(f)
+                if msg.arbitration_id == sync_id:
+                    latency.read.add(age_in * 1e6)  # SYNC on the bus -> read by us
+                    latency.exec.add((time.time() - msg.timestamp - age_in) * 1e6)  # -> answers sent
+                    t_sync = bus_time(msg)
+                    if last_sync is not None and 0.0 < t_sync - last_sync < 0.1:
+                        sync_period += 0.05 * (t_sync - last_sync - sync_period)
+                    last_sync = t_sync
                 drained += 1
                 # bounded, so that a flood cannot starve the heartbeat and the watchdog
                 msg = bus.recv(timeout=0.0) if drained < 256 else None
             now = time.monotonic() - t0
+            node.advance_idle(now)
             hb_due = now >= node.next_heartbeat
             out = node.poll(now)
             if hb_due:
@@ -323,6 +360,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
             pass
         if own_bus:
             bus.shutdown()
-        log.info("drive stopped at 0 V")
+        log.info("drive stopped at 0 V; SYNC read latency %s, answer time %s", latency.read.summary(),
+                 latency.exec.summary())
     return 0
 

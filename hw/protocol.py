@@ -62,9 +62,11 @@ class Codec:
     def message(self, name: str) -> cantools.database.can.Message:
         return self.by_name[name]
 
-    def encode(self, name: str, **values: Any) -> can.Message:
+    def encode(self, name: str, strict: bool = True, **values: Any) -> can.Message:
+        """``strict=False`` skips cantools' range check: for hot paths whose values are
+        already clipped to the DBC's range and checked finite (about a third faster)."""
         m = self.by_name[name]
-        data = m.encode(values, scaling=True, padding=False, strict=True)
+        data = m.encode(values, scaling=True, padding=False, strict=strict)
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
 
     def decode(self, msg: can.Message) -> tuple[str, dict[str, Any]] | None:

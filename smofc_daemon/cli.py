@@ -17,6 +17,8 @@ SUBCOMMANDS = (
     ("drive", "hw.drive_cli"),
     ("inject", "hw.inject_cli"),
     ("sim", "smofc_daemon.sim.sim_cli"),
+    ("run", "smofc_daemon.daemon.run_cli"),
+    ("status/ref/clear/estop", "smofc_daemon.daemon.tools_cli"),
 )
 
 

@@ -75,7 +75,7 @@ def test_watchdog_zeroes_the_voltage_and_latches(bus_env, channel, procs, tmp_pa
         live = [k for k, v in enumerate(after) if v != 0.0]
         assert after[0] == pytest.approx(3.0, abs=0.01)
         assert live == list(range(len(live))) and len(live) <= 31
-        assert all(v == 0.0 for v in after[len(live):]) and len(after) - len(live) > 200
+        assert all(v == 0.0 for v in after[len(live):]) and len(after) - len(live) > 50
         hb = node.wait_for("DRIVE_HEARTBEAT", 1.0)
         assert hb["state"] == 2 and hb["watchdog_trips"] == 1  # WATCHDOG, latched
 

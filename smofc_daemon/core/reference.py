@@ -64,3 +64,29 @@ class Reference:
             level = k + 1 if k < n else 2 * n - k - 1
             return a * level / n, 0.0
         raise ValueError(f"unknown profile {p!r}")
+
+
+#: SPEED_REF parameter order per profile (the frame carries floats in this order).
+PROFILE_PARAMS: dict[str, tuple[str, ...]] = {
+    "stop": (),
+    "step": ("speed_rpm",),
+    "ramp_hold": ("speed_rpm", "ramp_s"),
+    "trapezoid": ("speed_rpm", "ramp_s", "hold_s"),
+    "reversal": ("speed_rpm", "accel_rpm_s", "hold_s"),
+    "sine": ("speed_rpm", "period_s", "offset_rpm"),
+    "staircase": ("speed_rpm", "steps", "hold_s"),
+}
+
+
+def reference_from_params(profile: str, params: dict[str, float], start_s: float) -> ReferenceConfig:
+    """A validated ReferenceConfig (ConfigError names the parameter) for a runtime change."""
+    from smofc_common.config import ConfigError, from_dict
+
+    if profile not in PROFILE_PARAMS:
+        raise ConfigError(f"profile: {profile!r} is not allowed (allowed: {', '.join(PROFILE_PARAMS)})")
+    data: dict = {"profile": profile, "start_s": start_s}
+    for k, v in params.items():
+        if k not in PROFILE_PARAMS[profile]:
+            raise ConfigError(f"{profile}.{k}: unknown parameter (allowed: {', '.join(PROFILE_PARAMS[profile]) or 'none'})")
+        data[k] = int(v) if k == "steps" and float(v).is_integer() else v
+    return from_dict(ReferenceConfig, data)

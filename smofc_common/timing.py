@@ -1,0 +1,57 @@
+"""Running timing statistics without per-tick allocation: fixed 10 us histograms."""
+
+from __future__ import annotations
+
+BIN_US = 10
+BINS = 2000  # 0 .. 20 ms; the last bin holds everything beyond
+
+
+class Histogram:
+    __slots__ = ("bins", "n", "max_us")
+
+    def __init__(self) -> None:
+        self.bins = [0] * BINS
+        self.n = 0
+        self.max_us = 0.0
+
+    def add(self, us: float) -> None:
+        k = int(us) // BIN_US
+        self.bins[k if 0 <= k < BINS else (BINS - 1 if k >= BINS else 0)] += 1
+        self.n += 1
+        if us > self.max_us:
+            self.max_us = us
+
+    def percentile(self, q: float) -> float:
+        """Upper edge of the bin holding the q-quantile, us (0 if empty)."""
+        if self.n == 0:
+            return 0.0
+        target = q * self.n
+        acc = 0
+        for k, c in enumerate(self.bins):
+            acc += c
+            if acc >= target:
+                return float((k + 1) * BIN_US)
+        return float(BINS * BIN_US)
+
+    def summary(self) -> dict:
+        return {"n": self.n, "p50_us": self.percentile(0.5), "p99_us": self.percentile(0.99),
+                "p999_us": self.percentile(0.999), "max_us": round(self.max_us, 1)}
+
+
+class LoopTiming:
+    """Wake-up latency, execution time split read/update/write, period; overruns."""
+
+    def __init__(self) -> None:
+        self.wake = Histogram()
+        self.read = Histogram()
+        self.update = Histogram()
+        self.write = Histogram()
+        self.exec = Histogram()
+        self.period = Histogram()
+        self.overruns = 0
+        self.missed_cycles = 0
+
+    def summary(self) -> dict:
+        return {"wake": self.wake.summary(), "read": self.read.summary(), "update": self.update.summary(),
+                "write": self.write.summary(), "exec": self.exec.summary(), "period": self.period.summary(),
+                "overruns": self.overruns, "missed_cycles": self.missed_cycles}

@@ -1,0 +1,51 @@
+"""The daemon's configuration (``configs/default.yaml``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hw.config import DEFAULT_CAN, check_can_section
+from smofc_common.config import param
+from smofc_daemon.core.config import CoreConfig
+
+
+@dataclass
+class LoopConfig:
+    collect_window: float = param(0.0016, "s", "how long after the deadline the answers are awaited", gt=0, max=0.05)
+    spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
+    missing_limit: int = param(2, "", "consecutive missing/stale samples -> SAFE_STOP (2: within 3 periods)", min=1, max=1000)
+    drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
+    status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
+    start_ticks: int = param(250, "", "good samples in a row before WAIT_DRIVE -> RUNNING (lets both processes warm up)", min=1, max=100000)
+    auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once the cause is gone (else: smofc clear)")
+
+
+@dataclass
+class RealtimeConfig:
+    priority: int = param(80, "", "SCHED_FIFO priority (0: normal scheduling)", min=0, max=99)
+    cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on")
+    lock_memory: bool = param(True, doc="mlockall")
+    timer_slack_ns: int = param(1000, "ns", min=1, max=10_000_000)
+
+
+@dataclass
+class SecurityConfig:
+    accept_remote_reference: bool = param(True, doc="obey SPEED_REF frames")
+    accept_remote_commands: bool = param(True, doc="obey CTRL_COMMAND CLEAR / ESTOP frames")
+
+
+@dataclass
+class DaemonConfig:
+    can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    security: SecurityConfig = field(default_factory=SecurityConfig)
+    core: CoreConfig = field(default_factory=CoreConfig)
+
+    def validate(self, prefix: str) -> None:
+        check_can_section(self.can)
+
+    @property
+    def can_kwargs(self) -> dict[str, Any]:
+        return dict(self.can)

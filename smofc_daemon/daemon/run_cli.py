@@ -1,0 +1,56 @@
+"""``smofc run``: the real-time controller daemon."""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import sys
+
+from smofc_common.cli import add_can_overrides, can_kwargs, fail
+from smofc_common.config import load
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run the real-time controller daemon (SYNC master, observer, FDI, ITSM)",
+                       description="Run the 500 Hz controller daemon on the bus. Default config: the paper's "
+                                   "ramp-and-hold to 100 rpm, threshold 8 rpm (configs/default.yaml).")
+    p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
+    p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
+    add_can_overrides(p)
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    import can
+
+    from smofc_common.rt import apply_realtime, freeze_gc
+    from smofc_common.sdnotify import Notifier
+    from smofc_daemon.core.observer import check_gains
+    from smofc_daemon.daemon.config import DaemonConfig
+    from smofc_daemon.daemon.loop import Daemon
+
+    cfg = load(DaemonConfig, args.config)
+    cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
+    problems = check_gains(cfg.core.model, cfg.core.observer)
+    if problems and not args.force:
+        fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
+    for pr in problems:
+        sys.stderr.write(f"smofc run: warning: core.{pr}\n")
+    try:
+        bus = can.Bus(**cfg.can)
+    except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
+        fail("smofc run", f"cannot open the bus {cfg.can}: {exc}", code=1)
+    daemon = Daemon(cfg, bus, Notifier())
+
+    def _stop(signum, _frame):
+        daemon.stop_requested = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    rt = cfg.realtime
+    apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns)
+    freeze_gc()
+    try:
+        return daemon.run()
+    finally:
+        bus.shutdown()

@@ -1,0 +1,167 @@
+"""Operator tools on the bus: ``smofc status``, ``smofc ref``, ``smofc clear``, ``smofc estop``."""
+
+from __future__ import annotations
+
+import secrets
+import sys
+import time
+
+from smofc_common.cli import add_can_overrides, can_kwargs, fail
+from smofc_common.config import ConfigError, load_yaml
+
+
+def _bus(args):
+    import can
+
+    from hw.config import DEFAULT_CAN, check_can_section
+
+    section = dict(DEFAULT_CAN)
+    if getattr(args, "config", None):
+        data = load_yaml(args.config)
+        section = data.get("can", section)
+        if not isinstance(section, dict):
+            raise ConfigError(f"{args.config}: can: {section!r} is not allowed (allowed: a mapping)")
+        check_can_section(section)
+    return can.Bus(**can_kwargs(section, args))
+
+
+def _common(p) -> None:
+    p.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus 'imdu')")
+    add_can_overrides(p)
+
+
+def add_parser(sub) -> None:
+    from smofc_daemon.core.reference import PROFILE_PARAMS
+
+    p = sub.add_parser("status", help="show drive and controller state, read from the bus")
+    p.add_argument("--watch", action="store_true", help="refresh twice a second until Ctrl-C")
+    p.add_argument("--listen", type=float, default=0.4, metavar="S", help="how long to listen per report (default 0.4 s)")
+    _common(p)
+    p.set_defaults(func=_status)
+
+    p = sub.add_parser("ref", help="change the speed reference at run time (SPEED_REF)")
+    units = {"speed_rpm": "rpm", "ramp_s": "s", "hold_s": "s", "accel_rpm_s": "rpm/s", "period_s": "s",
+             "offset_rpm": "rpm", "steps": ""}
+    prof = p.add_subparsers(dest="profile", metavar="PROFILE")
+    prof.required = True
+    for name, params in PROFILE_PARAMS.items():
+        q = prof.add_parser(name, help=f"{name} profile")
+        for par in params:
+            q.add_argument(f"--{par.replace('_', '-')}", dest=par, type=float, metavar="VALUE",
+                           help=f"{par} ({units[par]})" if units[par] else par)
+        _common(q)
+        q.set_defaults(func=_ref)
+
+    for name, helptext in (("clear", "leave SAFE_STOP / clear a latched detection and a latched drive"),
+                           ("estop", "emergency stop: controller to SAFE_STOP and the drive to 0 V, latched")):
+        q = sub.add_parser(name, help=helptext)
+        q.add_argument("--target", choices=["all", "ctrl", "drive"], default="all")
+        _common(q)
+        q.set_defaults(func=_command, command=name)
+
+
+def _command(args) -> int:
+    from hw.protocol import Codec
+
+    codec = Codec()
+    bus = _bus(args)
+    try:
+        cmd = codec.choice_code("CTRL_COMMAND", "command", args.command.upper())
+        tgt = codec.choice_code("CTRL_COMMAND", "target", args.target.upper())
+        bus.send(codec.encode("CTRL_COMMAND", command=cmd, target=tgt))
+        time.sleep(0.05)  # let every node's link take it before we leave the bus
+    finally:
+        bus.shutdown()
+    print(f"sent {args.command} to {args.target}")
+    return 0
+
+
+def _ref(args) -> int:
+    from hw.protocol import Codec, multiframe
+    from smofc_daemon.core.reference import PROFILE_PARAMS, reference_from_params
+
+    names = PROFILE_PARAMS[args.profile]
+    given = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
+    reference_from_params(args.profile, given, start_s=0.0)  # validates: ConfigError names the parameter
+    # trailing parameters may be omitted; an inner gap would shift the order
+    params = []
+    for n in names:
+        if n not in given:
+            break
+        params.append(given[n])
+    if len(params) != len(given):
+        fail(f"smofc ref {args.profile}", f"give the parameters in order: {', '.join(names)}")
+    codec = Codec()
+    frames = multiframe(codec, "SPEED_REF", secrets.randbelow(16),
+                        {"profile": codec.choice_code("SPEED_REF", "profile", args.profile)}, params)
+    bus = _bus(args)
+    try:
+        for f in frames:
+            bus.send(f)
+        time.sleep(0.05)
+    finally:
+        bus.shutdown()
+    print(f"reference {args.profile} " + " ".join(f"{k}={v:g}" for k, v in zip(names, params)))
+    return 0
+
+
+def _collect(bus, codec, seconds: float) -> dict:
+    last: dict = {}
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        m = bus.recv(timeout=left)
+        if m is None:
+            break
+        d = codec.decode(m)
+        if d is not None:
+            last[d[0]] = d[1]
+    return last
+
+
+def format_status(last: dict, codec) -> str:
+    ch = lambda msg, sig, v: codec.choices(msg, sig).get(int(v), str(v))  # noqa: E731
+    lines = []
+    hb = last.get("DRIVE_HEARTBEAT")
+    lines.append("drive:      " + (f"{ch('DRIVE_HEARTBEAT', 'state', hb['state'])}, fault {ch('DRIVE_HEARTBEAT', 'fault_kind', hb['fault_kind'])}, "
+                                   f"watchdog trips {hb['watchdog_trips']}, flags 0x{int(hb['error_flags']):03x}" if hb else "not heard"))
+    ch_hb = last.get("CTRL_HEARTBEAT")
+    if ch_hb:
+        reason = ch('CTRL_HEARTBEAT', 'reason', ch_hb['reason'])
+        lines.append(f"controller: {ch('CTRL_HEARTBEAT', 'state', ch_hb['state'])}"
+                     + (f" ({reason})" if reason != "none" else "")
+                     + f", mode {ch('CTRL_HEARTBEAT', 'mode', ch_hb['mode'])}, overruns {ch_hb['overruns']}, missed samples {ch_hb['missed_samples']}")
+    else:
+        lines.append("controller: not heard")
+    st, sg, enc = last.get("CTRL_STATUS"), last.get("CTRL_SIGNALS"), last.get("DRIVE_ENCODER")
+    w_ref = f"{sg['w_ref']:.2f}" if sg else "-"
+    w_meas = f"{enc['speed_meas']:.2f}" if enc else "-"
+    if st:
+        lines.append(f"speed:      w_ref {w_ref}  w_meas {w_meas}  w_hat {st['omega_hat']:.2f} rpm")
+        lines.append(f"detection:  residual {st['residual']:.1f} rpm, threshold {st['threshold']:.1f} rpm")
+    if sg:
+        lines.append(f"command:    i_ref {sg['i_ref']:.3f} A, V {sg['voltage']:.3f} V" + (f", R_hat {sg['rls_r']:.3f} ohm" if sg["rls_r"] else ""))
+    tm = last.get("CTRL_TIMING")
+    if tm:
+        lines.append(f"timing:     wake p99 {tm['wake_p99']:.0f} us (max {tm['wake_max']:.0f}), exec p99 {tm['exec_p99']:.0f} us, missed cycles {tm['missed_cycles']}")
+    return "\n".join(lines)
+
+
+def _status(args) -> int:
+    from hw.protocol import Codec
+
+    codec = Codec()
+    bus = _bus(args)
+    try:
+        while True:
+            last = _collect(bus, codec, args.listen)
+            text = format_status(last, codec)
+            if args.watch:
+                sys.stdout.write("\x1b[2J\x1b[H" + text + "\n")
+                sys.stdout.flush()
+            else:
+                print(text)
+                return 0 if last else 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        bus.shutdown()
