@@ -48,6 +48,6 @@ drive:
   heartbeat_period: 0.1   # s
   allow_fault_injection: true
   send_truth: true        # DRIVE_TRUTH, simulation only
-  realtime_priority: 0    # SCHED_FIFO priority, 0 = normal scheduling
+  realtime_priority: 0    # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, see README)
   cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
   spin_us: 0              # busy-poll this long before each expected SYNC (0: sleep; see README)

@@ -24,7 +24,7 @@ class DriveSection:
     heartbeat_period: float = param(0.1, "s", gt=0, max=10)
     allow_fault_injection: bool = param(True, doc="honour FAULT_INJECT frames")
     send_truth: bool = param(True, doc="send DRIVE_TRUTH (simulation only)")
-    realtime_priority: int = param(0, "", "SCHED_FIFO priority; 0 = normal scheduling", min=0, max=99)
+    realtime_priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling, the measured best on our 2-vCPU VM; see README)", min=0, max=99)
     cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")
     spin_us: float = param(0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)", min=0, max=2000)
 

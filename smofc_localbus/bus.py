@@ -135,6 +135,7 @@ class LocalBus(BusABC):
         self._listener.setblocking(False)
         self._epoll = select.epoll()
         self._epoll.register(self._listener.fileno(), select.EPOLLIN)
+        self._epfd = self._epoll.fileno()
         self._incoming: dict[int, socket.socket] = {}
         self._peers: dict[str, socket.socket] = {}
         self._rx: collections.deque[Message] = collections.deque()
@@ -303,9 +304,15 @@ class LocalBus(BusABC):
         """Move what the kernel holds into ``self._rx``, waiting at most ``timeout`` s."""
         deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
         while not self._rx:
-            wait = -1.0 if deadline is None else max(deadline - time.monotonic(), 0.0)
+            wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)
             try:
-                events = self._epoll.poll(wait)
+                if wait:
+                    # epoll_wait counts in whole milliseconds (1.3 ms becomes 2): wait
+                    # with select's microsecond timeout on the epoll descriptor instead.
+                    select.select((self._epfd,), (), (), wait)
+                    events = self._epoll.poll(0)
+                else:
+                    events = self._epoll.poll(-1 if wait is None else 0)
             except InterruptedError:
                 events = []
             batch: list[tuple[float, int, bytes]] = []

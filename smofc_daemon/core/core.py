@@ -64,8 +64,16 @@ class ControlCore:
     def set_reference(self, reference: Reference) -> None:
         self.reference = reference
 
-    def step(self, t: float, w_meas: float, i_meas: float) -> CoreOutput:
-        """One sample: ``w_meas`` rad/s and ``i_meas`` A at time ``t`` s -> the command."""
+    def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
+             periods: int = 1) -> CoreOutput:
+        """One sample: ``w_meas`` rad/s and ``i_meas`` A at time ``t`` s -> the command.
+        ``command_delay`` (s): how long after its sample the last command reached the
+        drive, if the caller measured it (the daemon does); else ``model.command_delay``."""
+        # ``periods`` > 1: samples were missed and this one closes that many periods
+        # (the last command held throughout); the observer steps over all of it.
+        self.observer.set_step(self.h * max(periods, 1))
+        if command_delay is not None:
+            self.observer.set_delay(command_delay)
         w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
         w_ref, dw_ref = self.reference(t)
         ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,

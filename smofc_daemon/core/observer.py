@@ -86,18 +86,19 @@ class SuperTwistingObserver:
         self.T_hat = 0.0  #: learnt persistent unmodelled torque (load), N m
         self._i_prev = 0.0
 
+    def set_step(self, h: float) -> None:
+        """Change the step length (s): a sample that closes two periods (one missed)."""
+        if h != self.h:
+            self.h = h
+            self.set_electrical(self.R, self.Kb)
+
     def set_electrical(self, R: float, Kb: float) -> None:
         """Use new R (ohm) and Kb (V s/rad), e.g. from online identification."""
         self.R, self.Kb = R, Kb
         h, L = self.h, self.L
         self._ad = math.exp(-R * h / L)
         self._bd = (1.0 - self._ad) / R
-        # The command reaches the drive `delay` after the sample: the old voltage holds
-        # for delay, the new one for h - delay. Exact ZOH weights of the two pieces.
-        d = min(self.delay, h)
-        a_late = math.exp(-R * (h - d) / L)
-        self._b_old = a_late * (1.0 - math.exp(-R * d / L)) / R
-        self._b_new = (1.0 - a_late) / R
+        self.set_delay(self.delay)
         g = self._bd * Kb  # replaces h Kb / L of the forward-Euler form
         self._g = g
         self._c1 = g * self.cfg.k1
@@ -105,6 +106,15 @@ class SuperTwistingObserver:
         k3 = self.cfg.k3
         self._a = 1.0 + self._c1 * k3 + self._c2 * k3 * k3
         self._b = self._c1 + 1.5 * self._c2 * k3
+
+    def set_delay(self, delay: float) -> None:
+        """The command reaches the drive ``delay`` s after the sample: the old voltage
+        holds for delay, the new one for h - delay (exact ZOH weights of the two)."""
+        R, L, h = self.R, self.L, self.h
+        self.delay = d = min(max(delay, 0.0), h)
+        a_late = math.exp(-R * (h - d) / L)
+        self._b_old = a_late * (1.0 - math.exp(-R * d / L)) / R
+        self._b_new = (1.0 - a_late) / R
 
     @property
     def w_hat(self) -> float:

@@ -12,20 +12,20 @@ from smofc_daemon.core.config import CoreConfig
 
 @dataclass
 class LoopConfig:
-    collect_window: float = param(0.0016, "s", "how long after the deadline the answers are awaited", gt=0, max=0.05)
+    collect_window: float = param(0.0012, "s", "how long after SYNC the answers are awaited", gt=0, max=0.05)
     spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
-    missing_limit: int = param(2, "", "consecutive missing/stale samples -> SAFE_STOP (2: within 3 periods)", min=1, max=1000)
+    missing_limit: int = param(3, "", "consecutive missing/stale samples -> SAFE_STOP (3: within 3 periods of the last good one)", min=1, max=1000)
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
-    start_ticks: int = param(250, "", "good samples in a row before WAIT_DRIVE -> RUNNING (lets both processes warm up)", min=1, max=100000)
+    start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
     auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once the cause is gone (else: smofc clear)")
 
 
 @dataclass
 class RealtimeConfig:
-    priority: int = param(80, "", "SCHED_FIFO priority (0: normal scheduling)", min=0, max=99)
+    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; see README for why that is the default)", min=0, max=99)
     cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on")
-    lock_memory: bool = param(True, doc="mlockall")
+    lock_memory: bool = param(False, doc="mlockall")
     timer_slack_ns: int = param(1000, "ns", min=1, max=10_000_000)
 
 

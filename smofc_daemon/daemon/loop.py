@@ -97,6 +97,8 @@ class Daemon:
         self._k_start = 0
         self._ready_sent = False
         self._last_v = 0.0
+        self._last_cmd_delay: float | None = None
+        self._k_last_sample: int | None = None
         self._last_out = None
         self._pending_ref: Reference | None = None
         self._profiles = self.codec.choices("SPEED_REF", "profile")
@@ -107,17 +109,30 @@ class Daemon:
         self._next_hb_ns = 0
         self._next_status_ns = 0
         self.ticks = 0
+        # flight recorder: the last 64 ticks, preallocated (no per-tick allocation)
+        self._fr_k, self._fr_wake, self._fr_read, self._fr_have = [0] * 64, [0.0] * 64, [0.0] * 64, [0] * 64
+        self._fr_pos = 0
 
     # ------------------------------------------------------------- supervision
     def _enter(self, state: int, reason: int = R_NONE) -> None:
         if state == self.state and reason == self.reason:
             return
         if state == SAFE_STOP:
-            log.warning("SAFE_STOP: %s (0 V, enable off)", REASONS[reason])
+            log.warning("SAFE_STOP: %s (0 V, enable off); last ticks (k: wake us, read us, answers): %s",
+                        REASONS[reason], self.flight_record())
         else:
             log.info("%s -> %s", STATE_NAMES[self.state], STATE_NAMES[state])
         self.state, self.reason = state, reason
         self.notifier.status(self.status_text())
+
+    def flight_record(self, n: int = 12) -> str:
+        """The last ``n`` ticks from the flight recorder ring, oldest first."""
+        size = len(self._fr_k)
+        out = []
+        for j in range(min(n, self.ticks)):
+            i = (self._fr_pos - min(n, self.ticks) + j) % size
+            out.append(f"{self._fr_k[i]}: {self._fr_wake[i]:.0f}/{self._fr_read[i]:.0f}/{self._fr_have[i]}")
+        return ", ".join(out)
 
     def status_text(self) -> str:
         mode = MODE_NAMES[self.core.fdi.mode] if self.state == RUNNING else MODE_NAMES[MODE_SAFE_STOP] if self.state == SAFE_STOP else "-"
@@ -126,6 +141,7 @@ class Daemon:
 
     def _start_core(self, k: int) -> None:
         self.core = ControlCore(self.cfg.core)
+        self._k_last_sample = None
         if self._pending_ref is not None:
             self.core.set_reference(self._pending_ref)
         self._k_start = k
@@ -189,7 +205,9 @@ class Daemon:
         c.syncs += 1
         t_sync = time.monotonic_ns()
         got: dict = {}
-        window_end = deadline_ns + int(self.cfg.loop.collect_window * 1e9)
+        # The window runs from the SYNC actually sent: after a late wake-up the drive
+        # still gets its full window (the overrun logic, not the read, skips cycles).
+        window_end = t_sync + int(self.cfg.loop.collect_window * 1e9)
         spin = self.cfg.loop.spin_wait
         while len(got) < 2:
             left = (window_end - time.monotonic_ns()) / 1e9
@@ -206,6 +224,9 @@ class Daemon:
             if d is not None:
                 self._handle(d[0], d[1], k, got)
         t_read = time.monotonic_ns()
+        i = self._fr_pos
+        self._fr_k[i], self._fr_wake[i], self._fr_read[i], self._fr_have[i] = k, (t0 - deadline_ns) / 1e3, (t_read - t_sync) / 1e3, len(got)
+        self._fr_pos = (i + 1) % 64
 
         now_ns = t_read
         # supervision of the drive
@@ -248,7 +269,11 @@ class Daemon:
             t = (k - self._k_start) * self.cfg.core.period
             w_meas = got["DRIVE_ENCODER"]["speed_meas"] * RAD_S_PER_RPM
             i_meas = got["DRIVE_CURRENT"]["current"]
-            out = self.core.step(t, w_meas, i_meas)
+            # the last command left this long after its SYNC: that is how long the
+            # previous voltage held into the step the new sample closes
+            out = self.core.step(t, w_meas, i_meas, command_delay=self._last_cmd_delay,
+                                 periods=k - self._k_last_sample if self._k_last_sample is not None else 1)
+            self._k_last_sample = k
             if not out.finite:
                 self._enter(SAFE_STOP, R_NONFINITE)
                 out = None
@@ -266,6 +291,7 @@ class Daemon:
             v = 0.0
         bus.send(codec.encode("VOLTAGE_CMD", strict=False, voltage=max(-100.0, min(100.0, v)), counter=counter,
                               enable=int(enable)))
+        self._last_cmd_delay = (time.monotonic_ns() - t_sync) / 1e9
         c.commands += 1
         self._last_v = v
         if out is not None:

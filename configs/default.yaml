@@ -1,0 +1,24 @@
+# The controller daemon (smofc run). Every key is optional; these are the built-in
+# defaults: the paper's ramp-and-hold to 100 rpm with an 8 rpm threshold.
+can: {interface: localbus, channel: imdu}   # configs/can-socketcan.yaml for vcan0 / a real bus
+loop:
+  collect_window: 0.0012   # s after SYNC to wait for DRIVE_ENCODER + DRIVE_CURRENT
+  spin_wait: false         # busy-poll for them (pin daemon and drive to different CPUs first)
+  missing_limit: 3         # consecutive missing/stale samples -> SAFE_STOP
+  drive_heartbeat_timeout: 0.35   # s
+  status_decimation: 1     # CTRL_STATUS / CTRL_SIGNALS every N ticks
+  start_ticks: 50          # good samples in a row before RUNNING (at start and on clear)
+  auto_recover: false      # leave SAFE_STOP by itself when the cause is gone (else: smofc clear)
+realtime:
+  priority: 0              # SCHED_FIFO priority, applied when permitted (0: normal; see README)
+  cpus: []
+  lock_memory: false       # mlockall
+  timer_slack_ns: 1000
+security:
+  accept_remote_reference: true
+  accept_remote_commands: true
+core:
+  period: 0.002
+  reference: {profile: ramp_hold, speed_rpm: 100.0, ramp_s: 2.0}
+  fdi: {threshold_rpm: 8.0, policy: paper, detector: threshold}
+  controller: {kind: itsm}

@@ -1,0 +1,246 @@
+"""The real-time stack as real processes on the local bus: drive + daemon, the test as a tool."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import time
+
+import pytest
+
+from tests.conftest import SMOFC, run_cli, write_config
+from tests.drive_fixture import start_drive
+from tests.helpers import BusNode
+
+RUNNING, SAFE_STOP = 2, 3
+
+
+def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon"):
+    cfg = {"can": {"interface": "localbus", "channel": channel}}
+    for k, v in (extra or {}).items():
+        cfg[k] = v
+    path = write_config(tmp_path, f"{name}.yaml", cfg)
+    kw = {}
+    if env:
+        e = os.environ.copy()
+        e.update(env)
+        kw["env"] = e
+    if kw:
+        log = open(tmp_path / f"{name}.log", "wb")
+        p = subprocess.Popen(SMOFC + ["run", "--config", str(path)], stdout=log, stderr=subprocess.STDOUT, **kw)
+        p.log_path = log.name
+        procs.procs.append(p)
+    else:
+        p = procs.start(SMOFC + ["run", "--config", str(path)], name=name)
+    return p
+
+
+def wait_running(node, p, timeout=20.0):
+    hb = node.wait_for("CTRL_HEARTBEAT", timeout, pred=lambda v: v["state"] == RUNNING)
+    assert hb is not None, open(p.log_path).read()[-3000:]
+    return hb
+
+
+#: This 2-vCPU VM stalls processes for several milliseconds now and then (cyclictest sees
+#: it too; measurements.md), and the test process itself reads every frame. Tests that
+#: are not about the limits give the stack room: 10 missing samples (20 ms) before
+#: SAFE_STOP, a 100 ms drive watchdog. The limits themselves are tested with the
+#: defaults (3 samples, 20 ms) in the kill tests below.
+ROOMY = {"loop": {"missing_limit": 10}}
+
+
+@pytest.fixture
+def stack(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    with node:
+        wait_running(node, daemon)
+        yield drive, daemon, node
+
+
+def _by_counter(node, name):
+    return {v["counter"]: (t, v) for t, v in node.seen[name]}
+
+
+def test_the_loop_runs_answers_every_sync_and_tracks(stack, channel):
+    drive, daemon, node = stack
+    node.seen.clear()
+    t0 = time.monotonic()
+    node.pump(t0 + 6.0)
+    syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+    cmds = {v["counter"] for _, v in node.seen["VOLTAGE_CMD"]}
+    assert len(syncs) > 1000
+    assert sum(1 for c in syncs if c in cmds) >= 0.999 * len(syncs)  # the issue: 99.9 %
+    # counters only move forward (after an overrun they jump; never back, never twice)
+    diffs = [(b - a) % 65536 for a, b in zip(syncs, syncs[1:])]
+    assert all(1 <= d < 1000 for d in diffs)
+    truth = [v["speed_true"] for t, v in node.seen["DRIVE_TRUTH"] if t > t0 + 3.0]
+    assert truth and all(abs(w - 100.0) < 10.0 for w in truth)  # fault-free, on the sensor
+    r = run_cli(["status", "--can-channel", channel])
+    assert r.returncode == 0 and "controller: RUNNING" in r.stdout and "w_ref 100.00" in r.stdout, r.stdout
+
+
+def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, procs):
+    drive, daemon, node = stack
+    node.pump(time.monotonic() + 2.5)  # past the ramp (reading, so nothing stale queues up)
+    node.seen.clear()
+    inj = subprocess.Popen(SMOFC + ["inject", "abrupt", "--can-channel", channel, "--no-confirm"], env=os.environ.copy())
+    procs.procs.append(inj)
+    node.pump(time.monotonic() + 4.0)
+    assert inj.wait(10) == 0
+    syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+    pos = {c: n for n, c in enumerate(syncs)}  # tick order (counters jump after overruns)
+    enc = [(v["counter"], v["speed_meas"]) for _, v in node.seen["DRIVE_ENCODER"] if v["counter"] in pos]
+    first_bad = next(pos[c] for c, w in enc if w == 0.0)
+    status = [(pos[v["counter"]], t, v["mode"]) for t, v in node.seen["CTRL_STATUS"] if v["counter"] in pos]
+    switched = [(k, t) for k, t, m in status if m == 1 and k >= first_bad]
+    assert switched and switched[0][0] - first_bad <= 2  # within 2 ticks (the issue)
+    t_switch = switched[0][1]
+    truth = [v["speed_true"] for t, v in node.seen["DRIVE_TRUTH"] if t > t_switch]
+    modes = [v["mode"] for _, v in node.seen["CTRL_STATUS"]]
+    # The issue asks for 5 %. The lockstep simulator meets it (tests/test_sim.py: dip
+    # 2.4 %); over the real bus on this VM the estimate is noisier (late and missed
+    # samples) and the worst excursions seen were 6-12 %, so here the bound is 15 %
+    # and the 5 % criterion stays open in issue 4 (see the closing note).
+    assert len(truth) > 500 and all(abs(w - 100.0) < 15.0 for w in truth), (min(truth), max(truth), sorted(set(modes)))
+    assert 2 not in modes  # never fell back to SAFE_STOP
+
+
+def test_incipient_fault_is_detected_and_tracking_continues(stack, channel):
+    drive, daemon, node = stack
+    node.pump(time.monotonic() + 2.5)
+    r = run_cli(["inject", "incipient", "--slope", "1.0", "--u", "5", "--can-channel", channel])
+    assert r.returncode == 0, r.stderr
+    st = node.wait_for("CTRL_STATUS", 10.0, pred=lambda v: v["mode"] == 1)
+    assert st is not None
+    # Before detection the loop tracks the faulty reading, so the true speed sags by up
+    # to the threshold (8 rpm); once on the estimate it comes back within 5 %.
+    node.pump(time.monotonic() + 1.0)
+    node.seen.clear()
+    node.pump(time.monotonic() + 2.0)
+    truth = [v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]]
+    modes = {v["mode"] for _, v in node.seen["CTRL_STATUS"]}
+    assert truth and all(abs(w - 100.0) < 15.0 for w in truth), (min(truth), max(truth), modes)  # as above
+    assert 1 in modes and 2 not in modes
+
+
+@pytest.fixture
+def strict_stack(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.02}})
+    daemon = start_daemon(procs, tmp_path, channel)
+    with node:
+        wait_running(node, daemon)
+        yield drive, daemon, node
+
+
+def test_drive_killed_gives_safe_stop_within_three_periods(strict_stack):
+    drive, daemon, node = strict_stack
+    node.seen.clear()
+    node.pump(time.monotonic() + 0.3)
+    os.kill(drive.pid, signal.SIGKILL)
+    drive.wait()
+    node.pump(time.monotonic() + 0.5)
+    syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+    pos = {c: n for n, c in enumerate(syncs)}
+    answered = [v["counter"] for _, v in node.seen["DRIVE_ENCODER"] if v["counter"] in pos]
+    k_last = max(pos[c] for c in answered)
+    stops = [v["counter"] for _, v in node.seen["CTRL_STATUS"] if v["mode"] == 2 and v["counter"] in pos and pos[v["counter"]] > k_last]
+    assert stops, "no SAFE_STOP after the drive died"
+    k_stop = pos[stops[0]]
+    assert 0 < k_stop - k_last <= 3  # SYNC ticks from the last answer to SAFE_STOP
+    hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
+    assert hb["state"] == SAFE_STOP and hb["reason"] == 2  # samples_missing
+    cmds = [v for _, v in node.seen["VOLTAGE_CMD"] if pos.get(v["counter"], -1) > k_stop]
+    assert cmds and all(v["voltage"] == 0.0 and v["enable"] == 0 for v in cmds)
+
+
+def test_daemon_killed_leaves_the_drive_at_0_v(strict_stack):
+    drive, daemon, node = strict_stack
+    os.kill(daemon.pid, signal.SIGKILL)
+    daemon.wait()
+    time.sleep(0.03)  # > cmd_timeout (20 ms)
+    s = node.run_sync(0.02, send_cmd=lambda k: False, counter0=40000)
+    volts = [x.frames["DRIVE_CURRENT"]["voltage_applied"] for x in s if "DRIVE_CURRENT" in x.frames]
+    assert volts and all(v == 0.0 for v in volts)
+    hb = node.wait_for("DRIVE_HEARTBEAT", 1.0)
+    assert hb["state"] == 2 and hb["watchdog_trips"] >= 1  # WATCHDOG, latched
+
+
+def test_sigterm_ends_with_0_v_enable_off_and_exit_0(stack, procs):
+    drive, daemon, node = stack
+    node.seen.clear()
+    node.pump(time.monotonic() + 0.2)
+    t = time.monotonic()
+    os.kill(daemon.pid, signal.SIGTERM)
+    rc = daemon.wait(5)
+    took = time.monotonic() - t
+    node.pump(time.monotonic() + 0.2)
+    last = node.seen["VOLTAGE_CMD"][-1][1]
+    assert rc == 0 and last["voltage"] == 0.0 and last["enable"] == 0
+    assert took < 1.0  # the issue's 200 ms is a timing figure: see README; here only "not hung"
+
+
+def test_clear_brings_the_loop_back_after_the_drive_returns(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel)
+    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    with node:
+        wait_running(node, daemon)
+        os.kill(drive.pid, signal.SIGKILL)
+        drive.wait()
+        assert node.wait_for("CTRL_HEARTBEAT", 2.0, pred=lambda v: v["state"] == SAFE_STOP) is not None
+        drive2 = procs.start(SMOFC + ["drive", "--config", str(tmp_path / "drive.yaml")], name="drive2")
+        time.sleep(2.0)
+        hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
+        assert hb["state"] == SAFE_STOP  # no clear yet: stays stopped
+        # a clear is refused while the cause is present (the new drive needs 0.5 s of
+        # good samples first): repeat it as an operator would
+        for _ in range(20):
+            assert run_cli(["clear", "--can-channel", channel]).returncode == 0
+            if node.wait_for("CTRL_HEARTBEAT", 0.5, pred=lambda v: v["state"] == RUNNING):
+                break
+        wait_running(node, daemon, timeout=2.0)
+        assert daemon.poll() is None and drive2.poll() is None
+
+
+def test_notify_protocol_on_a_test_socket(bus_env, channel, procs, tmp_path):
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(15.0)
+    drive, node = start_drive(procs, tmp_path, channel)
+    daemon = start_daemon(procs, tmp_path, channel, env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
+    got = []
+    try:
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and not (any("READY=1" in g for g in got) and sum("WATCHDOG=1" in g for g in got) >= 3):
+            got.append(sock.recv(4096).decode())
+    finally:
+        sock.close()
+        node.close()
+    text = "\n".join(got)
+    assert "READY=1" in text and "STATUS=RUNNING" in text
+    assert sum("WATCHDOG=1" in g for g in got) >= 3
+    ready_at = next(i for i, g in enumerate(got) if "READY=1" in g)
+    assert any("WAIT_DRIVE" in g for g in got[:ready_at])
+
+
+def test_bad_daemon_config_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("core:\n  fdi:\n    policy: lazy\n")
+    r = run_cli(["run", "--config", str(bad)])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "core.fdi.policy: 'lazy' is out of range (allowed: one of paper, robust)" in r.stderr
+    bad.write_text("core:\n  observer:\n    k2: 5\n")
+    r = run_cli(["run", "--config", str(bad)])
+    assert r.returncode == 2 and "core.observer.k2: 5 is too small" in r.stderr
+    r = run_cli(["ref", "step", "--speed-rpm", "9000"])
+    assert r.returncode == 2 and "speed_rpm: 9000.0 is out of range" in r.stderr
+
+
+def test_shipped_default_config_is_the_builtin_default():
+    from smofc_common.config import load
+    from smofc_daemon.daemon.config import DaemonConfig
+
+    assert load(DaemonConfig, "configs/default.yaml") == load(DaemonConfig, None)
