@@ -11,6 +11,7 @@ loop:
   auto_recover: false      # leave SAFE_STOP by itself when the cause is gone (else: smofc clear)
 realtime:
   priority: 0              # SCHED_FIFO priority, applied when permitted (0: normal; see README)
+  nice: -10                # CFS nice value under normal scheduling
   cpus: []
   lock_memory: false       # mlockall
   timer_slack_ns: 1000

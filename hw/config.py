@@ -26,6 +26,7 @@ class DriveSection:
     send_truth: bool = param(True, doc="send DRIVE_TRUTH (simulation only)")
     realtime_priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling, the measured best on our 2-vCPU VM; see README)", min=0, max=99)
     cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")
+    nice: int = param(-10, "", "CFS nice value with normal scheduling (a start-up burst of another process must not starve the drive)", min=-20, max=19)
     spin_us: float = param(0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)", min=0, max=2000)
 
 

@@ -32,6 +32,7 @@ from hw.drive_io import DriveIO
 from hw.plant import PlantState
 from hw.protocol import Assembler, Codec
 from hw.sensors import wrap_signed
+from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
 
 log = logging.getLogger("smofc.drive")
@@ -292,7 +293,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
     own_bus = bus is None
     bus = bus or open_bus(cfg.can)
     node = DriveNode(cfg)
-    apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None)
+    apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None, nice=cfg.drive.nice)
     freeze_gc()
     t0 = time.monotonic()
 
@@ -311,6 +312,10 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
              "allowed" if cfg.drive.allow_fault_injection else "refused")
     for f in node.heartbeat(0.0):
         bus.send(f)
+    notifier = Notifier()
+    notifier.ready("drive up")
+    wd_every = notifier.watchdog_usec / 2e6 if notifier.watchdog_usec else 0.0
+    next_wd = 0.0
     try:
         while not stop:
             now = time.monotonic() - t0
@@ -349,6 +354,9 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
             out = node.poll(now)
             if hb_due:
                 gc.collect(0)  # young generation only: tens of microseconds, once per heartbeat
+            if wd_every and now >= next_wd:
+                next_wd = now + wd_every
+                notifier.watchdog()  # from the loop itself: a stalled drive gets restarted
             for f in out:
                 bus.send(f)
     finally:

@@ -1,13 +1,42 @@
 #!/usr/bin/env bash
-# The main job on the embedded defaults: local bus, the simulated drive, a short run.
+# The main job on the embedded defaults: the local bus, the simulated drive and the
+# controller daemon; the paper's ramp to 100 rpm, an incipient sensor fault (Sf 0.3 1/s,
+# U 1 rpm/s), detection and reconfiguration, then a short table. The whole bus is
+# recorded to out/demo/run.log (python-can's logger; decode it with hw/imdu.dbc).
 # Ctrl-C stops every process this script started.
 set -euo pipefail
 SMOFC_EXTRAS=test
 source "$(dirname "$0")/_env.sh"
+OUT=${OUT:-out/demo}
+mkdir -p "$OUT"
+export SMOFC_BUS_DIR=${SMOFC_BUS_DIR:-$(mktemp -d /tmp/smofc-demo-XXXX)}
 pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done; }
-trap cleanup EXIT INT TERM
-smofc drive 2> >(sed 's/^/[drive] /' >&2) &
+cleanup() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+rm -f "$OUT/run.log"
+python -m can.logger -i localbus -c imdu -f "$OUT/run.log" >/dev/null 2>&1 &
 pids+=($!)
-sleep 1.5
-python scripts/demo_open_loop.py "$@"
+smofc drive 2> "$OUT/drive.log" &
+pids+=($!)
+sleep 1
+smofc run --config configs/demo.yaml 2> "$OUT/daemon.log" &
+daemon=$!
+pids+=($daemon)
+echo "stack up (bus dir $SMOFC_BUS_DIR); ramp to 100 rpm ..."
+sleep 5
+smofc status || true
+echo "injecting an incipient fault: Sf = 0.3 1/s, U = 1 rpm/s"
+smofc inject incipient --slope 0.3 --u 1
+sleep 8
+smofc status || true
+kill -TERM "$daemon"; wait "$daemon" || true
+sleep 0.3
+cleanup
+pids=()
+echo
+python scripts/demo_report.py "$OUT/run.log"
+echo "recording: $OUT/run.log   logs: $OUT/drive.log $OUT/daemon.log"

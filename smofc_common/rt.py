@@ -14,9 +14,14 @@ _PR_SET_TIMERSLACK = 29
 
 
 def apply_realtime(priority: int = 0, cpus: list[int] | None = None, lock_memory: bool = False,
-                   timer_slack_ns: int | None = None) -> list[str]:
+                   timer_slack_ns: int | None = None, nice: int = 0) -> list[str]:
     """Apply what is asked; return one warning per setting that could not be applied."""
     warnings: list[str] = []
+    if nice:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except OSError as exc:
+            warnings.append(f"nice {nice} not applied: {exc.strerror}")
     libc = ctypes.CDLL(None, use_errno=True)
     if cpus:
         try:

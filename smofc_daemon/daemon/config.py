@@ -24,6 +24,7 @@ class LoopConfig:
 @dataclass
 class RealtimeConfig:
     priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; see README for why that is the default)", min=0, max=99)
+    nice: int = param(-10, "", "CFS nice value with normal scheduling (another process's start-up burst must not starve the loop)", min=-20, max=19)
     cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on")
     lock_memory: bool = param(False, doc="mlockall")
     timer_slack_ns: int = param(1000, "ns", min=1, max=10_000_000)

@@ -317,8 +317,13 @@ class Daemon:
     def _send_status(self, out, counter: int) -> None:
         codec, bus = self.codec, self.bus
         if out is None:
-            bus.send(codec.encode("CTRL_STATUS", mode=MODE_SAFE_STOP if self.state == SAFE_STOP else 0,
-                                  omega_hat=0.0, residual=0.0, threshold=0.0, counter=counter))
+            # no sample this tick: repeat the last estimate with the mode in force
+            lo = self._last_out if self.state == RUNNING else None
+            mode = self.core.fdi.mode if self.state == RUNNING else MODE_SAFE_STOP
+            bus.send(codec.encode("CTRL_STATUS", mode=mode,
+                                  omega_hat=max(-5242.0, min(5242.0, lo.w_hat * RPM_PER_RAD_S)) if lo else 0.0,
+                                  residual=min(lo.residual_rpm, 409.5) if lo else 0.0,
+                                  threshold=min(lo.threshold_rpm, 409.5) if lo else 0.0, counter=counter))
             return
         lim = 5242.0
         bus.send(codec.encode("CTRL_STATUS", strict=False, mode=out.mode, omega_hat=max(-lim, min(lim, out.w_hat * RPM_PER_RAD_S)),

@@ -48,7 +48,7 @@ def _run(args) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     rt = cfg.realtime
-    apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns)
+    apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns, nice=rt.nice)
     freeze_gc()
     try:
         return daemon.run()
