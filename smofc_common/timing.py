@@ -48,10 +48,12 @@ class LoopTiming:
         self.write = Histogram()
         self.exec = Histogram()
         self.period = Histogram()
+        self.cmd = Histogram()  #: SYNC sent -> VOLTAGE_CMD sent, us (the round trip included)
         self.overruns = 0
         self.missed_cycles = 0
 
     def summary(self) -> dict:
         return {"wake": self.wake.summary(), "read": self.read.summary(), "update": self.update.summary(),
                 "write": self.write.summary(), "exec": self.exec.summary(), "period": self.period.summary(),
+                "sync_to_cmd": self.cmd.summary(),
                 "overruns": self.overruns, "missed_cycles": self.missed_cycles}

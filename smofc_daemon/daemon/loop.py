@@ -292,6 +292,7 @@ class Daemon:
         bus.send(codec.encode("VOLTAGE_CMD", strict=False, voltage=max(-100.0, min(100.0, v)), counter=counter,
                               enable=int(enable)))
         self._last_cmd_delay = (time.monotonic_ns() - t_sync) / 1e9
+        self.timing.cmd.add(self._last_cmd_delay * 1e6)
         c.commands += 1
         self._last_v = v
         if out is not None:

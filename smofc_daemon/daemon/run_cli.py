@@ -16,6 +16,7 @@ def add_parser(sub) -> None:
                                    "ramp-and-hold to 100 rpm, threshold 8 rpm (configs/default.yaml).")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
     p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
+    p.add_argument("--timing-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")
     add_can_overrides(p)
     p.set_defaults(func=_run)
 
@@ -54,3 +55,10 @@ def _run(args) -> int:
         return daemon.run()
     finally:
         bus.shutdown()
+        if args.timing_json:
+            import json
+            from dataclasses import asdict
+
+            with open(args.timing_json, "w") as f:
+                json.dump({"timing": daemon.timing.summary(), "counters": asdict(daemon.counters),
+                           "ticks": daemon.ticks, "period_s": cfg.core.period}, f, indent=2)
