@@ -291,8 +291,8 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     own_bus = bus is None
-    bus = bus or open_bus(cfg.can)
     node = DriveNode(cfg)
+    bus = bus or open_bus({"can_filters": node.codec.can_filters(), **cfg.can})
     apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None, nice=cfg.drive.nice)
     freeze_gc()
     t0 = time.monotonic()

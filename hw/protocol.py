@@ -59,6 +59,11 @@ class Codec:
         }
         self.ids = {m.name: m.frame_id for m in self.db.messages}
 
+    def can_filters(self) -> list[dict]:
+        """python-can filters for the IDs this node consumes (kernel filters on SocketCAN,
+        sender-side on the local bus): the node is not woken for anything else."""
+        return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(self.accept_ids)]
+
     def message(self, name: str) -> cantools.database.can.Message:
         return self.by_name[name]
 

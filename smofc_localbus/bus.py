@@ -21,6 +21,11 @@ receivers are limited to ``net.unix.max_dgram_qlen`` frames (10 by default), whi
 sender's socket buffer instead (raised to 1 MiB, about a thousand frames), keeps
 message boundaries and tells the sender at once when the peer is gone.
 
+Filters also act below the receiver's Python: a node publishes its ``can_filters`` next
+to its socket (``<node>.flt``), and senders do not send it frames it would drop, so a
+node is never woken for traffic it does not want (the counterpart of SocketCAN's kernel
+filters). Receivers still filter in software as well.
+
 A sender never blocks: if a receiver's queue is full (a node that stopped reading)
 the frame is dropped for that receiver only and counted in :attr:`LocalBus.tx_dropped`.
 """
@@ -29,6 +34,7 @@ from __future__ import annotations
 
 import collections
 import grp
+import json
 import os
 import re
 import secrets
@@ -138,6 +144,8 @@ class LocalBus(BusABC):
         self._epfd = self._epoll.fileno()
         self._incoming: dict[int, socket.socket] = {}
         self._peers: dict[str, socket.socket] = {}
+        self._peer_filters: dict[str, list[tuple[int, int, bool | None]] | None] = {}
+        self._flt_path = self._dir / f"{self._name}.flt"
         self._rx: collections.deque[Message] = collections.deque()
         self._dir_mtime = -1
         self._next_scan = 0.0
@@ -148,6 +156,8 @@ class LocalBus(BusABC):
         self.tx_dropped = 0
         #: wire records that were not a frame (should stay 0)
         self.rx_malformed = 0
+        #: frames not sent to a peer because its published filters reject them
+        self.tx_filtered = 0
 
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         # Connect to every node already there, so they learn of us on accept.
@@ -168,6 +178,31 @@ class LocalBus(BusABC):
             self._drop_peer(gone)
         for name in names - self._peers.keys():
             self._connect_peer(name)
+        for name in self._peers:
+            self._peer_filters[name] = self._read_filters(name)
+
+    def _read_filters(self, name: str) -> list[tuple[int, int, bool | None]] | None:
+        try:
+            raw = json.loads((self._dir / f"{name}.flt").read_text())
+            return [(int(f["can_id"]), int(f["can_mask"]), f.get("extended")) for f in raw]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None  # no file (or a half-written one): send everything
+
+    def _apply_filters(self, filters) -> None:
+        """Publish our filters so that senders can skip what we would drop."""
+        path = getattr(self, "_flt_path", None)
+        if path is None:
+            return
+        if not filters:
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                pass
+            return
+        tmp = path.with_suffix(".flt.tmp")
+        tmp.write_text(json.dumps([{"can_id": f["can_id"], "can_mask": f["can_mask"],
+                                    **({"extended": f["extended"]} if "extended" in f else {})} for f in filters]))
+        os.replace(tmp, path)  # atomic, and it moves the directory's mtime: peers rescan
 
     def _connect_peer(self, name: str) -> None:
         path = self._dir / f"{name}.sock"
@@ -191,10 +226,11 @@ class LocalBus(BusABC):
             except ValueError:
                 return
             if not _pid_alive(pid):
-                try:
-                    path.unlink()
-                except FileNotFoundError:
-                    pass
+                for stale in (path, self._dir / f"{name}.flt"):
+                    try:
+                        stale.unlink()
+                    except FileNotFoundError:
+                        pass
             return
         except (FileNotFoundError, PermissionError, OSError):
             s.close()
@@ -203,6 +239,7 @@ class LocalBus(BusABC):
         self._peers[name] = s
 
     def _drop_peer(self, name: str) -> None:
+        self._peer_filters.pop(name, None)
         s = self._peers.pop(name, None)
         if s is not None:
             s.close()
@@ -241,7 +278,15 @@ class LocalBus(BusABC):
             except FileNotFoundError:
                 pass
         dead = None
+        arb, ext = msg.arbitration_id, bool(msg.is_extended_id)
+        pf = self._peer_filters
         for name, s in self._peers.items():
+            flt = pf.get(name)
+            if flt is not None and not any(
+                (e is None or e == ext) and ((cid ^ arb) & mask) == 0 for cid, mask, e in flt
+            ):
+                self.tx_filtered += 1
+                continue
             try:
                 s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
             except BlockingIOError:
@@ -384,10 +429,11 @@ class LocalBus(BusABC):
         except OSError:
             pass
         self._listener.close()
-        try:
-            self._path.unlink()
-        except FileNotFoundError:
-            pass
+        for own in (self._path, self._flt_path):
+            try:
+                own.unlink()
+            except FileNotFoundError:
+                pass
 
     @staticmethod
     def _detect_available_configs() -> list[dict[str, Any]]:

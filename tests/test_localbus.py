@@ -195,3 +195,26 @@ def test_bad_channel_name_and_oversize_frame_are_refused(bus_env):
 
 def test_python_can_finds_the_plugin():
     assert "localbus" in can.interfaces.VALID_INTERFACES
+
+
+def test_published_filters_spare_the_receiver(bus_env, channel):
+    """A node's can_filters are honoured by the senders: frames it would drop are not
+    sent to it at all (counted in tx_filtered), so it is never woken for them."""
+    a = can.Bus(interface="localbus", channel=channel)
+    b = can.Bus(interface="localbus", channel=channel, can_filters=[{"can_id": 0x180, "can_mask": 0x7F0}])
+    c = can.Bus(interface="localbus", channel=channel)
+    try:
+        for _ in range(5000):  # more than b's link could hold if they were sent
+            a.send(can.Message(arbitration_id=0x200, is_extended_id=False))
+        a.send(can.Message(arbitration_id=0x181, is_extended_id=False))
+        assert a.tx_filtered == 5000 and a.tx_dropped > 0  # c does not read: its link overflows
+        m = b.recv(timeout=1.0)
+        assert m is not None and m.arbitration_id == 0x181
+        assert b.recv(timeout=0.1) is None
+        b.set_filters(None)  # withdrawn: everything again
+        time.sleep(0.15)
+        a.send(can.Message(arbitration_id=0x200, is_extended_id=False))
+        assert b.recv(timeout=1.0).arbitration_id == 0x200
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()

@@ -37,8 +37,12 @@ def _run(args) -> int:
         fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
     for pr in problems:
         sys.stderr.write(f"smofc run: warning: core.{pr}\n")
+    from hw.protocol import Codec
+
+    from smofc_daemon.daemon.loop import CONSUMED
+
     try:
-        bus = can.Bus(**cfg.can)
+        bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED).can_filters(), **cfg.can})
     except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
         fail("smofc run", f"cannot open the bus {cfg.can}: {exc}", code=1)
     daemon = Daemon(cfg, bus, Notifier())
