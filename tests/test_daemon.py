@@ -244,3 +244,28 @@ def test_shipped_default_config_is_the_builtin_default():
     from smofc_daemon.daemon.config import DaemonConfig
 
     assert load(DaemonConfig, "configs/default.yaml") == load(DaemonConfig, None)
+
+
+def test_speed_ref_changes_the_running_reference(stack, channel):
+    drive, daemon, node = stack
+    r = run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel])
+    assert r.returncode == 0, r.stderr
+    sig = node.wait_for("CTRL_SIGNALS", 2.0, pred=lambda v: abs(v["w_ref"] - 150.0) < 0.01)
+    assert sig is not None
+    node.pump(time.monotonic() + 1.5)
+    node.seen.clear()
+    node.pump(time.monotonic() + 0.5)
+    truth = [v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]]
+    assert truth and abs(sum(truth) / len(truth) - 150.0) < 3.0
+
+
+def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, {**ROOMY, "security": {"accept_remote_reference": False}})
+    with node:
+        wait_running(node, daemon)
+        assert run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel]).returncode == 0
+        node.pump(time.monotonic() + 1.0)
+        refs = {round(v["w_ref"]) for _, v in node.seen["CTRL_SIGNALS"][-100:]}
+        assert 150 not in refs
+    assert "SPEED_REF refused" in open(daemon.log_path).read()
