@@ -46,6 +46,8 @@ F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CM
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
 #: idle integration step of the real-time shell, s
 IDLE_ADVANCE_S = 0.0005
+#: how far behind now idle integration stays (frames in flight), s
+IDLE_LAG_S = 0.001
 
 
 @dataclass
@@ -98,8 +100,11 @@ class DriveNode:
         finds little left to integrate and is answered sooner. The voltage is held
         until the next command anyway, so this changes nothing but when the work is
         done (a command in flight is applied a transit time later, as on a real bus)."""
-        if now - self.plant.state.t > IDLE_ADVANCE_S:
-            self._advance(now)
+        # Stop IDLE_LAG_S short of now: a command already on the bus but not yet read
+        # (its bus time lies in that last stretch) must still find the plant before it,
+        # or it would take effect late.
+        if now - self.plant.state.t > IDLE_ADVANCE_S + IDLE_LAG_S:
+            self._advance(now - IDLE_LAG_S)
 
     def next_deadline(self) -> float:
         """The next time :meth:`poll` has work: heartbeat or watchdog expiry."""
