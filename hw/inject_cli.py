@@ -6,7 +6,6 @@ import argparse
 import math
 import secrets
 import sys
-import time
 
 from hw.faults import FAULT_KINDS, FaultError, make_fault
 from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail
@@ -109,12 +108,6 @@ def _run(args) -> int:
 
 
 def _next_diag(bus, codec, timeout: float) -> dict | None:
-    deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(timeout=left)
-        if msg is None:
-            break
-        d = codec.decode(msg)
-        if d is not None and d[0] == "DRIVE_DIAG":
-            return d[1]
-    return None
+    from hw.protocol import frames_for
+
+    return next((v for name, v in frames_for(bus, codec, timeout) if name == "DRIVE_DIAG"), None)

@@ -15,7 +15,9 @@ each; all share a 4-bit ``token``. :func:`multiframe` builds such a sequence and
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -164,3 +166,15 @@ class Assembler:
             self._header = None
             return h, [self._params[k] for k in range(1, h["n_params"] + 1)]
         return None
+
+
+def frames_for(bus: can.BusABC, codec: Codec, seconds: float) -> Iterator[tuple[str, dict[str, Any]]]:
+    """The decoded frames a tool hears on ``bus`` within ``seconds`` (refused ones skipped)."""
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(timeout=left)
+        if msg is None:
+            return
+        d = codec.decode(msg)
+        if d is not None:
+            yield d

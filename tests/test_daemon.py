@@ -12,7 +12,7 @@ import pytest
 
 from tests.conftest import SMOFC, run_cli, write_config
 from tests.drive_fixture import start_drive
-from tests.helpers import BusNode
+
 
 RUNNING, SAFE_STOP = 2, 3
 
@@ -211,7 +211,7 @@ def test_notify_protocol_on_a_test_socket(bus_env, channel, procs, tmp_path):
     sock.bind(path)
     sock.settimeout(15.0)
     drive, node = start_drive(procs, tmp_path, channel)
-    daemon = start_daemon(procs, tmp_path, channel, env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
+    start_daemon(procs, tmp_path, channel, env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
     got = []
     try:
         deadline = time.monotonic() + 15.0

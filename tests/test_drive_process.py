@@ -357,7 +357,7 @@ def test_drive_over_socketcan_vcan0(procs, tmp_path):
     from tests.helpers import BusNode
 
     cfg = write_config(tmp_path, "drive.yaml", {"can": {"interface": "socketcan", "channel": "vcan0"}})
-    p = procs.start(SMOFC + ["drive", "--config", str(cfg)], name="drive")
+    procs.start(SMOFC + ["drive", "--config", str(cfg)], name="drive")
     node = BusNode.__new__(BusNode)
     node.bus = can.Bus(interface="socketcan", channel="vcan0")
     from collections import defaultdict

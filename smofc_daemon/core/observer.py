@@ -55,7 +55,6 @@ def check_gains(model: ModelParams, cfg: ObserverConfig) -> list[str]:
     """
     c = cfg.max_unmodelled_accel
     alp = cfg.k2 / 2.0
-    lam = cfg.k1 * math.sqrt(model.Kb / model.L)
     out = []
     if alp <= c:
         out.append(f"observer.k2: {cfg.k2:g} is too small (allowed: > 2 C = {2 * c:g} for max_unmodelled_accel C = {c:g} rad/s^2)")

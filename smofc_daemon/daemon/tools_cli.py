@@ -106,16 +106,9 @@ def _ref(args) -> int:
 
 
 def _collect(bus, codec, seconds: float) -> dict:
-    last: dict = {}
-    deadline = time.monotonic() + seconds
-    while (left := deadline - time.monotonic()) > 0:
-        m = bus.recv(timeout=left)
-        if m is None:
-            break
-        d = codec.decode(m)
-        if d is not None:
-            last[d[0]] = d[1]
-    return last
+    from hw.protocol import frames_for
+
+    return {name: v for name, v in frames_for(bus, codec, seconds)}
 
 
 def format_status(last: dict, codec) -> str:
