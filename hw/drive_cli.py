@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import dataclasses
-
-from smofc_common.cli import add_can_overrides, can_kwargs
-from smofc_common.config import load
+from smofc_common.cli import add_can_overrides, load_with_can
 
 
 def add_parser(sub) -> None:
@@ -18,10 +15,7 @@ def add_parser(sub) -> None:
 
 
 def _run(args) -> int:
-    from hw.config import DriveConfig, check_can_section
+    from hw.config import DriveConfig
     from hw.drive import run
 
-    cfg = load(DriveConfig, args.config)
-    cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
-    check_can_section(cfg.can)
-    return run(cfg)
+    return run(load_with_can(DriveConfig, args))

@@ -277,15 +277,8 @@ class Plant:
             va, sat = -amp.v_max, True
 
         self.load_torque = self.load(st.t) if self.p.loads else 0.0
-        # friction_torque() and ripple_torque() inlined: this is the simulator's hot loop
-        f = self.p.friction
-        delta = self.load_torque
-        if f.Tc or f.Ts:
-            x = w / f.ws
-            delta += (f.Tc + (f.Ts - f.Tc) * math.exp(-x * x)) * math.tanh(w / f.eps)
+        delta = self.load_torque + self.friction_torque(w) + self.ripple_torque(st.theta)
         th = st.theta
-        for a, n, ph in self._ripple:
-            delta += a * math.sin(n * th + ph)
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
         (g00, g01), (g10, g11), (g20, g21) = self._gam
         st.i = p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta

@@ -32,3 +32,15 @@ def can_kwargs(section: dict, args: argparse.Namespace) -> dict:
     if getattr(args, "can_channel", None):
         out["channel"] = args.can_channel
     return out
+
+
+def load_with_can(cls: type, args: argparse.Namespace):
+    """Load config ``cls`` from ``args.config`` (None: built-in) with --can-* applied."""
+    import dataclasses
+
+    from smofc_common.config import load
+
+    cfg = load(cls, args.config)
+    cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
+    cfg.validate("")
+    return cfg

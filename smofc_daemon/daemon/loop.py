@@ -19,6 +19,7 @@ when the cause is gone; the core starts afresh.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import logging
 import time
@@ -189,11 +190,10 @@ class Daemon:
         except ValueError as exc:
             self.throttle.warn("badref", "SPEED_REF ignored: %s", exc)
             return
-        ref = Reference(rc)
-        self._pending_ref = Reference(reference_from_params(profile, dict(zip(names, params)), start_s=0.0))
+        # kept for a restart of the core (it starts at t = 0); the running one starts now
+        self._pending_ref = Reference(dataclasses.replace(rc, start_s=0.0))
         if self.state == RUNNING:
-            # keep continuity: the new profile starts from now
-            self.core.set_reference(ref)
+            self.core.set_reference(Reference(rc))
         log.info("reference: %s %s", profile, dict(zip(names, params)))
 
     # ------------------------------------------------------------------ tick

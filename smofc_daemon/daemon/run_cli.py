@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 import signal
 import sys
 
-from smofc_common.cli import add_can_overrides, can_kwargs, fail
-from smofc_common.config import load
+from smofc_common.cli import add_can_overrides, fail, load_with_can
 
 
 def add_parser(sub) -> None:
@@ -30,8 +28,7 @@ def _run(args) -> int:
     from smofc_daemon.daemon.config import DaemonConfig
     from smofc_daemon.daemon.loop import Daemon
 
-    cfg = load(DaemonConfig, args.config)
-    cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
+    cfg = load_with_can(DaemonConfig, args)
     problems = check_gains(cfg.core.model, cfg.core.observer)
     if problems and not args.force:
         fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
