@@ -3,6 +3,7 @@
 can: {interface: localbus, channel: imdu}   # configs/can-socketcan.yaml for vcan0 / a real bus
 loop:
   collect_window: 0.0012   # s after SYNC to wait for DRIVE_ENCODER + DRIVE_CURRENT
+  wake_early: 0.0          # s: sleep to this long before each deadline, poll the rest (configs/lowlatency.yaml)
   spin_wait: false         # busy-poll for them (pin daemon and drive to different CPUs first)
   missing_limit: 3         # consecutive missing/stale samples -> SAFE_STOP
   drive_heartbeat_timeout: 0.35   # s

@@ -51,4 +51,4 @@ drive:
   realtime_priority: 0    # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, see README)
   nice: -10               # CFS nice value under normal scheduling
   cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
-  spin_us: 0              # busy-poll this long before each expected SYNC (0: sleep; see README)
+  spin_us: 0              # busy-poll from this long before each expected SYNC until its command (0: sleep)

@@ -310,6 +310,8 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
 
     latency = LoopTiming()
     sync_id = node.codec.ids["SYNC"]
+    cmd_id = node.codec.ids["VOLTAGE_CMD"]
+    awaiting_cmd = False
     spin = cfg.drive.spin_us * 1e-6
     last_sync: float | None = None
     sync_period = 0.002
@@ -326,12 +328,16 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
             now = time.monotonic() - t0
             wait = min(node.next_deadline() - now, IDLE_ADVANCE_S)
             if spin > 0 and last_sync is not None:
-                # Busy-poll from `spin` before the SYNC we expect until it comes (or
-                # a period later): a sleeping process answers 150 us later on this VM
-                # (wake-up plus cold caches), a polling one at once. Costs ~spin/period
-                # of a core.
+                # Busy-poll from `spin` before the SYNC we expect until that cycle's
+                # VOLTAGE_CMD is in (or a period later). On this VM a frame sent to a
+                # sleeping process costs its sender 60-300 us (the wake-up), and the
+                # sleeper answers ~130 us late; a polling receiver costs neither. Costs
+                # (spin + SYNC->command time) / period of a core: pin the drive and the
+                # daemon to different CPUs.
                 expected = last_sync + sync_period
-                if expected - spin <= now <= expected + sync_period:
+                if awaiting_cmd and now <= last_sync + sync_period:
+                    wait = 0.0
+                elif expected - spin <= now <= expected + sync_period:
                     wait = 0.0
                 else:
                     wait = min(wait, max(expected - spin - now, 0.0))
@@ -343,7 +349,10 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
                 age_in = time.time() - msg.timestamp
                 for f in node.handle(msg, bus_time(msg)):
                     bus.send(f)
-                if msg.arbitration_id == sync_id:
+                if msg.arbitration_id == cmd_id:
+                    awaiting_cmd = False
+                elif msg.arbitration_id == sync_id:
+                    awaiting_cmd = True
                     latency.read.add(age_in * 1e6)  # SYNC on the bus -> read by us
                     latency.exec.add((time.time() - msg.timestamp - age_in) * 1e6)  # -> answers sent
                     t_sync = bus_time(msg)

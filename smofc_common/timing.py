@@ -50,10 +50,13 @@ class LoopTiming:
         self.period = Histogram()
         self.cmd = Histogram()  #: SYNC sent -> VOLTAGE_CMD sent, us (the round trip included)
         self.overruns = 0
+        #: overruns in which our own execution (exec, without the wait for the drive)
+        #: alone took longer than a period; the rest were late wake-ups or waits
+        self.overruns_exec = 0
         self.missed_cycles = 0
 
     def summary(self) -> dict:
         return {"wake": self.wake.summary(), "read": self.read.summary(), "update": self.update.summary(),
                 "write": self.write.summary(), "exec": self.exec.summary(), "period": self.period.summary(),
                 "sync_to_cmd": self.cmd.summary(),
-                "overruns": self.overruns, "missed_cycles": self.missed_cycles}
+                "overruns": self.overruns, "overruns_exec": self.overruns_exec, "missed_cycles": self.missed_cycles}

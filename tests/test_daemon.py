@@ -247,6 +247,18 @@ def test_shipped_default_config_is_the_builtin_default():
     assert load(DaemonConfig, "configs/default.yaml") == load(DaemonConfig, None)
 
 
+def test_low_latency_profile_configs_load_and_differ_where_they_say():
+    from hw.config import DriveConfig
+    from smofc_common.config import load
+    from smofc_daemon.daemon.config import DaemonConfig
+
+    d = load(DaemonConfig, "configs/lowlatency.yaml")
+    assert (d.loop.wake_early, d.loop.spin_wait, d.realtime.cpus) == (0.0003, True, [1])
+    dr = load(DriveConfig, "configs/drive-lowlatency.yaml")
+    assert (dr.drive.cpus, dr.drive.spin_us) == ([0], 300.0)
+    assert set(d.realtime.cpus).isdisjoint(dr.drive.cpus)  # pinned apart: both poll
+
+
 def test_speed_ref_changes_the_running_reference(stack, channel):
     drive, daemon, node = stack
     r = run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel])
@@ -270,3 +282,43 @@ def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_pat
         refs = {round(v["w_ref"]) for _, v in node.seen["CTRL_SIGNALS"][-100:]}
         assert 150 not in refs
     assert "SPEED_REF refused" in open(daemon.log_path).read()
+
+
+@pytest.mark.parametrize("period", [0.001, 0.0005])
+def test_the_period_is_configuration_1_and_2_khz(bus_env, channel, procs, tmp_path, period):
+    """The same daemon at 1 kHz and 2 kHz (issue 4). The SYNC counter follows the
+    absolute deadlines (it jumps over missed cycles), so counters per second of bus time
+    equal 1/period however busy the machine is; every SYNC gets its VOLTAGE_CMD. How
+    often the drive's answers make the shorter window is timing (scripts/bench/
+    loop_timing.py), so supervision by missing samples is relaxed here; the control
+    quality at these rates is checked in lockstep (tests/test_sim.py)."""
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, {
+        "core": {"period": period},
+        "loop": {"collect_window": 0.6 * period, "missing_limit": 1000, "start_ticks": 5}})
+    with node:
+        wait_running(node, daemon)
+        syncs, cmds, truth = [], set(), []
+        sync_id, cmd_id, truth_id = (node.codec.ids[n] for n in ("SYNC", "VOLTAGE_CMD", "DRIVE_TRUTH"))
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            msg = node.bus.recv(timeout=0.1)
+            if msg is None:
+                continue
+            d = node.codec.decode(msg)
+            if d is None:
+                continue
+            if msg.arbitration_id == sync_id:
+                syncs.append((msg.timestamp, d[1]["counter"]))
+            elif msg.arbitration_id == cmd_id:
+                cmds.add(d[1]["counter"])
+            elif msg.arbitration_id == truth_id:
+                truth.append((msg.timestamp, d[1]["speed_true"]))
+    (t_a, c_a), (t_b, c_b) = syncs[0], syncs[-1]
+    laps = sum(1 for (_, a), (_, b) in zip(syncs, syncs[1:]) if b < a)  # 16-bit counter wrapped
+    rate = (c_b - c_a + 65536 * laps) / (t_b - t_a)
+    assert abs(rate * period - 1.0) < 0.01, rate  # 1 % (SYNC stamps: one send jitter over 4 s)
+    assert sum(1 for _, c in syncs if c in cmds) >= 0.99 * len(syncs)
+    # and the plant is driven: past the ramp the true speed is near the reference
+    late = [w for t, w in truth if t > truth[-1][0] - 1.0]
+    assert late and abs(sum(late) / len(late) - 100.0) < 10.0, (min(late), max(late))

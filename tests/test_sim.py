@@ -54,6 +54,20 @@ def test_abrupt_disconnect_is_detected_within_two_samples_and_tracked_on_the_est
     assert all(m == ESTIMATED for m in modes[k10 + 2:])
 
 
+@pytest.mark.parametrize("period", [0.001, 0.0005])
+def test_the_same_core_runs_at_1_and_2_khz(period):
+    """The period is configuration (issue 4: 1 kHz and 2 kHz): gains in continuous time,
+    observer and controllers discretised with the configured step. Same criteria as at
+    500 Hz: detection within 2 samples, dip under 5 % of the reference."""
+    r = sim("abrupt", period=period, duration=14)
+    s = r.summary
+    assert len(r.signals["mode"]) == round(14 / period)
+    assert s["detected_at_s"] is not None and s["detected_at_s"] - 10.0 <= 2 * period + 1e-9
+    assert s["false_alarms"] == 0
+    assert s["post_fault_min_true_over_ref"] > 0.95
+    assert s["estimate_rms_rpm"] < 1.0
+
+
 def test_incipient_paper_policy_chatters_at_4_rpm_and_robust_does_not():
     paper = sim("incipient", fdi__threshold_rpm=4)
     robust = sim("incipient", fdi__threshold_rpm=4, fdi__policy="robust")

@@ -4,7 +4,9 @@ For each scheduling variant (normal; SCHED_FIFO 80) it runs cyclictest (Debian
 rt-tests, installed if missing) at the same period and priority, then the real stack
 (smofc drive + smofc run on a private local bus) for the same time, and reads the
 daemon's own statistics (`smofc run --timing-json`). Also the loop at 1 kHz and 2 kHz
-(normal scheduling). Targets from issue 4: wake-up p99 <= 2x cyclictest's; exec
+(normal scheduling), the loop with no drive, and the opt-in pinned + polling profile.
+cyclictest runs twice: alone, and beside the running stack (the machine's own latency
+under the same load). Targets from issue 4: wake-up p99 <= 2x cyclictest's; exec
 p99 <= 100 us; SYNC -> VOLTAGE_CMD p99 <= 500 us; no overrun of our own at 2 kHz.
 
 Usage: python scripts/bench/loop_timing.py [--seconds 15]
@@ -58,32 +60,49 @@ def cyclictest(period_us: int, prio: int, seconds: float) -> dict:
             "max_us": int(mx.group(1)) if mx else None}
 
 
-def stack(seconds: float, prio: int, period: float, window: float, tmp: Path) -> dict:
+def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, tag: str,
+          drive_extra: dict | None = None, loop_extra: dict | None = None, rt_extra: dict | None = None,
+          with_drive: bool = True, beside=None) -> dict:
+    """Run drive + daemon for ``seconds``; ``beside(seconds)`` runs meanwhile (cyclictest)."""
     env = os.environ.copy()
-    env["SMOFC_BUS_DIR"] = str(tmp / f"bus-{prio}-{period}")
+    env["SMOFC_BUS_DIR"] = str(tmp / f"bus-{tag}")
     ch = "bench"
-    (tmp / "d.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
-                                                "drive": {"realtime_priority": max(prio - 10, 0)}}))
-    (tmp / "r.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
-                                                "loop": {"missing_limit": 1000, "collect_window": window},
-                                                "realtime": {"priority": prio},
-                                                "core": {"period": period}}))
-    tj = tmp / f"timing-{prio}-{period}.json"
-    d = subprocess.Popen(SMOFC + ["drive", "--config", str(tmp / "d.yaml")], env=env, cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.5)
-    r = subprocess.Popen(SMOFC + ["run", "--config", str(tmp / "r.yaml"), "--timing-json", str(tj)], env=env, cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(seconds)
+    (tmp / f"d-{tag}.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
+                                                       "drive": {"realtime_priority": max(prio - 10, 0), **(drive_extra or {})}}))
+    (tmp / f"r-{tag}.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
+                                                       "loop": {"missing_limit": 1000, "collect_window": window, **(loop_extra or {})},
+                                                       "realtime": {"priority": prio, **(rt_extra or {})},
+                                                       "core": {"period": period}}))
+    tj = tmp / f"timing-{tag}.json"
+    d = None
+    if with_drive:
+        d = subprocess.Popen(SMOFC + ["drive", "--config", str(tmp / f"d-{tag}.yaml")], env=env, cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(1.5)
+    r = subprocess.Popen(SMOFC + ["run", "--config", str(tmp / f"r-{tag}.yaml"), "--timing-json", str(tj)], env=env,
+                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    side = None
+    if beside is not None:
+        time.sleep(1.0)  # the daemon is in its loop
+        side = beside(seconds)
+    else:
+        time.sleep(seconds)
     r.send_signal(signal.SIGTERM)
     r.wait(30)
-    d.send_signal(signal.SIGTERM)
-    d.wait(30)
+    if d is not None:
+        d.send_signal(signal.SIGTERM)
+        d.wait(30)
     data = json.loads(tj.read_text())
     tm = data["timing"]
-    return {"ticks": data["ticks"], "wake": tm["wake"], "exec": tm["exec"], "read": tm["read"],
-            "sync_to_cmd": tm["sync_to_cmd"], "overruns": tm["overruns"], "missed_cycles": tm["missed_cycles"],
-            "missed_samples": data["counters"]["missed_samples"]}
+    out = {"ticks": data["ticks"], "wake": tm["wake"], "exec": tm["exec"], "read": tm["read"],
+           "update": tm["update"], "write": tm["write"], "sync_to_cmd": tm["sync_to_cmd"],
+           "overruns": tm["overruns"], "overruns_exec": tm["overruns_exec"], "missed_cycles": tm["missed_cycles"],
+           "missed_samples": data["counters"]["missed_samples"]}
+    return out if side is None else {"smofc": out, "beside": side}
+
+
+def _ratio(a, b):
+    return round(a / b, 2) if a and b else None
 
 
 def main() -> int:
@@ -91,15 +110,35 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=15.0)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="smofc-loopbench-"))
-    out: dict = {"seconds": a.seconds}
+    sec = a.seconds
+    out: dict = {"seconds": sec}
     for name, prio in (("normal", 0), ("fifo80", 80)):
-        ct = cyclictest(2000, prio, a.seconds)
-        ours = stack(a.seconds, prio, 0.002, 0.0012, tmp)
-        out[name] = {"cyclictest": ct, "smofc": ours,
-                     "wake_p99_ratio_vs_cyclictest": round(ours["wake"]["p99_us"] / ct["p99_us"], 2) if ct["p99_us"] else None}
+        alone = cyclictest(2000, prio, sec)
+        ours = stack(sec, prio, 0.002, 0.0012, tmp, name)
+        # cyclictest again, this time while the stack runs: the machine's own wake-up
+        # latency under the same load (the stack's figures from this run are not used)
+        loaded = stack(sec, prio, 0.002, 0.0012, tmp, name + "-ct",
+                       beside=lambda s, p=prio: cyclictest(2000, p, s))["beside"]
+        out[name] = {"cyclictest_alone": alone, "cyclictest_beside_stack": loaded, "smofc": ours,
+                     "wake_p99_ratio_vs_cyclictest_alone": _ratio(ours["wake"]["p99_us"], alone["p99_us"]),
+                     "wake_p99_ratio_vs_cyclictest_beside_stack": _ratio(ours["wake"]["p99_us"], loaded["p99_us"])}
+    # the loop with its peer off: no drive, so no answers and no wake-ups of another
+    # process (what the loop costs by itself)
+    out["normal_no_drive"] = stack(sec, 0, 0.002, 0.0012, tmp, "nodrive", with_drive=False)
+    # the hybrid wait: woken 300 us early and polling to the deadline (the drive polls
+    # from 300 us before the SYNC it expects): the tick starts on an awake core
+    out["normal_wake_early"] = stack(sec, 0, 0.002, 0.0012, tmp, "early", drive_extra={"spin_us": 300},
+                                     loop_extra={"wake_early": 0.0003})
+    out["normal_wake_early"]["wake_p99_ratio_vs_cyclictest_alone"] = _ratio(
+        out["normal_wake_early"]["wake"]["p99_us"], out["normal"]["cyclictest_alone"]["p99_us"])
+    # opt-in low-latency profile: both processes pinned apart and polling while a frame
+    # is due (no wake-up on either side of the round trip)
+    out["pinned_polling"] = stack(sec, 0, 0.002, 0.0012, tmp, "pinned", drive_extra={"cpus": [0], "spin_us": 300},
+                                  loop_extra={"spin_wait": True, "wake_early": 0.0003}, rt_extra={"cpus": [1]})
     for hz, period, window in (("1kHz", 0.001, 0.0006), ("2kHz", 0.0005, 0.0003)):
-        out[hz] = stack(a.seconds, 0, period, window, tmp)
-    out["targets"] = {"wake_p99_ratio_max": 2.0, "exec_p99_us_max": 100, "sync_to_cmd_p99_us_max": 500}
+        out[hz] = stack(sec, 0, period, window, tmp, hz)
+    out["targets"] = {"wake_p99_ratio_max": 2.0, "exec_p99_us_max": 100, "sync_to_cmd_p99_us_max": 500,
+                      "overruns_exec_at_2kHz": 0}
     print(json.dumps(out, indent=2))
     return 0
 

@@ -13,6 +13,8 @@ from smofc_daemon.core.config import CoreConfig
 @dataclass
 class LoopConfig:
     collect_window: float = param(0.0012, "s", "how long after SYNC the answers are awaited", gt=0, max=0.05)
+    wake_early: float = param(0.0, "s", "sleep until this long before each deadline, then busy-wait to it: on a VM a core that "
+                              "slept runs the tick ~4x slower (measured); costs wake_early/period of a core", min=0, max=0.001)
     spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
     missing_limit: int = param(3, "", "consecutive missing/stale samples -> SAFE_STOP (3: within 3 periods of the last good one)", min=1, max=1000)
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)

@@ -110,6 +110,8 @@ class Daemon:
         self._next_hb_ns = 0
         self._next_status_ns = 0
         self.ticks = 0
+        self.exec_ns = 0
+        self._last_t0 = 0
         # flight recorder: the last 64 ticks, preallocated (no per-tick allocation)
         self._fr_k, self._fr_wake, self._fr_read, self._fr_have = [0] * 64, [0.0] * 64, [0.0] * 64, [0] * 64
         self._fr_pos = 0
@@ -309,7 +311,11 @@ class Daemon:
         tm.read.add((t_read - t_sync) / 1e3)
         tm.update.add((t_update - t_read) / 1e3)
         tm.write.add((t_write - t_update) / 1e3)
-        tm.exec.add(((t_sync - t0) + (t_write - t_read)) / 1e3)
+        self.exec_ns = (t_sync - t0) + (t_write - t_read)
+        tm.exec.add(self.exec_ns / 1e3)
+        if self._last_t0:
+            tm.period.add((t0 - self._last_t0) / 1e3)  # wake to wake: the period as lived
+        self._last_t0 = t0
         if self._ready_sent is False and self.state == RUNNING and out is not None:
             self.notifier.ready(self.status_text())
             self._ready_sent = True
@@ -365,9 +371,17 @@ class Daemon:
         t_start = time.monotonic_ns() + period
         k = 0
         deadline = t_start
+        early = int(self.cfg.loop.wake_early * 1e9)
         try:
             while not self.stop_requested:
-                sleep_until_ns(deadline)
+                if early:
+                    # Hybrid wait: the kernel wakes us `early` ahead, the last stretch is
+                    # polled, so the tick starts on time on a core that is awake.
+                    sleep_until_ns(deadline - early)
+                    while time.monotonic_ns() < deadline:
+                        pass
+                else:
+                    sleep_until_ns(deadline)
                 self.tick(k, deadline)
                 now = time.monotonic_ns()
                 self.housekeeping(now)
@@ -377,13 +391,14 @@ class Daemon:
                     # overrun: do not burst to catch up; skip to the next deadline ahead
                     missed = (now - deadline) // period
                     self.timing.overruns += 1
+                    if self.exec_ns > period:
+                        self.timing.overruns_exec += 1
                     self.timing.missed_cycles += int(missed)
                     k += int(missed) + 1
                     deadline += (int(missed) + 1) * period
                 else:
                     k += 1
                     deadline = nxt
-                self.timing.period.add(period / 1e3)
         finally:
             self.safe_shutdown(k)
         return 0
