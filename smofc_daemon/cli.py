@@ -19,6 +19,7 @@ SUBCOMMANDS = (
     ("sim", "smofc_daemon.sim.sim_cli"),
     ("run", "smofc_daemon.daemon.run_cli"),
     ("status/ref/clear/estop", "smofc_daemon.daemon.tools_cli"),
+    ("view", "smofc_daemon.telemetry.view_cli"),
 )
 
 

@@ -48,6 +48,8 @@ from typing import Any
 import can
 from can import BusABC, Message
 
+from smofc_common.procs import pid_alive
+
 #: Wire header: send time (CLOCK_REALTIME, s), arbitration id, flags, data length.
 WIRE_HEADER = struct.Struct("<dIBB")
 _F_EXT, _F_RTR, _F_ERR, _F_FD, _F_BRS, _F_ESI = 1, 2, 4, 8, 16, 32
@@ -87,16 +89,6 @@ def _make_private_dir(path: Path, gid: int | None) -> None:
             os.chown(path, -1, gid)
         if st.st_mode & 0o7777 != 0o770:
             os.chmod(path, 0o770)
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 class LocalBus(BusABC):
@@ -225,7 +217,7 @@ class LocalBus(BusABC):
                 pid = int(name.split("-", 1)[0])
             except ValueError:
                 return
-            if not _pid_alive(pid):
+            if not pid_alive(pid):
                 for stale in (path, self._dir / f"{name}.flt"):
                     try:
                         stale.unlink()

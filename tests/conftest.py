@@ -36,6 +36,8 @@ class Procs:
     def __init__(self, tmp_path: Path):
         self.tmp = tmp_path
         self.procs: list[subprocess.Popen] = []
+        #: pids of processes our children started (telemetry, Rerun server): stopped last
+        self.pids: list[int] = []
 
     def start(self, args: list[str], name: str = "proc", **kw) -> subprocess.Popen:
         log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
@@ -57,6 +59,28 @@ class Procs:
     def stop_all(self) -> None:
         for p in reversed(self.procs):
             self.stop(p)
+        for pid in self.pids:  # they exit by themselves once their parent is gone; make sure
+            if wait_for(lambda: not _alive(pid), 10.0):
+                continue
+            try:
+                if os.getpgid(pid) == pid:
+                    os.killpg(pid, signal.SIGKILL)  # a session leader (the Rerun server): its children too
+                else:
+                    os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (its parent, one of ours, has not reaped it yet) is gone for us
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 @pytest.fixture

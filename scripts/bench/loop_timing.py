@@ -62,7 +62,7 @@ def cyclictest(period_us: int, prio: int, seconds: float) -> dict:
 
 def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, tag: str,
           drive_extra: dict | None = None, loop_extra: dict | None = None, rt_extra: dict | None = None,
-          with_drive: bool = True, beside=None) -> dict:
+          with_drive: bool = True, beside=None, run_sections: dict | None = None) -> dict:
     """Run drive + daemon for ``seconds``; ``beside(seconds)`` runs meanwhile (cyclictest)."""
     env = os.environ.copy()
     env["SMOFC_BUS_DIR"] = str(tmp / f"bus-{tag}")
@@ -72,7 +72,7 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
     (tmp / f"r-{tag}.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
                                                        "loop": {"missing_limit": 1000, "collect_window": window, **(loop_extra or {})},
                                                        "realtime": {"priority": prio, **(rt_extra or {})},
-                                                       "core": {"period": period}}))
+                                                       "core": {"period": period}, **(run_sections or {})}))
     tj = tmp / f"timing-{tag}.json"
     d = None
     if with_drive:
@@ -97,7 +97,7 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
     out = {"ticks": data["ticks"], "wake": tm["wake"], "exec": tm["exec"], "read": tm["read"],
            "update": tm["update"], "write": tm["write"], "sync_to_cmd": tm["sync_to_cmd"],
            "overruns": tm["overruns"], "overruns_exec": tm["overruns_exec"], "missed_cycles": tm["missed_cycles"],
-           "missed_samples": data["counters"]["missed_samples"]}
+           "missed_samples": data["counters"]["missed_samples"], "telemetry": data.get("telemetry")}
     return out if side is None else {"smofc": out, "beside": side}
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hw.config import DEFAULT_CAN, check_can_section
-from smofc_common.config import param
+from smofc_common.config import ConfigError, param
 from smofc_daemon.core.config import CoreConfig
 
 
@@ -39,11 +39,30 @@ class SecurityConfig:
 
 
 @dataclass
+class TelemetryConfig:
+    rerun: str = param("off", doc="off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (README: Live view)")
+    capacity: int = param(65536, "samples", "shared-memory ring between loop and telemetry process (131 s at 500 Hz)",
+                          min=1024, max=1 << 22)
+    batch: float = param(0.1, "s", "how often the telemetry process sends to Rerun", gt=0, max=5)
+    nice: int = param(10, "", "nice value of the telemetry process (it yields the CPU to the loop and the drive)",
+                      min=-20, max=19)
+
+    def validate(self, prefix: str) -> None:
+        from smofc_daemon.telemetry.rerun_sink import Spec, SpecError
+
+        try:
+            Spec.parse(self.rerun)
+        except SpecError as exc:
+            raise ConfigError(f"{prefix}.rerun: {exc}") from None
+
+
+@dataclass
 class DaemonConfig:
     can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
     loop: LoopConfig = field(default_factory=LoopConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     security: SecurityConfig = field(default_factory=SecurityConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     core: CoreConfig = field(default_factory=CoreConfig)
 
     def validate(self, prefix: str) -> None:

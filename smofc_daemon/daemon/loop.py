@@ -45,6 +45,8 @@ REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "est
 DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
+NAN = float("nan")
+EV_NONE, EV_DETECTION, EV_READMISSION, EV_SAFE_STOP, EV_RUNNING = range(5)  # = telemetry.ring.EVENT_CODES
 
 
 @dataclass
@@ -110,6 +112,10 @@ class Daemon:
         self._next_hb_ns = 0
         self._next_status_ns = 0
         self.ticks = 0
+        #: telemetry ring (smofc_daemon.telemetry.ring.RingWriter) or None: one push per period
+        self.telemetry = None
+        self._telemetry_owner = None
+        self._event = EV_NONE
         self.exec_ns = 0
         self._last_t0 = 0
         # flight recorder: the last 64 ticks, preallocated (no per-tick allocation)
@@ -126,6 +132,8 @@ class Daemon:
         else:
             log.info("%s -> %s", STATE_NAMES[self.state], STATE_NAMES[state])
         self.state, self.reason = state, reason
+        if state in (SAFE_STOP, RUNNING):
+            self._event = EV_SAFE_STOP if state == SAFE_STOP else EV_RUNNING
         self.notifier.status(self.status_text())
 
     def flight_record(self, n: int = 12) -> str:
@@ -283,6 +291,7 @@ class Daemon:
                 e = out.event
                 if e.kind == "detection":
                     c.detections += 1
+                self._event = EV_DETECTION if e.kind == "detection" else EV_READMISSION
                 log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
         t_update = time.monotonic_ns()
 
@@ -316,10 +325,46 @@ class Daemon:
         if self._last_t0:
             tm.period.add((t0 - self._last_t0) / 1e3)  # wake to wake: the period as lived
         self._last_t0 = t0
+        if self.telemetry is not None:
+            self._push(k, deadline_ns, out, got, (t0 - deadline_ns) / 1e3)
         if self._ready_sent is False and self.state == RUNNING and out is not None:
             self.notifier.ready(self.status_text())
             self._ready_sent = True
         self.ticks += 1
+
+    def attach_telemetry(self, telemetry) -> None:
+        """``telemetry``: a :class:`smofc_daemon.telemetry.process.Telemetry`."""
+        self._telemetry_owner = telemetry
+        self.telemetry = telemetry.ring
+
+    def _push(self, k: int, deadline_ns: int, out, got: dict, wake_us: float) -> None:
+        """This tick into the telemetry ring: a few microseconds, never blocks."""
+        t = k * self.cfg.core.period
+        mode = (self.core.fdi.mode if self.state == RUNNING else MODE_SAFE_STOP) if self.state in (RUNNING, SAFE_STOP) else NAN
+        enc, cur = got.get("DRIVE_ENCODER"), got.get("DRIVE_CURRENT")
+        w_meas = enc["speed_meas"] if enc is not None else NAN
+        i_meas = cur["current"] if cur is not None else NAN
+        tm = self.timing
+        if out is not None:
+            r = RPM_PER_RAD_S
+            self.telemetry.push(k, t, time.time(), self.state, self.reason, mode, out.w_ref * r, w_meas, out.w_hat * r,
+                                out.residual_rpm, out.threshold_rpm, out.i_ref, i_meas, out.voltage,
+                                out.sigma_w, out.sigma_i, wake_us, self.exec_ns / 1e3, tm.overruns, self._event)
+        else:
+            self.telemetry.push(k, t, time.time(), self.state, self.reason, mode, NAN, w_meas, NAN, NAN, NAN, NAN, i_meas,
+                                self._last_v if self.state == RUNNING else 0.0, NAN, NAN, wake_us,
+                                self.exec_ns / 1e3, tm.overruns, self._event)
+        self._event = EV_NONE
+
+    def _push_skipped(self, k0: int, n: int) -> None:
+        """Cycles skipped after an overrun: one row each (no sample, no command), so the
+        recording's timeline has every period and shows the gap."""
+        wall = time.time()
+        h = self.cfg.core.period
+        for j in range(min(n, 1000)):
+            k = k0 + j
+            self.telemetry.push(k, k * h, wall, self.state, self.reason, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN,
+                                NAN, NAN, self.timing.overruns, EV_NONE)
 
     def _send_status(self, out, counter: int) -> None:
         codec, bus = self.codec, self.bus
@@ -355,6 +400,8 @@ class Daemon:
                                             exec_p99=min(tm.exec.percentile(0.99), 65535),
                                             wake_max=min(tm.wake.max_us, 65535), missed_cycles=tm.missed_cycles & m16))
             gc.collect(0)
+            if self._telemetry_owner is not None:
+                self._telemetry_owner.check()
         if self._wd_interval_ns and now_ns >= self._next_wd_ns:
             self._next_wd_ns = now_ns + self._wd_interval_ns
             self.notifier.watchdog()
@@ -394,6 +441,8 @@ class Daemon:
                     if self.exec_ns > period:
                         self.timing.overruns_exec += 1
                     self.timing.missed_cycles += int(missed)
+                    if self.telemetry is not None:
+                        self._push_skipped(k + 1, int(missed))
                     k += int(missed) + 1
                     deadline += (int(missed) + 1) * period
                 else:

@@ -15,6 +15,8 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
     p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
     p.add_argument("--timing-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")
+    p.add_argument("--rerun", metavar="SPEC", help="live view / recording: off, spawn, connect[=URL], serve[=HOST], "
+                                                   "save=FILE.rrd (default: telemetry.rerun of the config, off)")
     add_can_overrides(p)
     p.set_defaults(func=_run)
 
@@ -29,6 +31,14 @@ def _run(args) -> int:
     from smofc_daemon.daemon.loop import Daemon
 
     cfg = load_with_can(DaemonConfig, args)
+    if args.rerun is not None:
+        from smofc_daemon.telemetry.rerun_sink import Spec, SpecError
+
+        try:
+            Spec.parse(args.rerun)
+        except SpecError as exc:
+            fail("smofc run", f"--rerun: {exc}")
+        cfg.telemetry.rerun = args.rerun
     problems = check_gains(cfg.core.model, cfg.core.observer)
     if problems and not args.force:
         fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
@@ -43,6 +53,14 @@ def _run(args) -> int:
     except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
         fail("smofc run", f"cannot open the bus {cfg.can}: {exc}", code=1)
     daemon = Daemon(cfg, bus, Notifier())
+    telemetry = None
+    if cfg.telemetry.rerun != "off":
+        from smofc_daemon.telemetry.process import Telemetry
+
+        tc = cfg.telemetry
+        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs)
+        telemetry.wait_ready()
+        daemon.attach_telemetry(telemetry)
 
     def _stop(signum, _frame):
         daemon.stop_requested = True
@@ -56,10 +74,13 @@ def _run(args) -> int:
         return daemon.run()
     finally:
         bus.shutdown()
+        if telemetry is not None:
+            telemetry.close()
         if args.timing_json:
             import json
             from dataclasses import asdict
 
             with open(args.timing_json, "w") as f:
                 json.dump({"timing": daemon.timing.summary(), "counters": asdict(daemon.counters),
-                           "ticks": daemon.ticks, "period_s": cfg.core.period}, f, indent=2)
+                           "ticks": daemon.ticks, "period_s": cfg.core.period,
+                           "telemetry": telemetry.summary() if telemetry is not None else None}, f, indent=2)

@@ -27,6 +27,8 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--force", action="store_true", help="run even if the observer gains fail their start-up check")
+    p.add_argument("--rerun", metavar="SPEC", default="off",
+                   help="also send the signals to Rerun: off, spawn, connect[=URL], serve[=HOST], save=FILE.rrd")
     p.set_defaults(func=_run)
 
 
@@ -53,6 +55,12 @@ def _run(args) -> int:
     from smofc_daemon.core.observer import check_gains
     from smofc_daemon.sim.lockstep import simulate, write_outputs
 
+    from smofc_daemon.telemetry.rerun_sink import Spec, SpecError
+
+    try:
+        spec = Spec.parse(args.rerun)
+    except SpecError as exc:
+        fail("smofc sim", f"--rerun: {exc}")
     try:
         sc = build(args)
     except FaultError as exc:
@@ -65,6 +73,10 @@ def _run(args) -> int:
             sys.stderr.write(f"smofc sim: warning: {pr}\n")
     res = simulate(sc)
     write_outputs(res, args.out)
+    if spec.mode != "off":
+        from smofc_daemon.telemetry.rerun_sink import record_simulation
+
+        record_simulation(res, spec)
     keep = ("scenario", "fault_at_s", "detected_at_s", "detection_delay_s", "detections", "false_alarms",
             "estimate_rms_rpm", "tracking_rms_rpm", "max_speed_error_rpm", "sim_seconds", "wall_seconds",
             "realtime_factor")

@@ -44,6 +44,7 @@ FIELDS = (
     "t",          # sample time, s (k * period)
     "wall",       # CLOCK_REALTIME at the tick, s
     "state",      # daemon state (INIT, WAIT_DRIVE, RUNNING, SAFE_STOP)
+    "reason",     # SAFE_STOP reason (smofc_daemon.daemon.loop.REASONS)
     "mode",       # feedback mode (SENSOR 0, ESTIMATED 1, SAFE_STOP 2)
     "w_ref", "w_meas", "w_hat", "residual", "threshold",
     "i_ref", "i", "V", "sigma_w", "sigma_i",
@@ -90,6 +91,11 @@ class RingWriter:
         return _Q.unpack_from(self._mm, OFF_DROPPED)[0]
 
     @property
+    def consumed(self) -> int:
+        """Samples the consumer has taken (read or dropped)."""
+        return _Q.unpack_from(self._mm, OFF_TAIL)[0]
+
+    @property
     def consumer_beat(self) -> float:
         return _D.unpack_from(self._mm, OFF_BEAT)[0]
 
@@ -130,6 +136,11 @@ class RingReader:
     @property
     def head(self) -> int:
         return _Q.unpack_from(self._mm, OFF_HEAD)[0]
+
+    def discard(self, n: int) -> None:
+        """Count ``n`` samples already read as dropped (nobody to deliver them to)."""
+        self.dropped += n
+        _Q.pack_into(self._mm, OFF_DROPPED, self.dropped)
 
     def read(self, limit: int | None = None) -> np.ndarray:
         cap = self.capacity

@@ -1,0 +1,268 @@
+"""Telemetry off the real-time path: the shared-memory ring, recordings read back with
+rerun.chunk.RrdReader, a dead viewer, and the web viewer checked in headless Chromium."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smofc_daemon.telemetry.rerun_sink import SCALARS, TRUE_SPEED
+from smofc_daemon.telemetry.ring import FIELDS, RingReader, RingWriter
+from tests.conftest import ROOT, SMOFC, _alive, run_cli, wait_for, write_config
+from tests.drive_fixture import start_drive
+from tests.test_daemon import ROOMY, RUNNING, wait_running
+
+STREAMS = list(SCALARS)  # every per-tick stream of the daemon
+
+
+def row(k: float) -> tuple:
+    return tuple(float(k) if f == "k" else float(k) * 0.5 for f in FIELDS)
+
+
+# ---------------------------------------------------------------- the ring
+def test_ring_delivers_in_order_and_counts_nothing_lost(tmp_path):
+    w = RingWriter(tmp_path / "r", capacity=1024)
+    r = RingReader(tmp_path / "r")
+    for k in range(1000):
+        w.push(*row(k))
+    got = r.read()
+    assert list(got["k"]) == list(range(1000)) and np.all(got["t"] == got["k"] * 0.5)
+    assert r.dropped == 0 and w.dropped == 0 and w.consumed == 1000
+    assert len(r.read()) == 0  # nothing twice
+
+
+def test_ring_drops_oldest_first_when_the_reader_is_slow_and_says_how_many(tmp_path):
+    w = RingWriter(tmp_path / "r", capacity=1024)
+    r = RingReader(tmp_path / "r")
+    for k in range(5000):  # the producer never waits
+        w.push(*row(k))
+    got = r.read()
+    assert list(got["k"]) == list(range(5000 - 1024, 5000))  # the newest capacity's worth
+    assert r.dropped == 5000 - 1024 and w.dropped == 5000 - 1024  # published to the producer
+
+
+def test_ring_discards_slots_overwritten_while_it_copied(tmp_path):
+    """A torn sample is never delivered: the reader re-reads head after its copy."""
+    w = RingWriter(tmp_path / "r", capacity=1024)
+    for k in range(1000):
+        w.push(*row(k))
+
+    class Racing(RingReader):
+        calls = 0
+
+        @property
+        def head(self):
+            Racing.calls += 1
+            if Racing.calls == 2:  # during the copy the producer wrote 300 more
+                for k in range(1000, 1300):
+                    w.push(*row(k))
+            return super().head
+
+    r = Racing(tmp_path / "r")
+    got = r.read()
+    # slots of samples 0..275 were rewritten by 1024..1299 while we copied: dropped
+    assert got["k"][0] == 1300 - 1024 and got["k"][-1] == 999 and r.dropped == 1300 - 1024
+    assert list(r.read()["k"]) == list(range(1000, 1300))
+
+
+def test_ring_file_is_private(tmp_path):
+    w = RingWriter(tmp_path / "r", capacity=1024)
+    assert os.stat(w.path).st_mode & 0o777 == 0o600
+
+
+# ----------------------------------------------------------- recordings
+def read_rrd(path: Path) -> tuple[Counter, dict]:
+    """Rows per entity, and the largest sample_time per entity (s)."""
+    from rerun.chunk import RrdReader
+
+    rows, t_max = Counter(), {}
+    for ch in RrdReader(str(path)).stream():
+        if ch.is_static:  # series styles, not samples
+            continue
+        e = str(ch.entity_path)
+        rows[e] += ch.num_rows
+        if "sample_time" in ch.timeline_names:
+            col = ch.to_record_batch().column("sample_time").to_numpy()
+            t = float(np.max(col.astype("int64"))) / 1e9  # durations are nanoseconds
+            t_max[e] = max(t_max.get(e, 0.0), t)
+    return rows, t_max
+
+
+def test_sim_writes_the_same_streams(tmp_path):
+    rrd = tmp_path / "sim.rrd"
+    r = run_cli(["sim", "--scenario", "abrupt", "--duration", "12", "--out", str(tmp_path / "o"),
+                 "--rerun", f"save={rrd}"])
+    assert r.returncode == 0, r.stderr
+    rows, t_max = read_rrd(rrd)
+    n = round(12 / 0.002)
+    for e in ("/speed/ref", "/speed/measured", "/speed/estimate", "/speed/true", "/residual/residual",
+              "/residual/threshold", "/mode/feedback", "/current/i", "/voltage/V", "/sliding/sigma_w"):
+        assert rows[e] == n, (e, rows[e])
+    assert rows["/events"] == 1  # the one detection of the abrupt fault
+    assert abs(t_max["/speed/ref"] - (n - 1) * 0.002) < 1e-6
+
+
+def start_daemon_with(procs, tmp_path, channel, telemetry: dict, extra=None, name="daemon"):
+    cfg = {"can": {"interface": "localbus", "channel": channel}, "telemetry": telemetry, **ROOMY}
+    for k, v in (extra or {}).items():
+        cfg[k] = v
+    path = write_config(tmp_path, f"{name}.yaml", cfg)
+    tj = tmp_path / f"{name}-timing.json"
+    p = procs.start(SMOFC + ["run", "--config", str(path), "--timing-json", str(tj)], name=name)
+    p.timing_json = tj
+    return p
+
+
+def child_pids(procs, p, want=("telemetry",), timeout=30.0) -> dict:
+    """The telemetry process (and the Rerun server) the daemon started, from its log;
+    registered so that teardown stops them too."""
+    pat = {"telemetry": re.compile(r"telemetry process (\d+)"), "server": re.compile(r"Rerun server pid (\d+)")}
+    found: dict = {}
+
+    def look():
+        text = Path(p.log_path).read_text(errors="replace")
+        for k, rx in pat.items():
+            m = rx.search(text)
+            if m and k not in found:
+                found[k] = int(m.group(1))
+                procs.pids.append(found[k])
+        return all(k in found for k in want)
+
+    wait_for(look, timeout, 0.1)
+    return found
+
+
+def stack_with(procs, tmp_path, channel, telemetry: dict, want=("telemetry",), extra=None):
+    """Drive + daemon with ``telemetry``, RUNNING; returns (node, daemon, child pids).
+    Use the node in a ``with`` block (it is closed at its end)."""
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon_with(procs, tmp_path, channel, telemetry, extra=extra)
+    kids = child_pids(procs, daemon, want=want)
+    assert all(k in kids for k in want), kids
+    wait_running(node, daemon)
+    return node, daemon, kids
+
+
+def test_a_minute_at_500_hz_is_recorded_completely(bus_env, channel, procs, tmp_path):
+    """Issue 5: 60 s with save=: 30,000 samples of each stream, 0 dropped. One row per
+    period: cycles skipped after an overrun are rows too (NaN: no sample), so the
+    timeline is complete and shows the gap."""
+    rrd = tmp_path / "run.rrd"
+    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": f"save={rrd}"})
+    with node:
+        time.sleep(60.5)
+        assert node.wait_for("CTRL_HEARTBEAT", 2.0) is not None
+    assert procs.stop(daemon) == 0
+    assert wait_for(lambda: not _alive(kids["telemetry"]), 20.0, 0.1), "telemetry did not finish"
+    summary = json.loads(daemon.timing_json.read_text())
+    assert summary["telemetry"]["dropped"] == 0
+    rows, t_max = read_rrd(rrd)
+    pushed = summary["telemetry"]["pushed"]
+    assert pushed >= 30000
+    for e in STREAMS:
+        assert rows["/" + e] == pushed, (e, rows["/" + e], pushed)  # every sample of every stream
+    assert rows["/" + TRUE_SPEED] > 0.9 * pushed  # DRIVE_TRUTH matched by counter
+    assert "telemetry: " in Path(daemon.log_path).read_text() and " 0 dropped" in Path(daemon.log_path).read_text()
+
+
+def test_recording_survives_a_crash_of_the_daemon(bus_env, channel, procs, tmp_path):
+    """kill -9 of the loop: the telemetry process notices, flushes and exits; the file
+    is readable and holds all but the last second or so."""
+    rrd = tmp_path / "crash.rrd"
+    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": f"save={rrd}"})
+    with node:
+        node.pump(time.monotonic() + 5.0)
+        last_sync = node.seen["SYNC"][-1][1]["counter"]
+        first_sync = node.seen["SYNC"][0][1]["counter"]
+        os.kill(daemon.pid, signal.SIGKILL)
+        daemon.wait(5)
+    assert wait_for(lambda: not _alive(kids["telemetry"]), 20.0, 0.1), "telemetry did not exit after the crash"
+    rows, t_max = read_rrd(rrd)
+    assert last_sync > first_sync  # no 16-bit wrap in a 10 s run
+    # the last tick the bus saw was k = last_sync (t = k * 2 ms); the file reaches within 1 s
+    assert t_max["/speed/estimate"] >= last_sync * 0.002 - 1.0, (t_max["/speed/estimate"], last_sync)
+
+
+def test_a_dead_viewer_costs_the_loop_nothing_and_is_reported_once(bus_env, channel, procs, tmp_path):
+    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": "serve"}, want=("telemetry", "server"))
+    with node:
+        os.killpg(kids["server"], signal.SIGKILL)  # the viewer/server goes away mid-run
+        node.seen.clear()
+        node.pump(time.monotonic() + 4.0)
+        syncs = len(node.seen["SYNC"])
+        states = {v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]}
+    assert syncs > 0.8 * 4.0 / 0.002  # still ticking (rate itself: scripts/bench/rerun_overhead.py)
+    assert states == {RUNNING}
+    assert procs.stop(daemon) == 0
+    log = Path(daemon.log_path).read_text()
+    assert log.count("the Rerun viewer/server is gone") == 1, log[-3000:]
+    summary = json.loads(daemon.timing_json.read_text())
+    assert summary["telemetry"]["dropped"] > 0  # counted, not silently lost
+    assert log.count("samples are being dropped") == 1
+
+
+def test_serve_binds_only_loopback(bus_env, channel, procs, tmp_path):
+    daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": "serve"})
+    kids = child_pids(procs, daemon, want=("telemetry", "server"))
+    assert "server" in kids
+    def group(ln):  # the rerun script runs the viewer binary as its child, in its session
+        m = re.search(r"pid=(\d+),", ln)
+        try:
+            return m is not None and os.getpgid(int(m.group(1))) == kids["server"]
+        except ProcessLookupError:
+            return False
+
+    out = subprocess.run(["ss", "-Htlnp"], capture_output=True, text=True).stdout
+    mine = [ln for ln in out.splitlines() if group(ln)]
+    assert {ln.split()[3] for ln in mine} == {"127.0.0.1:9876", "127.0.0.1:9090"}, out
+
+
+def test_bad_rerun_spec_is_one_line_exit_2(tmp_path):
+    r = run_cli(["run", "--rerun", "upload"])
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--rerun: 'upload' is not allowed" in r.stderr
+    path = write_config(tmp_path, "bad.yaml", {"telemetry": {"rerun": "save"}})
+    r = run_cli(["run", "--config", str(path)])
+    assert r.returncode == 2 and "telemetry.rerun: 'save': save needs a file" in r.stderr, r.stderr
+
+
+# ------------------------------------------------------- the web viewer
+BROWSER_DIR = ROOT / "tests" / "browser"
+VIEWER_URL = "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy&renderer=webgl"
+
+
+def test_the_web_viewer_shows_speed_and_residual(bus_env, channel, procs, tmp_path):
+    """As a user sees it: --rerun serve, the web viewer in headless Chromium (software
+    GL), a screenshot under the test's output, and plotted (coloured) pixels in the
+    speed and the residual panels. A panel without data is grey on dark: no colour."""
+    assert shutil.which("node") and (BROWSER_DIR / "node_modules" / "playwright-core").is_dir(), \
+        "scripts/test.sh installs node's playwright-core in tests/browser"
+    assert Path(os.environ.get("CHROMIUM", "/usr/bin/chromium")).exists(), "scripts/test.sh installs Debian chromium"
+    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": "serve"}, want=("telemetry", "server"),
+                                    extra={"loop": {"missing_limit": 10, "auto_recover": True}})
+    node.close()
+    shot = tmp_path / "viewer.png"
+    # SCHED_IDLE: software rendering takes all the CPU it gets; the loop comes first
+    br = subprocess.Popen(["node", str(BROWSER_DIR / "check_viewer.js"), VIEWER_URL, str(shot), "20"],
+                          cwd=BROWSER_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0)))
+    procs.procs.append(br)
+    out, err = br.communicate(timeout=180)
+    assert br.returncode == 0, err
+    assert shot.stat().st_size > 10000
+    res = json.loads(out.strip().splitlines()[-1])
+    bands = res["bands"]  # coloured pixels per 1/48 of the height
+    h = len(bands)
+    # blueprint rows 3:2:2:2 between the top bar (~4 %) and the time panel (~4 %)
+    speed = sum(bands[int(0.05 * h):int(0.33 * h)])
+    residual = sum(bands[int(0.36 * h):int(0.54 * h)])
+    assert speed > 800 and residual > 150, (speed, residual, bands)
