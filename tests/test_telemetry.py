@@ -211,6 +211,20 @@ def test_a_dead_viewer_costs_the_loop_nothing_and_is_reported_once(bus_env, chan
     assert log.count("samples are being dropped") == 1
 
 
+def test_an_absent_viewer_is_reported_once_and_its_samples_counted(bus_env, channel, procs, tmp_path):
+    """connect= to a port nobody listens on: the stack runs as without telemetry."""
+    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": "connect=rerun+http://127.0.0.1:9/proxy"})
+    with node:
+        node.seen.clear()
+        node.pump(time.monotonic() + 2.0)
+        states = {v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]}
+    assert states == {RUNNING}
+    assert procs.stop(daemon) == 0
+    log = Path(daemon.log_path).read_text()
+    assert log.count("the Rerun viewer/server is gone") == 1, log[-3000:]
+    assert json.loads(daemon.timing_json.read_text())["telemetry"]["dropped"] > 0
+
+
 def test_serve_binds_only_loopback(bus_env, channel, procs, tmp_path):
     daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": "serve"})
     kids = child_pids(procs, daemon, want=("telemetry", "server"))
@@ -225,6 +239,22 @@ def test_serve_binds_only_loopback(bus_env, channel, procs, tmp_path):
     out = subprocess.run(["ss", "-Htlnp"], capture_output=True, text=True).stdout
     mine = [ln for ln in out.splitlines() if group(ln)]
     assert {ln.split()[3] for ln in mine} == {"127.0.0.1:9876", "127.0.0.1:9090"}, out
+
+
+def test_serve_on_a_taken_port_says_so_and_the_loop_runs_without_it(bus_env, channel, procs, tmp_path):
+    import socket
+
+    with socket.socket() as squatter:
+        squatter.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        squatter.bind(("127.0.0.1", 9876))
+        squatter.listen(1)
+        daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": "serve"})
+        assert wait_for(lambda: "running without it" in Path(daemon.log_path).read_text(), 30.0, 0.1)
+        log = Path(daemon.log_path).read_text()
+        assert "127.0.0.1:9876 is already in use" in log and "Traceback" not in log, log
+        time.sleep(0.5)
+        assert daemon.poll() is None  # the loop runs on
+    assert procs.stop(daemon) == 0
 
 
 def test_bad_rerun_spec_is_one_line_exit_2(tmp_path):

@@ -184,6 +184,9 @@ def rerun_executable() -> str:
 
 def start_server(host: str) -> subprocess.Popen:
     """``rerun --serve-web`` bound to ``host``: gRPC on 9876, the web viewer on 9090."""
+    for port in (GRPC_PORT, WEB_PORT):
+        if _port_open(host, port):  # else we would stream into somebody else's server
+            raise RuntimeError(f"{host}:{port} is already in use (another Rerun server? use --rerun connect)")
     p = subprocess.Popen([rerun_executable(), "--serve-web", "--bind", host, "--port", str(GRPC_PORT),
                           "--web-viewer-port", str(WEB_PORT), "--hide-welcome-screen"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)

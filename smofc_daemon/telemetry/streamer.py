@@ -82,7 +82,11 @@ def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kw
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the daemon; it closes the ring
     ring = RingReader(ring_path)
-    sink = RerunSink(spec)
+    try:
+        sink = RerunSink(spec)
+    except Exception as exc:  # noqa: BLE001 - one line for the operator; the loop runs without us
+        log.error("telemetry: cannot open %s: %s", spec, exc)
+        return 1
     tap = TruthTap(can_kwargs)
     ring.read(limit=0)  # the first heartbeat: the loop waits for it before it starts
     log.info("telemetry: %s%s", spec, f" ({sink.url})" if sink.url else "")
