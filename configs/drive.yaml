@@ -39,6 +39,7 @@ sensors:
   encoder_cpr: 40000      # counts/rev: 10,000 lines x4 -> 0.75 rpm per count at 2 ms
   speed_window: 0.002     # s, count difference over this fixed window gives speed_meas
   current_noise_rms: 0.005  # A
+  speed_noise_rms: 0.0    # rpm of white noise on speed_meas (a noisy sensor; 0: quantisation only)
   adc_bits: 16            # DS1104 16-bit ADC
   adc_full_scale: 10.0    # A at full scale (+-)
   seed: 1

@@ -34,12 +34,15 @@ class DriveIO:
         self.encoder = Encoder(cfg.sensors.encoder_cpr)
         self.current_sensor = CurrentSensor(cfg.sensors, random.Random(cfg.sensors.seed))
         self.faults = SensorFaultChannel(seed=cfg.sensors.seed + 1)
+        self._speed_rng = random.Random(cfg.sensors.seed + 2)  # apart: the current noise sequence stays
 
     def sample(self) -> Sample:
         p = self.plant
         st = p.state
         window = self.cfg.sensors.speed_window
         count, speed_rpm = self.encoder.sample(st.theta, p.theta_ago(window), window)
+        if self.cfg.sensors.speed_noise_rms > 0:
+            speed_rpm += self._speed_rng.gauss(0.0, self.cfg.sensors.speed_noise_rms)
         return Sample(st.t, count, self.faults.apply(st.t, speed_rpm), self.current_sensor.sample(st.i),
                       st.w * RPM_PER_RAD_S, p.voltage_applied, p.current_limited, p.voltage_saturated,
                       p.load_torque)

@@ -113,6 +113,9 @@ class RlsConfig:
     freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
     min_current: float = param(0.05, "A", "no update below this |i| (no information on R)", min=0)
     bounds: float = param(0.5, "", "estimates are kept within +-bounds of nominal (fraction)", gt=0, max=0.9)
+    commissioning_s: float = param(0.0, "s", "learn for this long from start whatever the residual, with detection "
+                                   "inhibited (the sensor is trusted at commissioning; a model error larger than the "
+                                   "threshold is learnt instead of alarmed)", min=0, max=600)
 
 
 @dataclass

@@ -59,6 +59,7 @@ class ControlCore:
         self.v_before = 0.0  #: the command before it, V (holds for command_delay)
         self.tick = 0
         self.residual_filtered = 0.0  #: rpm, for the RLS freeze
+        self._commissioning = False
         self._last: CoreOutput | None = None
 
     def set_reference(self, reference: Reference) -> None:
@@ -76,8 +77,9 @@ class ControlCore:
             self.observer.set_delay(command_delay)
         w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
         w_ref, dw_ref = self.reference(t)
+        self._commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
         ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,
-                             w_ref * RPM_PER_RAD_S)
+                             w_ref * RPM_PER_RAD_S, inhibit=self._commissioning)
         mode = self.fdi.mode
         w_c = w_meas if mode == SENSOR else w_hat
         v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)
@@ -101,7 +103,8 @@ class ControlCore:
             # a growing fault must.
             a = self.h / (cfg.rls.freeze_filter_s + self.h)
             self.residual_filtered += a * (out.residual_rpm - self.residual_filtered)
-            trusted = out.mode == SENSOR and self.residual_filtered < cfg.rls.freeze_fraction * out.threshold_rpm
+            trusted = out.mode == SENSOR and (self._commissioning or
+                                              self.residual_filtered < cfg.rls.freeze_fraction * out.threshold_rpm)
             d = min(cfg.model.command_delay, self.h) / self.h
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
             if self.rls.update(self._i_meas, v_avg, out.w_meas, trusted):

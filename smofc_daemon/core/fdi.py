@@ -53,12 +53,18 @@ class FaultDetector:
             return c.threshold_rpm
         return max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
 
-    def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float) -> FdiEvent | None:
-        """One sample; returns the event it caused, if any. ``self.mode`` is the feedback."""
+    def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float,
+               inhibit: bool = False) -> FdiEvent | None:
+        """One sample; returns the event it caused, if any. ``self.mode`` is the feedback.
+        ``inhibit``: residual and threshold are computed, no alarm is raised (the
+        commissioning window of the online identification, while the sensor is trusted)."""
         c = self.cfg
         r = abs(w_meas_rpm - w_hat_rpm)
         thr = self.threshold(w_ref_rpm)
         self.residual_rpm, self.threshold_rpm = r, thr
+        if inhibit and self.mode == SENSOR:
+            self.g, self.alarm, self.alarm_prev = 0.0, False, False
+            return None
         if c.detector == "threshold":
             alarm = r > thr
         else:

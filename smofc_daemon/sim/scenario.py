@@ -72,6 +72,7 @@ class PlantScenario:
     ripple: bool = param(True)
     loads: list[LoadEvent] = param([])
     current_noise_rms: float = param(0.005, "A", min=0)
+    speed_noise_rms: float = param(0.0, "rpm", "white noise on the measured speed (noisy sensor)", min=0)
     substep_us: float = param(500.0, "us", "plant sub-step (the real-time drive uses 50; tests show both agree)", min=1, max=2000)
     command_delay_us: float = param(500.0, "us", "SYNC -> VOLTAGE_CMD latency modelled (rounded to sub-steps)", min=0, max=1900)
 
@@ -114,7 +115,8 @@ class Scenario:
             plant.friction = FrictionParams(Tc=0.0, Ts=0.0)
         if not p.ripple:
             plant.ripple = []
-        sensors = SensorParams(current_noise_rms=p.current_noise_rms, seed=self.seed, speed_window=self.period)
+        sensors = SensorParams(current_noise_rms=p.current_noise_rms, speed_noise_rms=p.speed_noise_rms, seed=self.seed,
+                               speed_window=self.period)
         return DriveConfig(plant=plant, sensors=sensors)
 
 

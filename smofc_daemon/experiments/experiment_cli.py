@@ -1,0 +1,29 @@
+"""``smofc experiment paper --out DIR``: the paper's Sec. IV, reproduced and compared."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("experiment", help="reproduce the paper's experiments (report, figures, results.json)",
+                       description="Run the paper's Sec. IV experiments in lockstep on every core and write "
+                                   "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd.")
+    p.add_argument("which", choices=["paper"], help="the experiment set")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--quick", action="store_true", help="a reduced sweep (3 slopes x 2 seeds, 72 s of false-alarm "
+                                                        "run, no recordings): for tests, not for the numbers")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from smofc_common.cli import fail
+    from smofc_daemon.experiments.paper import QUICK, Plan, run
+
+    if args.jobs is not None and args.jobs < 1:
+        fail("smofc experiment", f"--jobs: {args.jobs} is out of range (allowed: >= 1)")
+    r = run(Path(args.out), QUICK if args.quick else Plan(), args.jobs)
+    print(json.dumps({"out": args.out, "u_rpm_s": r["calibration"]["u_rpm_s"], "wall_seconds": r["wall_seconds"]}))
+    return 0

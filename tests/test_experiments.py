@@ -1,0 +1,87 @@
+"""The experiment report's arithmetic (fits, ratios, rates) and a reduced run of the
+whole command (3 slopes x 2 seeds, 72 s of fault-free running)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from smofc_daemon.experiments import analysis as A
+from smofc_daemon.experiments.runner import Outcome
+from tests.conftest import run_cli
+
+
+def test_quadratic_fit_recovers_the_papers_coefficients():
+    sf = np.linspace(0.3, 1.3, 11)
+    dd = -0.506 * sf ** 2 - 2.345 * sf + 4.871
+    f = A.fit_quadratic(sf, dd)
+    assert f == pytest.approx({"a": -0.506, "b": -2.345, "c": 4.871}, abs=1e-9)
+    assert A.eval_fit(f, 0.3) == pytest.approx(4.12, abs=0.005)  # the paper's Dd(0.3)
+    # with 0.05 s of noise the fit stays close (least squares over 11 points)
+    rng = np.random.default_rng(3)
+    g = A.fit_quadratic(sf, dd + rng.normal(0, 0.05, sf.size))
+    assert abs(A.eval_fit(g, 0.8) - A.eval_fit(f, 0.8)) < 0.1
+
+
+def test_table_rows_ratio_and_missing_values():
+    r = A.row("e", "q", 4.2, 4.41)
+    assert r["ratio"] == pytest.approx(1.05) and set(r) == {"experiment", "quantity", "paper", "ours", "ratio", "note"}
+    assert A.row("e", "q", 0, 1)["ratio"] is None  # 'immediately' has no ratio
+    assert A.row("e", "q", None, 3.0)["ratio"] is None
+    assert A.row("e", "q", 1.0, None)["ratio"] is None
+
+
+def test_false_alarm_rate_and_its_poisson_bound():
+    mk = lambda n, secs: Outcome("x", {"detections": n, "sim_seconds": secs})  # noqa: E731
+    out = {"far/paper/0": mk(0, 1800.0), "far/paper/1": mk(0, 1800.0), "far/cusum/0": mk(1, 1800.0),
+           "far/cusum/1": mk(2, 1800.0)}
+    r = A.far_per_hour(out, ("paper", "cusum"))
+    assert r["paper"]["per_hour"] == 0.0 and r["paper"]["hours"] == pytest.approx(1.0)
+    assert r["paper"]["upper95_per_hour"] == pytest.approx(-math.log(0.05))  # 3.0 per hour for none seen
+    assert r["cusum"]["per_hour"] == pytest.approx(3.0)
+    assert r["cusum"]["upper95_per_hour"] == pytest.approx(7.754, abs=0.01)  # Poisson table, k = 3
+
+
+def test_delay_rows_count_a_missed_detection_as_its_whole_window():
+    mk = lambda d: Outcome("x", {"detection_delay_s": d, "sim_seconds": 15.0, "fault_at_s": 5.0})  # noqa: E731
+    out = {"sweep/paper/0.3/1": mk(4.0), "sweep/paper/0.3/2": mk(None)}
+    (row,) = A.delay_rows(out, ("paper",), (0.3,), (1, 2))
+    assert row["mean_s"] == pytest.approx(7.0) and row["missed"] == 1 and row["n"] == 2
+
+
+def test_bursts_are_rising_edges_of_the_sensor_error():
+    sig = {"w_meas": [0, 30, 30, 0, 0, 30, 0], "w_true": [0] * 7}
+    assert A.bursts(sig) == 2
+
+
+def test_the_reduced_experiment_writes_report_figures_and_results(tmp_path):
+    out = tmp_path / "exp"
+    r = run_cli(["experiment", "paper", "--out", str(out), "--quick"], timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((out / "results.json").read_text())
+    for row in res["paper_table"]:
+        assert {"experiment", "quantity", "paper", "ours", "ratio"} <= set(row)
+    assert {(x["slope"], x["detector"]) for x in res["delay_vs_slope"]} == {
+        (s, d) for s in (0.3, 0.8, 1.3) for d in ("paper", "cusum")}
+    assert all(x["n"] == 2 for x in res["delay_vs_slope"])
+    assert set(res["fit"]["paper"]) == {"a", "b", "c"} and set(res["fit"]["cusum"]) == {"a", "b", "c"}
+    assert set(res["false_alarm_rate_per_hour"]) == {"paper", "cusum"}
+    # the issue's criteria that hold even for the reduced run
+    assert res["experiments"]["abrupt"]["detection_delay_samples"] <= 2
+    assert abs(res["calibration"]["mean_dd_s"] - 4.2) <= 0.15 * 4.2  # U calibrated once, within 15 %
+    report = (out / "report.md").read_text()
+    assert report.index("| experiment | quantity | paper | ours |") < report.index("## 1. Abrupt")
+    for png in ("fig1_abrupt.png", "fig2_incipient.png", "fig3_resistance.png", "fig4_intermittent.png",
+                "fig5_reversal.png", "fig6_controllers.png", "fig7_delay_vs_slope.png", "fig8_drift.png"):
+        assert (out / png).stat().st_size > 20000 and f"]({png})" in report
+    assert "What we do better than the paper" in report
+
+
+def test_experiment_cli_errors_are_one_line():
+    r = run_cli(["experiment", "paper", "--out", "/tmp/x", "--jobs", "0"])
+    assert r.returncode == 2 and "--jobs: 0 is out of range" in r.stderr
+    r = run_cli(["experiment", "everything", "--out", "/tmp/x"])
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
