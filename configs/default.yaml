@@ -10,6 +10,8 @@ loop:
   status_decimation: 1     # CTRL_STATUS / CTRL_SIGNALS every N ticks
   start_ticks: 50          # good samples in a row before RUNNING (at start and on clear)
   auto_recover: false      # leave SAFE_STOP by itself when the cause is gone (else: smofc clear)
+  max_speed_rpm: 6000.0    # a sample beyond this is not physical: dropped, counted (implausible)
+  max_current_a: 10.0      # A, the ADC's full scale
 realtime:
   priority: 0              # SCHED_FIFO priority, applied when permitted (0: normal; see README)
   nice: -10                # CFS nice value under normal scheduling

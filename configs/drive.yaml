@@ -48,6 +48,7 @@ drive:
   cmd_timeout: 0.020      # s without a valid VOLTAGE_CMD -> 0 V, WATCHDOG latched
   heartbeat_period: 0.1   # s
   allow_fault_injection: true
+  accept_remote_commands: true   # obey CTRL_COMMAND CLEAR / ESTOP (refused ones are counted)
   send_truth: true        # DRIVE_TRUTH, simulation only
   realtime_priority: 0    # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, see README)
   nice: -10               # CFS nice value under normal scheduling

@@ -23,6 +23,7 @@ class DriveSection:
     cmd_timeout: float = param(0.02, "s", "no valid VOLTAGE_CMD for this long -> 0 V, WATCHDOG latched", gt=0, max=10)
     heartbeat_period: float = param(0.1, "s", gt=0, max=10)
     allow_fault_injection: bool = param(True, doc="honour FAULT_INJECT frames")
+    accept_remote_commands: bool = param(True, doc="obey CTRL_COMMAND CLEAR / ESTOP frames (refused ones are counted)")
     send_truth: bool = param(True, doc="send DRIVE_TRUTH (simulation only)")
     realtime_priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling, the measured best on our 2-vCPU VM; see README)", min=0, max=99)
     cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")

@@ -56,6 +56,8 @@ class DriveCounters:
     commands: int = 0
     refused_inject: int = 0
     bad_params: int = 0
+    stale_cmd: int = 0  #: VOLTAGE_CMDs whose counter was not the latest SYNC's
+    refused_ctrl: int = 0  #: CTRL_COMMANDs refused (accept_remote_commands false)
 
 
 class DriveNode:
@@ -76,6 +78,7 @@ class DriveNode:
         self._flags_since_hb = 0
         self.next_heartbeat = 0.0
         self._cmd_kind = self.codec.choices("CTRL_COMMAND", "command")
+        self.sync_counter: int | None = None  #: counter of the latest SYNC
         self._trip_logged = False
 
     # --------------------------------------------------------------- helpers
@@ -140,6 +143,7 @@ class DriveNode:
         self.poll_watchdog(now)
         self._advance(now)
         self.counters.syncs += 1
+        self.sync_counter = counter
         sm = self.io.sample()
         c = self.codec
         out = [
@@ -172,6 +176,12 @@ class DriveNode:
         return out
 
     def _on_command(self, v: dict, now: float) -> None:
+        if int(v["counter"]) != self.sync_counter:
+            # Not this cycle's: a late or foreign frame (CAN does not say who sent it).
+            # Ignored, and it does not feed the watchdog: only the timing master's answer
+            # to the current SYNC keeps the motor energised.
+            self.counters.stale_cmd += 1
+            return
         # The old voltage held up to this instant; the new one from now on.
         self._advance(now)
         self.counters.commands += 1
@@ -217,6 +227,11 @@ class DriveNode:
         if int(v["target"]) not in (0, 2):  # ALL or DRIVE
             return
         cmd = self._cmd_kind.get(int(v["command"]))
+        if not self.cfg.drive.accept_remote_commands:
+            self.counters.refused_ctrl += 1
+            log.warning("CTRL_COMMAND %s refused: accept_remote_commands is false (%d refused)", cmd,
+                        self.counters.refused_ctrl)
+            return
         self._advance(now)
         if cmd == "ESTOP":
             log.warning("ESTOP: 0 V, latched until CLEAR")
@@ -268,7 +283,17 @@ class DriveNode:
                 unknown_kind=(e["unknown_kind"] + e["bad_mux"]) & m16,
                 refused_inject=self.counters.refused_inject & m16,
             ),
+            c.encode("DRIVE_DIAG2", stale_cmd=self.counters.stale_cmd & m16,
+                     refused_ctrl=self.counters.refused_ctrl & m16),
         ]
+
+    def stats(self) -> dict:
+        """Everything counted, for ``--stats-json`` (tests and the soak read it)."""
+        from dataclasses import asdict
+
+        return {"counters": asdict(self.counters), "codec_errors": dict(self.codec.errors),
+                "decoded": dict(self.codec.decoded), "assembler_orphans": self.assembler.orphans,
+                "watchdog_trips": self.watchdog_trips, "state": STATE_NAMES[self.state]}
 
     def safe_stop(self, now: float) -> None:
         self._advance(now)
@@ -279,11 +304,16 @@ def _clip(x: float, lim: float) -> float:
     return lim if x > lim else (-lim if x < -lim else x)
 
 
+def _bus_counters(bus) -> dict:
+    """The transport's own counters where it has them (localbus)."""
+    return {k: getattr(bus, k) for k in ("tx_dropped", "tx_filtered", "rx_malformed") if hasattr(bus, k)}
+
+
 def open_bus(can_kwargs: dict) -> can.BusABC:
     return can.Bus(**can_kwargs)
 
 
-def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
+def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None = None) -> int:
     """Serve the protocol until SIGTERM/SIGINT. Returns the exit code."""
     from smofc_common.rt import apply_realtime, freeze_gc
 
@@ -384,5 +414,10 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None) -> int:
             bus.shutdown()
         log.info("drive stopped at 0 V; SYNC read latency %s, answer time %s", latency.read.summary(),
                  latency.exec.summary())
+        if stats_json:
+            import json
+
+            with open(stats_json, "w") as f:
+                json.dump({**node.stats(), "bus": _bus_counters(bus)}, f, indent=2)
     return 0
 

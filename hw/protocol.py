@@ -52,6 +52,9 @@ class Codec:
         self.accept = set(accept) if accept is not None else set(self.by_name)
         self.accept_ids = {self.by_name[n].frame_id for n in self.accept}
         self.errors: Counter[str] = Counter()
+        #: frames decoded and handed on, by message name (with ``errors``: every frame
+        #: on a consumed ID is counted exactly once)
+        self.decoded: Counter[str] = Counter()
         self._limits = {
             m.name: {s.name: _Limits(s.minimum, s.maximum) for s in m.signals if s.minimum is not None}
             for m in self.db.messages
@@ -111,6 +114,7 @@ class Codec:
             if b is not None and not (b.lo - 1e-9 * abs(b.lo) - 1e-12 <= v <= b.hi + 1e-9 * abs(b.hi) + 1e-12):
                 self.errors["bad_value"] += 1
                 return None
+        self.decoded[m.name] += 1
         return m.name, values
 
     def choices(self, message: str, signal: str) -> dict[int, str]:

@@ -2,7 +2,8 @@
 # The main job on the embedded defaults: the local bus, the simulated drive and the
 # controller daemon; the paper's ramp to 100 rpm, an incipient sensor fault (Sf 0.3 1/s,
 # U 1 rpm/s), detection and reconfiguration, then a short table. The whole bus is
-# recorded to out/demo/run.log (python-can's logger; decode it with hw/imdu.dbc).
+# recorded to out/demo/run.log (python-can's logger; decode it with hw/imdu.dbc), the
+# controller's signals to out/demo/demo.rrd (open it with: smofc view out/demo/demo.rrd).
 # Ctrl-C stops every process this script started.
 set -euo pipefail
 SMOFC_EXTRAS=test
@@ -17,13 +18,13 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-rm -f "$OUT/run.log"
+rm -f "$OUT/run.log" "$OUT/demo.rrd"
 python -m can.logger -i localbus -c imdu -f "$OUT/run.log" >/dev/null 2>&1 &
 pids+=($!)
 smofc drive 2> "$OUT/drive.log" &
 pids+=($!)
 sleep 1
-smofc run --config configs/demo.yaml 2> "$OUT/daemon.log" &
+smofc run --config configs/demo.yaml --rerun "save=$OUT/demo.rrd" 2> "$OUT/daemon.log" &
 daemon=$!
 pids+=($daemon)
 echo "stack up (bus dir $SMOFC_BUS_DIR); ramp to 100 rpm ..."
@@ -34,9 +35,9 @@ smofc inject incipient --slope 0.3 --u 1
 sleep 8
 smofc status || true
 kill -TERM "$daemon"; wait "$daemon" || true
-sleep 0.3
+sleep 1  # the telemetry process writes its last batch
 cleanup
 pids=()
 echo
 python scripts/demo_report.py "$OUT/run.log"
-echo "recording: $OUT/run.log   logs: $OUT/drive.log $OUT/daemon.log"
+echo "recordings: $OUT/run.log (CAN) and $OUT/demo.rrd (smofc view $OUT/demo.rrd)   logs: $OUT/drive.log $OUT/daemon.log"

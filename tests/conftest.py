@@ -100,6 +100,12 @@ def run_cli(args: list[str], timeout: float = 30.0) -> subprocess.CompletedProce
     return subprocess.run(SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy())
 
 
+def assert_one_line_error(r: subprocess.CompletedProcess, needle: str) -> None:
+    """The brief's rule for bad input: exit 2, one line on stderr naming it, no traceback."""
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
 def wait_for(pred, timeout: float, step: float = 0.01):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -109,3 +109,23 @@ def test_same_seed_same_samples_other_seed_other_noise():
 
     assert run(5) == run(5)
     assert run(5) != run(6)
+
+
+def test_only_the_current_cycles_command_is_applied_and_feeds_the_watchdog():
+    """CAN does not say who sent a frame: a VOLTAGE_CMD whose counter is not the latest
+    SYNC's (late, replayed or forged) is counted and ignored, and it does not keep the
+    watchdog from tripping."""
+    node = DriveNode(DriveConfig())
+    cycle(node, 5, 0.010, 2.0)
+    assert node.state == ENABLED and node.v_out == 2.0
+    node.handle(C.encode("VOLTAGE_CMD", voltage=12.0, counter=4, enable=1), 0.0105)  # last cycle's
+    node.handle(C.encode("VOLTAGE_CMD", voltage=-9.0, counter=999, enable=1), 0.0106)  # foreign
+    assert node.v_out == 2.0 and node.counters.stale_cmd == 2
+    # a stream of foreign commands alone: the watchdog still trips 20 ms after the last real one
+    t = 0.0103
+    for j in range(40):
+        node.handle(C.encode("VOLTAGE_CMD", voltage=5.0, counter=1000 + j, enable=1), t + j * 0.001)
+        node.poll(t + j * 0.001)
+    assert node.state == WATCHDOG and node.v_out == 0.0
+    cycle(node, 6, 0.060, 0.0, enable=0)  # the real controller acknowledges with its own counter
+    assert node.state == DISABLED

@@ -17,7 +17,7 @@ import pytest
 
 from hw.faults import incipient_offset
 from hw.protocol import DBC_PATH, multiframe
-from tests.conftest import SMOFC, run_cli, wait_for, write_config
+from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.drive_fixture import NO_FRICTION, start_drive
 
 RPM = 60 / (2 * math.pi)
@@ -318,11 +318,7 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
 def test_config_errors_are_one_line_and_exit_2(tmp_path, yaml_text, needle):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(yaml_text)
-    r = run_cli(["drive", "--config", str(cfg)])
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
-    assert needle in lines[0] and "Traceback" not in r.stderr
+    assert_one_line_error(run_cli(["drive", "--config", str(cfg)]), needle)
 
 
 def test_missing_config_file_and_bad_arguments(tmp_path):

@@ -42,8 +42,11 @@ def test_units_carry_the_required_directives(unit):
     text = (ROOT / "configs" / "systemd" / unit).read_text()
     for needle in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "CPUSchedulingPolicy=fifo", "LimitRTPRIO=",
                    "LimitMEMLOCK=", "After=sys-subsystem-net-devices-vcan0.device", "User=smofc",
-                   "CapabilityBoundingSet=CAP_SYS_NICE CAP_IPC_LOCK"):
+                   "CapabilityBoundingSet=CAP_SYS_NICE CAP_IPC_LOCK", "AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK",
+                   "NoNewPrivileges=yes", "ProtectSystem=strict", "ProtectHome=yes", "PrivateTmp=yes"):
         assert needle in text, needle
+    # least privilege: no root, and these two capabilities only (real-time scheduling, mlock)
+    assert "User=root" not in text and text.count("CapabilityBoundingSet=") == 1
 
 
 def test_drive_notifies_ready_and_watchdog(bus_env, channel, procs, tmp_path):

@@ -21,6 +21,10 @@ class LoopConfig:
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
     start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
     auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once the cause is gone (else: smofc clear)")
+    max_speed_rpm: float = param(6000.0, "rpm", "a measured speed beyond this is not physical (the motor's no-load "
+                                 "speed is ~3,700 rpm at 24 V): the sample is dropped as implausible", gt=0, max=80000)
+    max_current_a: float = param(10.0, "A", "a current beyond this is not physical (the ADC's full scale): the sample "
+                                 "is dropped as implausible", gt=0, max=50)
 
 
 @dataclass

@@ -40,8 +40,9 @@ log = logging.getLogger("smofc.daemon")
 
 INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = range(4)
 STATE_NAMES = ("INIT", "WAIT_DRIVE", "RUNNING", "SAFE_STOP")
-R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN = range(7)
-REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop", "drive_latched", "shutdown")
+R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE = range(8)
+REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop", "drive_latched", "shutdown",
+           "implausible_samples")
 DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
@@ -57,6 +58,8 @@ class Counters:
     stale_frames: int = 0
     refused_commands: int = 0
     detections: int = 0
+    implausible_samples: int = 0  #: decoded, in the DBC's range, but not physical (loop.max_*)
+    implausible_heartbeats: int = 0  #: DRIVE_HEARTBEATs whose uptime did not follow our clock
 
 
 class Throttle:
@@ -94,6 +97,7 @@ class Daemon:
         self.stop_requested = False
         self.drive_state: int | None = None
         self.drive_hb_ns: int | None = None
+        self._drive_uptime: float | None = None
         self._clear_requested = False
         self._good_in_row = 0
         self._missing_in_row = 0
@@ -112,6 +116,7 @@ class Daemon:
         self._next_hb_ns = 0
         self._next_status_ns = 0
         self.ticks = 0
+        self._last_counter = 0
         #: telemetry ring (smofc_daemon.telemetry.ring.RingWriter) or None: one push per period
         self.telemetry = None
         self._telemetry_owner = None
@@ -165,8 +170,21 @@ class Daemon:
             else:
                 self.counters.stale_frames += 1
         elif name == "DRIVE_HEARTBEAT":
+            now = time.monotonic_ns()
+            up = float(v["uptime"])
+            if self.drive_hb_ns is not None and self._drive_uptime is not None:
+                # End-to-end check (as AUTOSAR E2E counters): the drive's uptime must
+                # advance with our clock. CAN does not say who sent a frame; a forged or
+                # replayed heartbeat would otherwise latch us (state) or keep a dead drive
+                # alive (liveness). After a silence longer than the timeout any uptime is
+                # taken: a restarted drive starts again from 0.
+                silent = (now - self.drive_hb_ns) / 1e9
+                if silent <= self.cfg.loop.drive_heartbeat_timeout and abs(up - (self._drive_uptime + silent)) > 0.5:
+                    self.counters.implausible_heartbeats += 1
+                    return
+            self._drive_uptime = up
             self.drive_state = int(v["state"])
-            self.drive_hb_ns = time.monotonic_ns()
+            self.drive_hb_ns = now
         elif name == "SPEED_REF":
             done = self.assembler.feed(v)
             if done is not None:
@@ -212,6 +230,7 @@ class Daemon:
         t0 = time.monotonic_ns()
         counter = k & 0xFFFF
         bus.send(codec.encode("SYNC", strict=False, counter=counter))
+        self._last_counter = counter
         c.syncs += 1
         t_sync = time.monotonic_ns()
         got: dict = {}
@@ -239,6 +258,15 @@ class Daemon:
         self._fr_pos = (i + 1) % 64
 
         now_ns = t_read
+        implausible = False
+        if len(got) == 2:
+            lp = self.cfg.loop
+            if abs(got["DRIVE_ENCODER"]["speed_meas"]) > lp.max_speed_rpm or abs(got["DRIVE_CURRENT"]["current"]) > lp.max_current_a:
+                # beyond what this motor or the ADC can produce: a broken frame source, not
+                # a speed; not used, counted, and like a missing sample it leads to SAFE_STOP
+                c.implausible_samples += 1
+                implausible = True
+                got.clear()
         # supervision of the drive
         hb_age = None if self.drive_hb_ns is None else (now_ns - self.drive_hb_ns) / 1e9
         have = len(got) == 2
@@ -249,7 +277,7 @@ class Daemon:
             c.missed_samples += 1
         if self.state == RUNNING:
             if self._missing_in_row >= self.cfg.loop.missing_limit:
-                self._enter(SAFE_STOP, R_MISSING)
+                self._enter(SAFE_STOP, R_IMPLAUSIBLE if implausible else R_MISSING)
             elif hb_age is not None and hb_age > self.cfg.loop.drive_heartbeat_timeout:
                 self._enter(SAFE_STOP, R_HB_LOST)
             elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
@@ -386,6 +414,13 @@ class Daemon:
                               i_ref=max(-32.0, min(32.0, out.i_ref)), voltage=out.voltage,
                               rls_r=min(rls.R, 2.55) if rls is not None else 0.0))
 
+    def stats(self) -> dict:
+        """Everything counted (``--timing-json``): counters, frames by kind, the transport's."""
+        return {"counters": dataclasses.asdict(self.counters), "codec_errors": dict(self.codec.errors),
+                "decoded": dict(self.codec.decoded), "assembler_orphans": self.assembler.orphans,
+                "bus": {k: getattr(self.bus, k) for k in ("tx_dropped", "tx_filtered", "rx_malformed")
+                        if hasattr(self.bus, k)}}
+
     def housekeeping(self, now_ns: int) -> None:
         """Heartbeat, timing report, systemd watchdog and status: after the tick's write."""
         if now_ns >= self._next_hb_ns:
@@ -399,6 +434,13 @@ class Daemon:
             self.bus.send(self.codec.encode("CTRL_TIMING", wake_p99=min(tm.wake.percentile(0.99), 65535),
                                             exec_p99=min(tm.exec.percentile(0.99), 65535),
                                             wake_max=min(tm.wake.max_us, 65535), missed_cycles=tm.missed_cycles & m16))
+            e = self.codec.errors
+            c = self.counters
+            self.bus.send(self.codec.encode("CTRL_DIAG", bad_length=e["bad_length"] & m16,
+                                            bad_value=(e["bad_value"] + e["bad_mux"] + e["unknown_kind"]
+                                                       + c.implausible_samples + self.assembler.orphans) & m16,
+                                            stale_frames=(c.stale_frames + c.implausible_heartbeats) & m16,
+                                            refused=c.refused_commands & m16))
             gc.collect(0)
             if self._telemetry_owner is not None:
                 self._telemetry_owner.check()
@@ -459,7 +501,8 @@ class Daemon:
         self.notifier.stopping()
         for n in range(2):
             try:
-                self.bus.send(self.codec.encode("VOLTAGE_CMD", voltage=0.0, counter=(k + n) & 0xFFFF, enable=0))
+                # the counter of the last SYNC: the drive applies only the current cycle's command
+                self.bus.send(self.codec.encode("VOLTAGE_CMD", voltage=0.0, counter=self._last_counter, enable=0))
             except Exception:  # noqa: BLE001 - the bus may be gone; nothing else can be done
                 pass
         try:

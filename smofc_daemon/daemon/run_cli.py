@@ -78,9 +78,7 @@ def _run(args) -> int:
             telemetry.close()
         if args.timing_json:
             import json
-            from dataclasses import asdict
-
             with open(args.timing_json, "w") as f:
-                json.dump({"timing": daemon.timing.summary(), "counters": asdict(daemon.counters),
+                json.dump({"timing": daemon.timing.summary(), **daemon.stats(),
                            "ticks": daemon.ticks, "period_s": cfg.core.period,
                            "telemetry": telemetry.summary() if telemetry is not None else None}, f, indent=2)

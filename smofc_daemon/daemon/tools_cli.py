@@ -136,12 +136,28 @@ def format_status(last: dict, codec) -> str:
     tm = last.get("CTRL_TIMING")
     if tm:
         lines.append(f"timing:     wake p99 {tm['wake_p99']:.0f} us (max {tm['wake_max']:.0f}), exec p99 {tm['exec_p99']:.0f} us, missed cycles {tm['missed_cycles']}")
+    cd, dd, d2 = last.get("CTRL_DIAG"), last.get("DRIVE_DIAG"), last.get("DRIVE_DIAG2")
+    if cd:
+        lines.append(f"ctrl rx:    bad length {cd['bad_length']}, bad value {cd['bad_value']}, stale {cd['stale_frames']}, "
+                     f"refused {cd['refused']}")
+    if dd or d2:
+        parts = []
+        if dd:
+            parts.append(f"bad length {dd['bad_length']}, bad value {dd['bad_value']}, unknown kind {dd['unknown_kind']}, "
+                         f"refused injections {dd['refused_inject']}")
+        if d2:
+            parts.append(f"stale commands {d2['stale_cmd']}, refused commands {d2['refused_ctrl']}")
+        lines.append("drive rx:   " + ", ".join(parts))
     return "\n".join(lines)
 
 
 def _status(args) -> int:
     from hw.protocol import Codec
 
+    if not 0 < args.listen <= 60:
+        from smofc_common.cli import fail
+
+        fail("smofc status", f"--listen: {args.listen:g} is out of range (allowed: a number > 0 and <= 60 (s))")
     codec = Codec()
     bus = _bus(args)
     try:

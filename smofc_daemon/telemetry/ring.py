@@ -77,6 +77,12 @@ class RingWriter:
             self._mm = mmap.mmap(fd, size)
         finally:
             os.close(fd)
+        # Touch every page now: a page first written from the loop is a page fault in the
+        # hot path, and the RSS would creep up by the ring's size over its first lap.
+        chunk = bytes(1 << 20)
+        for off in range(0, size, len(chunk)):
+            n = min(len(chunk), size - off)
+            self._mm[off:off + n] = chunk[:n]
         HEADER.pack_into(self._mm, 0, MAGIC, self.capacity, RECORD.size, 0, 0, 0, 0.0, 0)
         self.head = 0
 

@@ -1,0 +1,77 @@
+"""The loop's timing under abuse, next to the same loop unabused, in one run (JSON).
+
+Issue 7: a flood of 10,000 frames/s on IDs the stack does not use must cause no overrun;
+under a live fuzz of every ID the SYNC rate must stay within 1 %. For each variant the
+real stack runs for the same time (interleaved repetitions; this VM drifts): alone, beside
+a flood of unused IDs, beside a random-frame fuzz of every ID. Reported: ticks actually
+run against the periods elapsed (the SYNC rate), overruns (and those of our own
+execution), wake-up p99, samples missed.
+
+Usage: python scripts/bench/abuse.py [--seconds 10] [--reps 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from loop_timing import stack  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def fuzzer(ids: str, rate: float, tmp: Path, tag: str):
+    def run(seconds: float) -> dict:
+        rep = tmp / f"{tag}.json"
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", "bench", "--ids", ids,
+                        "--rate", str(rate), "--frames", str(int(rate * seconds)), "--report", str(rep)], check=True,
+                       cwd=ROOT, env=_env(tmp, tag))
+        r = json.loads(rep.read_text())
+        return {"frames": r["frames"], "rate": r["rate"], "bus": r["bus"]}
+    return run
+
+
+def _env(tmp: Path, tag: str) -> dict:
+    import os
+
+    return {**os.environ, "SMOFC_BUS_DIR": str(tmp / f"bus-{tag}")}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--reps", type=int, default=2)
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="smofc-abuse-"))
+    runs: dict[str, list] = {"alone": [], "flood_unused_10k": [], "fuzz_all_10k": []}
+    for rep in range(a.reps):
+        for name in runs:
+            tag = f"{name}-{rep}"
+            beside = None
+            if name == "flood_unused_10k":
+                beside = fuzzer("unused", 10000, tmp, tag)
+            elif name == "fuzz_all_10k":
+                beside = fuzzer("all", 10000, tmp, tag)
+            r = stack(a.seconds, 0, 0.002, 0.0012, tmp, tag, beside=beside)
+            s = r["smofc"] if "smofc" in r else r
+            periods = s["ticks"] + s["missed_cycles"]
+            runs[name].append({"ticks": s["ticks"], "periods": periods, "sync_rate_ratio": round(s["ticks"] / periods, 4),
+                               "overruns": s["overruns"], "overruns_exec": s["overruns_exec"],
+                               "wake_p99_us": s["wake"]["p99_us"], "missed_samples": s["missed_samples"],
+                               "abuse": r.get("beside")})
+    med = {n: {k: statistics.median(x[k] for x in rs) for k in ("sync_rate_ratio", "overruns", "overruns_exec",
+                                                                 "wake_p99_us", "missed_samples")}
+           for n, rs in runs.items()}
+    print(json.dumps({"seconds": a.seconds, "reps": a.reps, "median": med, "runs": runs,
+                      "targets": {"flood: overruns_exec": 0, "fuzz: sync rate within 1 % of alone": True}}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,410 @@
+"""Reliability and security: random frames into both receive paths (in process, with
+hypothesis, and live into the running stack), lost and restarted nodes, implausible
+values, floods, gated commands."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hw.config import DriveConfig
+from hw.drive import CONSUMED as DRIVE_CONSUMED, DriveNode
+from hw.protocol import Codec
+from smofc_daemon.core.config import CoreConfig
+from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
+from smofc_daemon.daemon.config import DaemonConfig
+from smofc_daemon.daemon.loop import CONSUMED as DAEMON_CONSUMED, Daemon
+from tests.conftest import ROOT, SMOFC, assert_one_line_error, run_cli, wait_for, write_config
+from tests.drive_fixture import start_drive
+from tests.test_daemon import ROOMY, RUNNING, SAFE_STOP, start_daemon, wait_running
+
+C = Codec()
+ALL_IDS = sorted(C.ids.values()) + [0x7FF, 0x000]
+frames = st.builds(lambda arb, data: can.Message(arbitration_id=arb, data=data, is_extended_id=False),
+                   st.sampled_from(ALL_IDS), st.binary(min_size=0, max_size=8))
+
+
+# ------------------------------------------------------ in process, hypothesis
+@settings(max_examples=300, deadline=None)
+@given(st.lists(frames, min_size=1, max_size=40))
+def test_drive_receive_path_never_raises_and_counts_every_frame(msgs):
+    node = DriveNode(DriveConfig())
+    t = 0.0
+    consumed = {C.ids[n] for n in DRIVE_CONSUMED}
+    for m in msgs:
+        t += 0.001
+        out = node.handle(m, t)  # never raises
+        for f in out:
+            assert C.decode(f) is not None  # what it sends back is valid
+        assert math.isfinite(node.v_out) and abs(node.v_out) <= 100.0
+    n_consumed = sum(1 for m in msgs if m.arbitration_id in consumed)
+    counted = sum(node.codec.decoded.values()) + sum(v for k, v in node.codec.errors.items() if k != "unknown_id")
+    assert counted == n_consumed  # each frame on a consumed ID: decoded or an error, once
+
+
+@pytest.fixture(scope="module")
+def daemon_on_a_bus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bus")
+    os.environ["SMOFC_BUS_DIR"] = str(d)
+    bus = can.Bus(interface="localbus", channel="hyp")
+    yield Daemon(DaemonConfig(), bus)
+    bus.shutdown()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(frames, min_size=1, max_size=40))
+def test_daemon_receive_path_never_raises_and_counts_every_frame(daemon_on_a_bus, msgs):
+    dm = daemon_on_a_bus
+    dm.codec.errors.clear()
+    dm.codec.decoded.clear()
+    consumed = {C.ids[n] for n in DAEMON_CONSUMED}
+    got: dict = {}
+    for m in msgs:
+        d = dm.codec.decode(m)
+        if d is not None:
+            dm._handle(d[0], d[1], 7, got)  # never raises
+    n_consumed = sum(1 for m in msgs if m.arbitration_id in consumed)
+    counted = sum(dm.codec.decoded.values()) + sum(v for k, v in dm.codec.errors.items() if k != "unknown_id")
+    assert counted == n_consumed
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.tuples(st.floats(-6000, 6000), st.floats(-10, 10)), min_size=5, max_size=60))
+def test_any_plausible_sample_sequence_gives_a_finite_bounded_command(samples):
+    """Whatever the (plausible: loop.max_*) samples, the core's command is finite and
+    within the amplifier's range; the loop refuses the rest before the core sees them."""
+    cfg = CoreConfig()
+    core = ControlCore(cfg)
+    for k, (w_rpm, i) in enumerate(samples):
+        out = core.step(k * cfg.period, w_rpm / RPM_PER_RAD_S, i)
+        assert out.finite and math.isfinite(out.voltage)
+        assert abs(out.voltage) <= cfg.model.v_max + 1e-9
+        core.update()
+
+
+# ------------------------------------------------------------- the live stack
+GATES_CLOSED_DRIVE = {"drive": {"cmd_timeout": 0.1, "allow_fault_injection": False, "accept_remote_commands": False}}
+GATES_CLOSED_DAEMON = {"loop": {"missing_limit": 10, "auto_recover": True},
+                       "security": {"accept_remote_reference": False, "accept_remote_commands": False}}
+
+
+def start_stack(procs, tmp_path, channel, drive_extra, daemon_extra):
+    cfg_d = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout": 0.5}}
+    for k, v in drive_extra.items():
+        cfg_d[k] = {**cfg_d.get(k, {}), **v}
+    path = write_config(tmp_path, "drive.yaml", cfg_d)
+    stats = tmp_path / "drive-stats.json"
+    from tests.helpers import BusNode
+
+    node = BusNode(channel)
+    drive = procs.start(SMOFC + ["drive", "--config", str(path), "--stats-json", str(stats)], name="drive")
+    assert node.wait_for("DRIVE_HEARTBEAT", 15.0) is not None
+    cfg = {"can": {"interface": "localbus", "channel": channel}, **daemon_extra}
+    dpath = write_config(tmp_path, "daemon.yaml", cfg)
+    tj = tmp_path / "daemon.json"
+    daemon = procs.start(SMOFC + ["run", "--config", str(dpath), "--timing-json", str(tj)], name="daemon")
+    wait_running(node, daemon)
+    return node, drive, daemon, stats, tj
+
+
+def real_truth(seen) -> list[float]:
+    """True speeds of the real drive: DRIVE_TRUTH frames heard within 3 ms after the SYNC
+    of their counter, where that SYNC continues the daemon's rising counter chain (a
+    fuzzed SYNC or DRIVE_TRUTH carries a random counter at a random time)."""
+    chain, last, t_last = {}, None, -1.0
+    for t, v in seen["SYNC"]:
+        c = v["counter"]
+        # a chain that a fuzzed SYNC started dies out: restart after 50 ms without a link
+        if last is None or 0 < c - last <= 50 or t - t_last > 0.05:
+            chain[c], last, t_last = t, c, t
+    out = []
+    for t, v in seen["DRIVE_TRUTH"]:
+        ts = chain.get(v["counter"])
+        if ts is not None and 0 <= t - ts < 0.003:
+            out.append(v["speed_true"])
+    return out
+
+
+def test_live_fuzz_of_every_id_loses_nothing_and_obeys_nothing(bus_env, channel, procs, tmp_path):
+    """Issue 7: >= 100,000 random frames on every ID into a running drive + daemon with
+    every remote command gated off: both stay up and RUNNING, the motor follows the
+    reference, no fault is activated, and each receiver's counters equal what its own
+    decoder says of the frames sent, frame for frame."""
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, GATES_CLOSED_DRIVE, GATES_CLOSED_DAEMON)
+    report = tmp_path / "fuzz.json"
+    with node:
+        node.pump(time.monotonic() + 2.5)  # past the ramp: the reference is 100 rpm from here
+        fz = procs.start([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel,
+                          "--frames", "100000", "--rate", "10000", "--ids", "all", "--report", str(report)],
+                         name="fuzz")
+        t_end = time.monotonic() + 60.0
+        truth = []
+        while fz.poll() is None and time.monotonic() < t_end:
+            node.seen.clear()
+            node.pump(time.monotonic() + 0.5)
+            truth += real_truth(node.seen)
+        assert fz.wait(30) == 0
+        # The fuzzer also sends frames on the IDs the stack sends (heartbeats, DRIVE_TRUTH):
+        # what the test hears during the run is polluted. States come from the logs, the
+        # speed from DRIVE_TRUTH frames that follow the real SYNC chain (real_truth);
+        # afterwards the bus is clean again.
+        node.seen.clear()
+        node.pump(time.monotonic() + 1.0)
+        states = {v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]}
+        faults = {v["fault_kind"] for _, v in node.seen["DRIVE_HEARTBEAT"]}
+    assert drive.poll() is None and daemon.poll() is None  # both up
+    assert states == {RUNNING} and faults == {0}, (states, faults)  # no fuzzed FAULT_INJECT obeyed
+    dlog, rlog = Path(drive.log_path).read_text(), Path(daemon.log_path).read_text()
+    assert "SAFE_STOP" not in rlog and "ESTOP" not in dlog and "scheduled at" not in dlog, rlog[-2000:]
+    assert len(truth) > 2000
+    assert abs(sum(truth) / len(truth) - 100.0) < 5.0, (min(truth), max(truth))  # follows the reference
+    assert procs.stop(daemon) == 0 and procs.stop(drive) == 0
+    fr = json.loads(report.read_text())
+    assert fr["frames"] == 100000 and fr["bus"]["tx_dropped"] == 0  # every frame delivered
+    d, r = json.loads(stats.read_text()), json.loads(tj.read_text())
+    exp_d, exp_r = fr["expected"]["drive"], fr["expected"]["daemon"]
+    assert {k: v for k, v in d["codec_errors"].items() if k != "unknown_id" and v} == \
+        {k: v for k, v in exp_d["codec_errors"].items() if v}
+    assert {k: v for k, v in r["codec_errors"].items() if k != "unknown_id" and v} == \
+        {k: v for k, v in exp_r["codec_errors"].items() if v}
+    # frames only the fuzzer sends: decoded counts equal exactly
+    for name in ("CTRL_COMMAND", "FAULT_INJECT"):
+        assert d["decoded"].get(name, 0) == exp_d["decoded"].get(name, 0), name
+    for name in ("CTRL_COMMAND", "SPEED_REF"):
+        assert r["decoded"].get(name, 0) == exp_r["decoded"].get(name, 0), name
+    # frames both send: the daemon's own plus the fuzzer's
+    assert d["decoded"]["SYNC"] == r["counters"]["syncs"] + exp_d["decoded"].get("SYNC", 0)
+    # every decoded CTRL_COMMAND addressed to a node was refused and counted there
+    tg = {int(k): v for k, v in fr["ctrl_command_targets"].items()}
+    assert d["counters"]["refused_ctrl"] == tg.get(0, 0) + tg.get(2, 0)
+    assert r["counters"]["refused_commands"] >= tg.get(0, 0) + tg.get(1, 0)  # plus completed SPEED_REFs
+    assert d["counters"]["stale_cmd"] > 0  # fuzzed VOLTAGE_CMDs were not applied
+
+
+def test_well_formed_gated_commands_in_a_flood_are_all_refused(bus_env, channel, procs, tmp_path):
+    """Structure-aware fuzzing of the gated IDs: every frame well formed (right length,
+    values in range), 2,000/s. Random bytes almost never make a valid CTRL_COMMAND (6 in
+    65,536); these all do. None is obeyed, each one addressed to a node is counted."""
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, GATES_CLOSED_DRIVE, GATES_CLOSED_DAEMON)
+    node.close()
+    report = tmp_path / "fuzz.json"
+    fz = procs.start([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel, "--frames", "6000",
+                      "--rate", "2000", "--ids", "CTRL_COMMAND,FAULT_INJECT,SPEED_REF", "--valid-fraction", "1",
+                      "--report", str(report)], name="fuzz")
+    assert fz.wait(60) == 0
+    time.sleep(0.3)
+    assert drive.poll() is None and daemon.poll() is None
+    assert procs.stop(daemon) == 0 and procs.stop(drive) == 0
+    fr, d, r = json.loads(report.read_text()), json.loads(stats.read_text()), json.loads(tj.read_text())
+    tg = {int(k): v for k, v in fr["ctrl_command_targets"].items()}
+    assert tg.get(0, 0) > 100 and tg.get(1, 0) > 100 and tg.get(2, 0) > 100
+    assert d["counters"]["refused_ctrl"] == tg[0] + tg[2]
+    assert r["counters"]["refused_commands"] >= tg[0] + tg[1]
+    rlog, dlog = Path(daemon.log_path).read_text(), Path(drive.log_path).read_text()
+    assert "SAFE_STOP: estop" not in rlog and "ESTOP: 0 V" not in dlog and "scheduled at" not in dlog
+
+
+def test_restarted_drive_comes_back_by_itself_with_auto_recover(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, {"loop": {"missing_limit": 10, "auto_recover": True}})
+    with node:
+        wait_running(node, daemon)
+        os.kill(drive.pid, signal.SIGKILL)
+        drive.wait()
+        assert node.wait_for("CTRL_HEARTBEAT", 2.0, pred=lambda v: v["state"] == SAFE_STOP) is not None
+        procs.start(SMOFC + ["drive", "--config", str(tmp_path / "drive.yaml")], name="drive2")
+        assert node.wait_for("CTRL_HEARTBEAT", 15.0, pred=lambda v: v["state"] == RUNNING) is not None
+    assert daemon.poll() is None  # the same daemon process throughout
+
+
+def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.02}})
+    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    with node:
+        wait_running(node, daemon)
+        os.kill(daemon.pid, signal.SIGKILL)
+        daemon.wait()
+        hb = node.wait_for("DRIVE_HEARTBEAT", 2.0, pred=lambda v: v["state"] == 2)  # WATCHDOG, latched
+        assert hb is not None
+        node.seen.clear()
+        node.pump(time.monotonic() + 0.5)  # nobody commands it: it stays latched at 0 V
+        assert {v["state"] for _, v in node.seen["DRIVE_HEARTBEAT"]} == {2}
+        daemon2 = start_daemon(procs, tmp_path, channel, ROOMY, name="daemon2")
+        wait_running(node, daemon2)  # its enable = 0 commands acknowledge the latch, then it enables
+        assert node.wait_for("DRIVE_HEARTBEAT", 2.0, pred=lambda v: v["state"] == 1) is not None  # ENABLED
+        node.seen.clear()
+        node.pump(time.monotonic() + 2.0)
+        truth = [v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]]
+        assert truth and max(truth) > 50.0  # driven again
+
+
+def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    code = "import can, time; b = can.Bus(interface='localbus', channel=%r); time.sleep(60)" % channel
+    with node:
+        wait_running(node, daemon)
+        for round_ in range(3):
+            p = subprocess.Popen([sys.executable, "-c", code], env=os.environ.copy())
+            procs.procs.append(p)
+            time.sleep(0.5)
+            os.kill(p.pid, signal.SIGKILL)  # dies without closing its sockets
+            p.wait()
+        node.seen.clear()
+        node.pump(time.monotonic() + 1.0)
+        assert {v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]} == {RUNNING}
+    hb = [v for _, v in node.seen["CTRL_HEARTBEAT"]]
+    assert hb and hb[-1]["reason"] == 0
+
+
+def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    with node:
+        wait_running(node, daemon)
+        r = run_cli(["inject", "abrupt", "--offset", "9000", "--can-channel", channel])  # 9,100 rpm read
+        assert r.returncode == 0, r.stderr
+        hb = node.wait_for("CTRL_HEARTBEAT", 3.0, pred=lambda v: v["state"] == SAFE_STOP)
+        assert hb is not None and hb["reason"] == 7  # implausible_samples
+        diag = node.wait_for("CTRL_DIAG", 1.0, pred=lambda v: v["bad_value"] >= 10)
+        assert diag is not None
+        node.seen.clear()
+        node.pump(time.monotonic() + 0.3)
+        assert all(v["enable"] == 0 and v["voltage"] == 0.0 for _, v in node.seen["VOLTAGE_CMD"])
+
+
+def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs, tmp_path):
+    """10,000 frames/s on IDs the stack does not consume: published filters keep every one
+    of them out of the daemon's and the drive's Python (counted at the sender)."""
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, ROOMY)
+    node.close()  # the test node would consume them: leave the flood to the stack
+    report = tmp_path / "flood.json"
+    fz = procs.start([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel, "--frames", "50000",
+                      "--rate", "10000", "--ids", "unused", "--report", str(report)], name="flood")
+    assert fz.wait(60) == 0
+    assert procs.stop(daemon) == 0 and procs.stop(drive) == 0
+    fr, d, r = json.loads(report.read_text()), json.loads(stats.read_text()), json.loads(tj.read_text())
+    # two receivers, each spared every frame
+    assert fr["bus"]["tx_filtered"] == 2 * fr["frames"]
+    assert sum(d["codec_errors"].values()) == 0 and sum(r["codec_errors"].values()) == 0
+    assert r["counters"]["missed_samples"] < 0.05 * r["counters"]["syncs"]
+
+
+def test_stale_samples_flooding_a_used_id_are_counted_and_safe(bus_env, channel, procs, tmp_path):
+    """Bus saturation on an ID the daemon uses: duplicated, stale DRIVE_ENCODER frames at
+    5,000/s. Each is counted stale; the loop stays safe (RUNNING on the real samples, or
+    SAFE_STOP with its reason, never a wrong sample used)."""
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, ROOMY)
+    bus = can.Bus(interface="localbus", channel=channel)
+    time.sleep(0.3)
+    stale = C.encode("DRIVE_ENCODER", position=0, speed_meas=5000.0, counter=60000)  # never current: ticks < 60,000
+    n = 0
+    t_end = time.monotonic() + 3.0
+    while time.monotonic() < t_end:
+        for _ in range(5):
+            bus.send(stale)
+            n += 1
+        time.sleep(0.001)
+    bus.shutdown()
+    with node:
+        hb = node.wait_for("CTRL_HEARTBEAT", 2.0)
+    assert hb["state"] in (RUNNING, SAFE_STOP) and (hb["state"] == RUNNING or hb["reason"] != 0)
+    assert procs.stop(daemon) == 0
+    r = json.loads(tj.read_text())
+    assert r["counters"]["stale_frames"] >= n  # every flood frame counted (plus any late real ones)
+    assert r["counters"]["implausible_samples"] == 0  # 5,000 rpm stale samples were never taken as this tick's
+
+
+@pytest.mark.parametrize("cmd", ["clear", "estop"])
+def test_gated_commands_are_refused_counted_and_reported_by_both_nodes(bus_env, channel, procs, tmp_path, cmd):
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, GATES_CLOSED_DRIVE, GATES_CLOSED_DAEMON)
+    with node:
+        for _ in range(3):
+            assert run_cli([cmd, "--can-channel", channel]).returncode == 0
+        d2 = node.wait_for("DRIVE_DIAG2", 2.0, pred=lambda v: v["refused_ctrl"] >= 3)
+        cd = node.wait_for("CTRL_DIAG", 2.0, pred=lambda v: v["refused"] >= 3)
+        assert d2 is not None and cd is not None
+        hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
+        dhb = node.wait_for("DRIVE_HEARTBEAT", 1.0)
+    assert hb["state"] == RUNNING and dhb["state"] == 1  # not obeyed: still running, still enabled
+
+
+def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, procs, tmp_path):
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {}, ROOMY)
+    node.close()
+    out = subprocess.run(["ss", "-Htulnp"], capture_output=True, text=True).stdout
+    ours = [ln for ln in out.splitlines() if f"pid={drive.pid}," in ln or f"pid={daemon.pid}," in ln]
+    assert ours == [], ours
+
+
+def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
+    """CI's soak (issue 7; the 30-minute figures are in the README): the full stack with an
+    abrupt fault every 15 s, each cleared after 4 s. Every injection detected within 2 s;
+    descriptors constant; RSS within 16 MB of its start (Python's allocator keeps arenas it
+    grew once; the 30-minute run shows the trend), nothing dropped from the recording."""
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), "--minutes", "1", "--every", "15",
+                        "--out", str(tmp_path / "soak")], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout)
+    assert res["alive_at_end"] == {"daemon": True, "drive": True}
+    assert res["injections"] >= 3 and res["missed_detections"] == 0
+    for name in ("daemon", "drive"):
+        assert res["growth"][name]["fds"] == 0, res["growth"]
+        assert res["growth"][name]["rss_kb"] < 16 * 1024, res["growth"]
+    assert res["telemetry"]["dropped"] == 0
+    assert res["cycles"] > 0.8 * 60 / 0.002
+
+
+@pytest.mark.parametrize("yaml_text,needle", [
+    ("loop: [1, 2\n", "invalid YAML at line"),
+    ("loop:\n  misssing_limit: 3\n", "did you mean 'missing_limit'?"),
+    ("loop:\n  missing_limit: three\n", "loop.missing_limit: 'three' is not allowed"),
+    ("loop:\n  max_current_a: 0\n", "loop.max_current_a: 0.0 is out of range"),
+    ("security:\n  accept_remote_commands: perhaps\n", "security.accept_remote_commands: 'perhaps' is not allowed"),
+    ("telemetry:\n  rerun: upload\n", "telemetry.rerun: 'upload' is not allowed"),
+])
+def test_daemon_config_errors_of_every_kind_are_one_line_exit_2(tmp_path, yaml_text, needle):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml_text)
+    assert_one_line_error(run_cli(["run", "--config", str(path)]), needle)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["run", "--config", "/nonexistent/x.yaml"], "config file not found"),
+    (["run", "--bogus"], "unrecognized arguments"),
+    (["drive", "--stats-json"], "expected one argument"),
+    (["inject", "abrupt", "--offset", "lots"], "--offset"),
+    (["status", "--listen", "-1"], "--listen: -1 is out of range"),
+])
+def test_cli_argument_errors_are_one_line_exit_2(args, needle):
+    assert_one_line_error(run_cli(args), needle)
+
+
+def test_a_current_spike_is_refused_as_implausible(daemon_on_a_bus):
+    """A sample whose current no healthy ADC gives (30 A > its 10 A full scale) is not fed
+    to the observer; counted; the tick's command stays 0 V (not RUNNING yet) and finite."""
+    dm = daemon_on_a_bus
+    peer = can.Bus(interface="localbus", channel="hyp")
+    try:
+        time.sleep(0.2)
+        before = dm.counters.implausible_samples
+        k = 123
+        peer.send(C.encode("DRIVE_ENCODER", position=0, speed_meas=100.0, counter=k))
+        peer.send(C.encode("DRIVE_CURRENT", current=30.0, voltage_applied=1.0, counter=k, current_limited=0,
+                           voltage_saturated=0))
+        time.sleep(0.05)
+        dm.tick(k, time.monotonic_ns())
+        assert dm.counters.implausible_samples == before + 1
+        assert dm._missing_in_row >= 1  # treated like a missing sample
+    finally:
+        peer.shutdown()
