@@ -129,7 +129,17 @@ def main() -> int:
         last_r = max((r for r in readm if r < t), default=None)
         return last_d is not None and (last_r is None or last_r < last_d)
 
+    stops = log_times(out / "daemon.log", r"WARNING SAFE_STOP")
+    runs = log_times(out / "daemon.log", r"-> RUNNING")
+
+    def stopped(t: float) -> bool:
+        """Was the loop in SAFE_STOP at ``t`` (0 V: there is no feedback to protect)?"""
+        last_s = max((x for x in stops if x < t), default=None)
+        last_r = max((x for x in runs if x < t), default=None)
+        return last_s is not None and (last_r is None or last_r < last_s)
+
     covered = [not h and on_estimate(t) for h, t in zip(hit, injections)]
+    halted = [not h and not c and stopped(t) for h, c, t in zip(hit, covered, injections)]
     explained = [d for d in dets if any(0.0 <= d - t <= 2.0 for t in injections)]
     tj = json.loads((out / "daemon.json").read_text())
     res = {
@@ -137,9 +147,9 @@ def main() -> int:
         "cycles": tj["ticks"], "overruns": tj["timing"]["overruns"], "missed_cycles": tj["timing"]["missed_cycles"],
         "missed_samples": tj["counters"]["missed_samples"],
         "injections": len(injections), "detected": sum(hit), "already_on_estimate": sum(covered),
-        "missed_detections": len(hit) - sum(hit) - sum(covered),
+        "in_safe_stop": sum(halted), "missed_detections": len(hit) - sum(hit) - sum(covered) - sum(halted),
         "detections_without_injection": len(dets) - len(explained),
-        "safe_stops": len(log_times(out / "daemon.log", r"WARNING SAFE_STOP")),
+        "safe_stops": len(stops),
         "telemetry": tj.get("telemetry"),
         "start": samples[0], "end": samples[-1],
         "growth": {name: {k: (samples[-1][name][k] or 0) - (samples[0][name][k] or 0) for k in ("rss_kb", "fds")}

@@ -3,7 +3,8 @@
 Issue 7: a flood of 10,000 frames/s on IDs the stack does not use must cause no overrun;
 under a live fuzz of every ID the SYNC rate must stay within 1 %. For each variant the
 real stack runs for the same time (interleaved repetitions; this VM drifts): alone, beside
-a flood of unused IDs, beside a random-frame fuzz of every ID. Reported: ticks actually
+the flood generator sending on another channel (its CPU cost alone), beside a flood of
+unused IDs on the stack's channel, beside a random-frame fuzz of every ID. Reported: ticks actually
 run against the periods elapsed (the SYNC rate), overruns (and those of our own
 execution), wake-up p99, samples missed.
 
@@ -26,10 +27,10 @@ from loop_timing import stack  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def fuzzer(ids: str, rate: float, tmp: Path, tag: str):
+def fuzzer(ids: str, rate: float, tmp: Path, tag: str, channel: str = "bench"):
     def run(seconds: float) -> dict:
         rep = tmp / f"{tag}.json"
-        subprocess.run([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", "bench", "--ids", ids,
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel, "--ids", ids,
                         "--rate", str(rate), "--frames", str(int(rate * seconds)), "--report", str(rep)], check=True,
                        cwd=ROOT, env=_env(tmp, tag))
         r = json.loads(rep.read_text())
@@ -49,13 +50,17 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=2)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="smofc-abuse-"))
-    runs: dict[str, list] = {"alone": [], "flood_unused_10k": [], "fuzz_all_10k": []}
+    # flood_elsewhere: the same generator on another channel (no receiver): its CPU cost
+    # without its frames; flood_unused minus flood_elsewhere is what the frames cost
+    runs: dict[str, list] = {"alone": [], "flood_elsewhere_10k": [], "flood_unused_10k": [], "fuzz_all_10k": []}
     for rep in range(a.reps):
         for name in runs:
             tag = f"{name}-{rep}"
             beside = None
             if name == "flood_unused_10k":
                 beside = fuzzer("unused", 10000, tmp, tag)
+            elif name == "flood_elsewhere_10k":
+                beside = fuzzer("unused", 10000, tmp, tag, channel="elsewhere")
             elif name == "fuzz_all_10k":
                 beside = fuzzer("all", 10000, tmp, tag)
             r = stack(a.seconds, 0, 0.002, 0.0012, tmp, tag, beside=beside)
