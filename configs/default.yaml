@@ -26,3 +26,9 @@ core:
   reference: {profile: ramp_hold, speed_rpm: 100.0, ramp_s: 2.0}
   fdi: {threshold_rpm: 8.0, policy: paper, detector: threshold}
   controller: {kind: itsm}
+telemetry:
+  rerun: "off"             # off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (quoted: YAML reads off as false)
+  capacity: 65536          # samples in the ring between loop and telemetry process (131 s at 500 Hz)
+  batch: 0.1               # s between sends to Rerun
+  sched_idle: true         # the telemetry process gets only CPU nobody else wants (drops under full load, counted)
+  nice: 10                 # its nice value when sched_idle is false

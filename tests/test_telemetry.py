@@ -257,6 +257,17 @@ def test_serve_on_a_taken_port_says_so_and_the_loop_runs_without_it(bus_env, cha
     assert procs.stop(daemon) == 0
 
 
+@pytest.mark.parametrize("idle", [True, False])
+def test_the_telemetry_process_never_competes_with_the_loop_unless_told(bus_env, channel, procs, tmp_path, idle):
+    daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": f"save={tmp_path / 'x.rrd'}", "sched_idle": idle})
+    kids = child_pids(procs, daemon)
+    assert wait_for(lambda: "telemetry: save=" in Path(daemon.log_path).read_text(), 30.0, 0.1)
+    assert os.sched_getscheduler(kids["telemetry"]) == (os.SCHED_IDLE if idle else os.SCHED_OTHER)
+    if not idle:
+        assert os.getpriority(os.PRIO_PROCESS, kids["telemetry"]) == 10
+    assert procs.stop(daemon) == 0
+
+
 def test_bad_rerun_spec_is_one_line_exit_2(tmp_path):
     r = run_cli(["run", "--rerun", "upload"])
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--rerun: 'upload' is not allowed" in r.stderr

@@ -48,8 +48,10 @@ class TelemetryConfig:
     capacity: int = param(65536, "samples", "shared-memory ring between loop and telemetry process (131 s at 500 Hz)",
                           min=1024, max=1 << 22)
     batch: float = param(0.1, "s", "how often the telemetry process sends to Rerun", gt=0, max=5)
-    nice: int = param(10, "", "nice value of the telemetry process (it yields the CPU to the loop and the drive)",
-                      min=-20, max=19)
+    sched_idle: bool = param(True, doc="run the telemetry process SCHED_IDLE: it only gets CPU nobody else wants, "
+                             "so it can never delay the loop; on a saturated machine it drops (counted). false: "
+                             "normal scheduling at `nice`, complete recordings under load at some cost to timing")
+    nice: int = param(10, "", "nice value of the telemetry process when sched_idle is false", min=-20, max=19)
 
     def validate(self, prefix: str) -> None:
         from smofc_daemon.telemetry.rerun_sink import Spec, SpecError

@@ -58,7 +58,7 @@ def _run(args) -> int:
         from smofc_daemon.telemetry.process import Telemetry
 
         tc = cfg.telemetry
-        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs)
+        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs, tc.sched_idle)
         telemetry.wait_ready()
         daemon.attach_telemetry(telemetry)
 

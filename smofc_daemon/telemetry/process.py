@@ -25,11 +25,12 @@ def _ring_dir() -> Path:
 class Telemetry:
     """Owns the ring and the telemetry process; reports drops and a dead consumer once."""
 
-    def __init__(self, spec: str, capacity: int, batch: float, nice: int, can_kwargs: dict):
+    def __init__(self, spec: str, capacity: int, batch: float, nice: int, can_kwargs: dict, sched_idle: bool = True):
         self.dir = _ring_dir()
         self.ring = RingWriter(self.dir / "samples.ring", capacity)
         args = [sys.executable, "-m", "smofc_daemon.telemetry.streamer", "--ring", str(self.ring.path),
                 "--rerun", spec, "--producer-pid", str(os.getpid()), "--batch", str(batch), "--nice", str(nice),
+                *(["--sched-idle"] if sched_idle else []),
                 "--can", json.dumps(can_kwargs)]
         # started before the loop's real-time settings, so it inherits none of them
         self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL)

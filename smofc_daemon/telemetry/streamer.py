@@ -158,14 +158,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--producer-pid", type=int, required=True)
     ap.add_argument("--batch", type=float, default=0.1)
     ap.add_argument("--nice", type=int, default=10)
+    ap.add_argument("--sched-idle", action="store_true")
     ap.add_argument("--can", default="", help="JSON can.Bus keyword arguments (for DRIVE_TRUTH)")
     a = ap.parse_args(argv)
     # SCHED_IDLE before anything else (threads the SDK starts inherit it): this process
     # runs only on CPU time the loop and the drive leave over; its start-up alone (import
     # of the SDK, its runtime threads) stalled the loop for 54 ms under plain nice.
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (OSError, AttributeError):
+    idle = False
+    if a.sched_idle:
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            idle = True
+        except (OSError, AttributeError):
+            pass
+    if not idle:
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the loop's FIFO (systemd unit)
+        except (OSError, AttributeError):
+            pass
         try:
             os.nice(a.nice - os.nice(0))
         except OSError:
