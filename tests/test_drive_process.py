@@ -86,7 +86,8 @@ def test_watchdog_zeroes_the_voltage_and_latches(bus_env, channel, procs, tmp_pa
         # ... an acknowledgement (enable = 0) does, and then enable = 1 drives again.
         node.run_sync(0.05, enable=0, counter0=2000)
         s3 = node.run_sync(0.3, voltage=lambda k, s: 3.0, counter0=3000)
-        assert s3[-1].frames["DRIVE_CURRENT"]["voltage_applied"] == pytest.approx(3.0, abs=0.01)
+        last = [x for x in s3 if "DRIVE_CURRENT" in x.frames][-1]  # the last answered one
+        assert last.frames["DRIVE_CURRENT"]["voltage_applied"] == pytest.approx(3.0, abs=0.01)
         # (heartbeats heard while commanded: once we stop, the watchdog trips again)
         assert _states_between(node, s3[60].t, s3[-1].t) == {1}
 

@@ -268,6 +268,13 @@ def test_the_telemetry_process_never_competes_with_the_loop_unless_told(bus_env,
     assert procs.stop(daemon) == 0
 
 
+def test_sigterm_while_the_telemetry_process_starts_is_a_clean_exit(bus_env, channel, procs, tmp_path):
+    daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": f"save={tmp_path / 'x.rrd'}"})
+    child_pids(procs, daemon)  # the telemetry process exists; the daemon waits for it to be ready
+    assert procs.stop(daemon) == 0
+    assert "stopped: last command 0 V" in Path(daemon.log_path).read_text()
+
+
 def test_bad_rerun_spec_is_one_line_exit_2(tmp_path):
     r = run_cli(["run", "--rerun", "upload"])
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--rerun: 'upload' is not allowed" in r.stderr

@@ -53,20 +53,22 @@ def _run(args) -> int:
     except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
         fail("smofc run", f"cannot open the bus {cfg.can}: {exc}", code=1)
     daemon = Daemon(cfg, bus, Notifier())
+
+    def _stop(signum, _frame):
+        daemon.stop_requested = True
+
+    # before anything that takes time (the telemetry process starts in ~0.5 s): a SIGTERM
+    # during start-up ends in the same safe shutdown, exit 0
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
     telemetry = None
     if cfg.telemetry.rerun != "off":
         from smofc_daemon.telemetry.process import Telemetry
 
         tc = cfg.telemetry
         telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs, tc.sched_idle)
-        telemetry.wait_ready()
+        telemetry.wait_ready(stop=lambda: daemon.stop_requested)
         daemon.attach_telemetry(telemetry)
-
-    def _stop(signum, _frame):
-        daemon.stop_requested = True
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
     rt = cfg.realtime
     apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns, nice=rt.nice)
     freeze_gc()

@@ -38,20 +38,21 @@ class Telemetry:
         self._dead_reported = False
         log.info("telemetry process %d: %s", self.proc.pid, spec)
 
-    def wait_ready(self, timeout: float = 30.0) -> bool:
+    def wait_ready(self, timeout: float = 30.0, stop=lambda: False) -> bool:
         """Until the process has its sink open (its first heartbeat in the ring), so that
         its start-up is over before the loop's first deadline."""
         import time
 
         end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        while time.monotonic() < end and not stop():
             if self.ring.consumer_beat > 0:
                 return True
             if self.proc.poll() is not None:
                 log.warning("telemetry process exited at start (code %s); running without it", self.proc.returncode)
                 return False
             time.sleep(0.05)
-        log.warning("telemetry process not ready after %.0f s; running without waiting for it", timeout)
+        if not stop():
+            log.warning("telemetry process not ready after %.0f s; running without waiting for it", timeout)
         return False
 
     @property
