@@ -30,7 +30,7 @@ from hw.config import DriveConfig
 from hw.faults import KIND_BY_CODE, FaultError, make_fault
 from hw.drive_io import DriveIO
 from hw.plant import PlantState
-from hw.protocol import Assembler, Codec
+from hw.protocol import Assembler, Codec, bus_counters
 from hw.sensors import wrap_signed
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
@@ -291,8 +291,7 @@ class DriveNode:
         """Everything counted, for ``--stats-json`` (tests and the soak read it)."""
         from dataclasses import asdict
 
-        return {"counters": asdict(self.counters), "codec_errors": dict(self.codec.errors),
-                "decoded": dict(self.codec.decoded), "assembler_orphans": self.assembler.orphans,
+        return {"counters": asdict(self.counters), **self.codec.counts(), "assembler_orphans": self.assembler.orphans,
                 "watchdog_trips": self.watchdog_trips, "state": STATE_NAMES[self.state]}
 
     def safe_stop(self, now: float) -> None:
@@ -302,11 +301,6 @@ class DriveNode:
 
 def _clip(x: float, lim: float) -> float:
     return lim if x > lim else (-lim if x < -lim else x)
-
-
-def _bus_counters(bus) -> dict:
-    """The transport's own counters where it has them (localbus)."""
-    return {k: getattr(bus, k) for k in ("tx_dropped", "tx_filtered", "rx_malformed") if hasattr(bus, k)}
 
 
 def open_bus(can_kwargs: dict) -> can.BusABC:
@@ -418,6 +412,6 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
             import json
 
             with open(stats_json, "w") as f:
-                json.dump({**node.stats(), "bus": _bus_counters(bus)}, f, indent=2)
+                json.dump({**node.stats(), "bus": bus_counters(bus)}, f, indent=2)
     return 0
 

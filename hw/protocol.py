@@ -117,6 +117,10 @@ class Codec:
         self.decoded[m.name] += 1
         return m.name, values
 
+    def counts(self) -> dict[str, dict[str, int]]:
+        """What this codec has seen: errors by kind and decoded frames by name."""
+        return {"codec_errors": dict(self.errors), "decoded": dict(self.decoded)}
+
     def choices(self, message: str, signal: str) -> dict[int, str]:
         sig = self.by_name[message].get_signal_by_name(signal)
         return {int(k): str(v) for k, v in sig.choices.items()}
@@ -170,6 +174,12 @@ class Assembler:
             self._header = None
             return h, [self._params[k] for k in range(1, h["n_params"] + 1)]
         return None
+
+
+def bus_counters(bus: can.BusABC) -> dict[str, int]:
+    """The transport's own counters where it keeps them (localbus: dropped, filtered and
+    malformed frames); empty for interfaces without them."""
+    return {k: getattr(bus, k) for k in ("tx_dropped", "tx_filtered", "rx_malformed") if hasattr(bus, k)}
 
 
 def frames_for(bus: can.BusABC, codec: Codec, seconds: float) -> Iterator[tuple[str, dict[str, Any]]]:

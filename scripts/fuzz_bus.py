@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import can  # noqa: E402
 
 from hw.drive import CONSUMED as DRIVE_CONSUMED  # noqa: E402
-from hw.protocol import Codec  # noqa: E402
+from hw.protocol import Codec, bus_counters  # noqa: E402
 from smofc_common.rtclock import sleep_until_ns  # noqa: E402
 from smofc_daemon.daemon.loop import CONSUMED as DAEMON_CONSUMED  # noqa: E402
 
@@ -113,7 +113,7 @@ def main() -> int:
         "expected": {name: {"codec_errors": {k: v for k, v in o.errors.items() if k != "unknown_id"},
                             "decoded": dict(o.decoded)} for name, o in oracles.items()},
         "ctrl_command_targets": {str(k): v for k, v in sorted(targets.items())},
-        "bus": {k: getattr(bus, k) for k in ("tx_dropped", "tx_filtered") if hasattr(bus, k)},
+        "bus": bus_counters(bus),
     }
     bus.shutdown()
     text = json.dumps(report, indent=2)

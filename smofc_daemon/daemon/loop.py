@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import can
 
-from hw.protocol import Assembler, Codec
+from hw.protocol import Assembler, Codec, bus_counters
 from smofc_common.rtclock import sleep_until_ns
 from smofc_common.sdnotify import Notifier
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
@@ -416,10 +416,8 @@ class Daemon:
 
     def stats(self) -> dict:
         """Everything counted (``--timing-json``): counters, frames by kind, the transport's."""
-        return {"counters": dataclasses.asdict(self.counters), "codec_errors": dict(self.codec.errors),
-                "decoded": dict(self.codec.decoded), "assembler_orphans": self.assembler.orphans,
-                "bus": {k: getattr(self.bus, k) for k in ("tx_dropped", "tx_filtered", "rx_malformed")
-                        if hasattr(self.bus, k)}}
+        return {"counters": dataclasses.asdict(self.counters), **self.codec.counts(),
+                "assembler_orphans": self.assembler.orphans, "bus": bus_counters(self.bus)}
 
     def housekeeping(self, now_ns: int) -> None:
         """Heartbeat, timing report, systemd watchdog and status: after the tick's write."""
