@@ -7,7 +7,12 @@ receiver's counters can be checked against it frame for frame: every frame eithe
 decoded or counted as an error of one kind, none lost, none counted twice.
 
 Usage: python scripts/fuzz_bus.py --channel CH [--frames 100000] [--rate 10000]
-       [--ids all|used|unused|NAME,NAME] [--seed 1] [--report FILE.json]
+       [--ids all|used|unused|NAME,NAME] [--seed 1] [--send-timeout 2] [--report FILE.json]
+
+A receiver whose queue is full (a process descheduled for a while on a loaded machine)
+makes the fuzzer wait up to --send-timeout s for room rather than lose the frame, so the
+"frame for frame" accounting does not depend on how busy the machine is; the rate is
+then a ceiling. Frames still lost after that wait are in the report's bus.tx_dropped.
 """
 
 from __future__ import annotations
@@ -73,6 +78,8 @@ def main() -> int:
     ap.add_argument("--valid-fraction", type=float, default=0.0,
                     help="share of frames that are well formed (right length, every signal in range, random "
                          "values): these get past the decoder and test what the nodes do with them")
+    ap.add_argument("--send-timeout", type=float, default=2.0,
+                    help="s to wait for room in a full receiver's queue (0: drop at once)")
     ap.add_argument("--report", help="write the JSON report here (else stdout)")
     a = ap.parse_args()
     rng = random.Random(a.seed)
@@ -96,7 +103,7 @@ def main() -> int:
             if data is None:
                 data = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))
             msg = can.Message(arbitration_id=arb, data=data, is_extended_id=False)
-            bus.send(msg)
+            bus.send(msg, timeout=a.send_timeout)
             for o in oracles.values():
                 d = o.decode(msg)
                 if d is not None and d[0] == "CTRL_COMMAND" and o is oracles["drive"]:

@@ -26,8 +26,14 @@ to its socket (``<node>.flt``), and senders do not send it frames it would drop,
 node is never woken for traffic it does not want (the counterpart of SocketCAN's kernel
 filters). Receivers still filter in software as well.
 
-A sender never blocks: if a receiver's queue is full (a node that stopped reading)
-the frame is dropped for that receiver only and counted in :attr:`LocalBus.tx_dropped`.
+A sender does not block by default (``timeout`` None or 0, which the control loop
+uses): if a receiver's queue is full (a node that stopped reading) the frame is dropped
+for that receiver only and counted in :attr:`LocalBus.tx_dropped`. With ``timeout`` > 0
+the sender waits up to that long for room in each full receiver's queue before it drops
+the frame there: the back-pressure a CAN transmitter sees on a busy bus, for senders
+(test tools, the fuzzer) that must deliver every frame even to a receiver that is
+seconds late. (python-can's own default, None = block forever, would let one stopped
+node stall every sender on the channel, the control loop included.)
 """
 
 from __future__ import annotations
@@ -280,9 +286,11 @@ class LocalBus(BusABC):
                 self.tx_filtered += 1
                 continue
             try:
-                s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
-            except BlockingIOError:
-                self.tx_dropped += 1
+                try:
+                    s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+                except BlockingIOError:
+                    if not (timeout and timeout > 0 and self._send_waiting(s, wire, timeout)):
+                        self.tx_dropped += 1
             except OSError:
                 dead = dead or []
                 dead.append(name)
@@ -291,6 +299,23 @@ class LocalBus(BusABC):
                 self._drop_peer(name)
         if self._receive_own:
             self._rx.append(self._to_message(wire, is_rx=False))
+
+    @staticmethod
+    def _send_waiting(s: socket.socket, wire: bytes, timeout: float) -> bool:
+        """Retry one peer's full queue until it takes ``wire`` or ``timeout`` s pass."""
+        deadline = time.monotonic() + timeout
+        p = select.poll()
+        p.register(s, select.POLLOUT)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            p.poll(max(1, int(left * 1000)))
+            try:
+                s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+                return True
+            except (BlockingIOError, InterruptedError):
+                continue
 
     # ---------------------------------------------------------------- receive
     def _to_message(self, wire: bytes, is_rx: bool = True) -> Message | None:

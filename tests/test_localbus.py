@@ -8,6 +8,7 @@ import stat
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import can
@@ -218,3 +219,42 @@ def test_published_filters_spare_the_receiver(bus_env, channel):
     finally:
         for bus in (a, b, c):
             bus.shutdown()
+
+
+def test_send_with_a_timeout_waits_for_a_late_reader_and_without_one_drops(bus_env, channel):
+    """timeout None/0 (the control loop's sends) never waits: a full receiver loses the
+    frame, counted. timeout > 0 waits for room (back-pressure), so a reader that is late
+    but reads gets every frame; one that never reads costs the sender that timeout, then
+    the frame is dropped and counted."""
+    a = can.Bus(interface="localbus", channel=channel)
+    b = can.Bus(interface="localbus", channel=channel)
+    try:
+        n = 0
+        while a.tx_dropped == 0:  # fill b's link without waiting
+            a.send(can.Message(arbitration_id=0x200, data=[n & 0xFF], is_extended_id=False))
+            n += 1
+        held = n - 1
+        t0 = time.monotonic()
+        a.send(can.Message(arbitration_id=0x201, is_extended_id=False), timeout=0.2)  # b never reads
+        assert time.monotonic() - t0 >= 0.2 and a.tx_dropped == 2
+
+        # a reader that drains meanwhile: every frame sent with a timeout reaches it
+        got = []
+
+        def reader():  # starts reading only once the sender is already waiting
+            t_end = time.monotonic() + 20.0
+            time.sleep(0.1)
+            while len(got) < held + 1000 and time.monotonic() < t_end:
+                m = b.recv(timeout=0.1)
+                if m is not None:
+                    got.append(m.arbitration_id)
+        t = threading.Thread(target=reader)
+        t.start()
+        for _ in range(1000):
+            a.send(can.Message(arbitration_id=0x202, is_extended_id=False), timeout=5.0)
+        t.join(30)
+        assert a.tx_dropped == 2  # none more
+        assert got.count(0x200) == held and got.count(0x202) == 1000
+    finally:
+        a.shutdown()
+        b.shutdown()
