@@ -283,6 +283,59 @@ def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_
         assert all(v["enable"] == 0 and v["voltage"] == 0.0 for _, v in node.seen["VOLTAGE_CMD"])
 
 
+def _tick_with(dm, peer, k: int, t0: float, speed: float | None) -> None:
+    """One tick of the real Daemon, its drive's answers already queued on its socket
+    (heartbeat always; encoder + current with this tick's counter unless speed is None)."""
+    peer.send(C.encode("DRIVE_HEARTBEAT", state=1, error_flags=0, watchdog_trips=0, fault_kind=0,
+                       uptime=round(time.monotonic() - t0, 2)))
+    if speed is not None:
+        peer.send(C.encode("DRIVE_ENCODER", position=0, speed_meas=speed, counter=k & 0xFFFF))
+        peer.send(C.encode("DRIVE_CURRENT", current=0.1, voltage_applied=0.0, counter=k & 0xFFFF,
+                           current_limited=0, voltage_saturated=0))
+    time.sleep(0.002)  # delivered before the tick reads
+    dm.tick(k, time.monotonic_ns())
+
+
+@pytest.mark.parametrize("late_every", [0, 2])
+def test_the_safe_stop_reason_names_the_run_not_its_last_tick(bus_env, channel, late_every):
+    """CI found it: on a loaded host some ticks of a run of implausible samples were
+    merely late, the run's last tick was a late one, and the reason said samples_missing.
+    A run of bad ticks holding any implausible sample ends in implausible_samples; a run of
+    only missing ones in samples_missing."""
+    from smofc_daemon.daemon.loop import R_IMPLAUSIBLE, R_MISSING
+    cfg = DaemonConfig()
+    bus = can.Bus(interface="localbus", channel=channel)
+    peer = can.Bus(interface="localbus", channel=channel)
+    try:
+        time.sleep(0.2)  # both directions connected
+        dm, t0, k = Daemon(cfg, bus), time.monotonic(), 0
+        while dm.state != RUNNING and k < cfg.loop.start_ticks + 20:
+            _tick_with(dm, peer, k, t0, 100.0)
+            k += 1
+        assert dm.state == RUNNING
+        # implausible samples with a late (missing) one in between and last: 9,100 rpm read
+        n = 0
+        while dm.state == RUNNING and n < 10:
+            late = late_every and n % late_every == 0
+            _tick_with(dm, peer, k, t0, None if late else 9100.0)
+            k, n = k + 1, n + 1
+        assert dm.state == SAFE_STOP and dm.reason == R_IMPLAUSIBLE, (dm.state, dm.reason)
+        assert dm.counters.implausible_samples >= 1
+        # only missing samples: the other reason (cleared first through a restart)
+        dm2 = Daemon(cfg, bus)
+        k = 0
+        while dm2.state != RUNNING and k < cfg.loop.start_ticks + 20:
+            _tick_with(dm2, peer, k, t0, 100.0)
+            k += 1
+        for _ in range(cfg.loop.missing_limit):
+            _tick_with(dm2, peer, k, t0, None)
+            k += 1
+        assert dm2.state == SAFE_STOP and dm2.reason == R_MISSING
+    finally:
+        peer.shutdown()
+        bus.shutdown()
+
+
 def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs, tmp_path):
     """10,000 frames/s on IDs the stack does not consume: published filters keep every one
     of them out of the daemon's and the drive's Python (counted at the sender)."""

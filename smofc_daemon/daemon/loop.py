@@ -101,6 +101,7 @@ class Daemon:
         self._clear_requested = False
         self._good_in_row = 0
         self._missing_in_row = 0
+        self._implausible_in_row = 0  #: of those, ticks whose samples were refused as implausible
         self._k_start = 0
         self._ready_sent = False
         self._last_v = 0.0
@@ -272,12 +273,17 @@ class Daemon:
         have = len(got) == 2
         if have:
             self._missing_in_row = 0
+            self._implausible_in_row = 0
         else:
             self._missing_in_row += 1
+            self._implausible_in_row += implausible
             c.missed_samples += 1
         if self.state == RUNNING:
             if self._missing_in_row >= self.cfg.loop.missing_limit:
-                self._enter(SAFE_STOP, R_IMPLAUSIBLE if implausible else R_MISSING)
+                # The reason names the run of bad ticks, not its last tick: on a loaded
+                # host some ticks of a run of implausible samples are merely late, and
+                # "samples_missing" would hide the broken frame source.
+                self._enter(SAFE_STOP, R_IMPLAUSIBLE if self._implausible_in_row else R_MISSING)
             elif hb_age is not None and hb_age > self.cfg.loop.drive_heartbeat_timeout:
                 self._enter(SAFE_STOP, R_HB_LOST)
             elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
