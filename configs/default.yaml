@@ -32,3 +32,4 @@ telemetry:
   batch: 0.1               # s between sends to Rerun
   sched_idle: true         # the telemetry process gets only CPU nobody else wants (drops under full load, counted)
   nice: 10                 # its nice value when sched_idle is false
+  ready_timeout: 5.0       # s the loop waits for the telemetry process to start (then runs; samples wait in the ring)

@@ -225,6 +225,31 @@ def test_an_absent_viewer_is_reported_once_and_its_samples_counted(bus_env, chan
     assert json.loads(daemon.timing_json.read_text())["telemetry"]["dropped"] > 0
 
 
+def test_a_flush_that_times_out_is_reported_not_raised():
+    """CI-like load found it: rerun-sdk raises RuntimeError when a flush times out, and the
+    telemetry process (SCHED_IDLE, starved by a saturated machine) died of it mid-run,
+    leaving its unread samples to be counted as dropped. A hung receiver here (a TCP
+    listener that never speaks gRPC) makes every flush time out: the sink says False
+    within its timeout and stays usable."""
+    import socket
+
+    from smofc_daemon.telemetry.rerun_sink import RerunSink, Spec
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    try:
+        sink = RerunSink(Spec.parse(f"connect=rerun+http://127.0.0.1:{srv.getsockname()[1]}/proxy"))
+        n = 1000
+        cols = {"t": np.arange(n) * 0.002, "wall": time.time() + np.arange(n) * 0.002, "w_ref": np.zeros(n)}
+        sink.send(cols)
+        assert sink.flush(0.3) is False
+        sink.send(cols)  # still usable
+        assert sink.flush(0.3) is False
+    finally:
+        srv.close()
+
+
 def test_serve_binds_only_loopback(bus_env, channel, procs, tmp_path):
     daemon = start_daemon_with(procs, tmp_path, channel, {"rerun": "serve"})
     kids = child_pids(procs, daemon, want=("telemetry", "server"))

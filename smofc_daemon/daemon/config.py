@@ -52,6 +52,8 @@ class TelemetryConfig:
                              "so it can never delay the loop; on a saturated machine it drops (counted). false: "
                              "normal scheduling at `nice`, complete recordings under load at some cost to timing")
     nice: int = param(10, "", "nice value of the telemetry process when sched_idle is false", min=-20, max=19)
+    ready_timeout: float = param(5.0, "s", "how long the loop waits for the telemetry process to start before its "
+                                 "first deadline (then it runs without waiting; samples wait in the ring)", min=0, max=120)
 
     def validate(self, prefix: str) -> None:
         from smofc_daemon.telemetry.rerun_sink import Spec, SpecError

@@ -67,7 +67,7 @@ def _run(args) -> int:
 
         tc = cfg.telemetry
         telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs, tc.sched_idle)
-        telemetry.wait_ready(stop=lambda: daemon.stop_requested)
+        telemetry.wait_ready(tc.ready_timeout, stop=lambda: daemon.stop_requested)
         daemon.attach_telemetry(telemetry)
     rt = cfg.realtime
     apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns, nice=rt.nice)

@@ -38,9 +38,11 @@ class Telemetry:
         self._dead_reported = False
         log.info("telemetry process %d: %s", self.proc.pid, spec)
 
-    def wait_ready(self, timeout: float = 30.0, stop=lambda: False) -> bool:
+    def wait_ready(self, timeout: float, stop=lambda: False) -> bool:
         """Until the process has its sink open (its first heartbeat in the ring), so that
-        its start-up is over before the loop's first deadline."""
+        its start-up is over before the loop's first deadline. Bounded: a SCHED_IDLE
+        process on a saturated machine may not run for tens of seconds, and the loop must
+        not wait on its logger; the samples it pushes meanwhile wait in the ring."""
         import time
 
         end = time.monotonic() + timeout
@@ -52,7 +54,7 @@ class Telemetry:
                 return False
             time.sleep(0.05)
         if not stop():
-            log.warning("telemetry process not ready after %.0f s; running without waiting for it", timeout)
+            log.warning("telemetry process not ready after %.1f s; running without waiting for it", timeout)
         return False
 
     @property

@@ -15,6 +15,7 @@ rpm, ``residual/{residual,threshold}`` rpm, ``current/{i_ref,i}`` A, ``voltage/V
 
 from __future__ import annotations
 
+import logging
 import shutil
 import subprocess
 import sys
@@ -23,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger("smofc.telemetry")
 
 #: entity path -> ring/signal field
 SCALARS = {
@@ -163,12 +166,25 @@ class RerunSink:
         host, port = _host_port(self.url or DEFAULT_CONNECT)
         return _port_open(host, port)
 
-    def flush(self, timeout: float = 2.0) -> None:
-        self.rec.flush(timeout_sec=timeout)
+    def flush(self, timeout: float = 2.0) -> bool:
+        """Wait up to ``timeout`` s for what was sent to be written; False if it was not.
+
+        The SDK raises on a timeout (rerun-sdk 0.41: "Flush timed out"), but nothing is
+        lost: the data stays queued in its batcher. Under load (a starved SCHED_IDLE
+        process) that is normal, and must not end the telemetry process."""
+        try:
+            self.rec.flush(timeout_sec=timeout)
+            return True
+        except RuntimeError:
+            return False
 
     def close(self) -> None:
         try:
-            self.flush(5.0)
+            # a file is the recording the user keeps: give it time; a viewer that does not
+            # take its data within 5 s is hung, and shutdown must not wait on it
+            wait = 30.0 if self.spec.mode == "save" else 5.0
+            if not self.flush(wait):
+                log.warning("telemetry: the last samples were not all written within %.0f s", wait)
             self.rec.disconnect()
         finally:
             if self.server is not None:
