@@ -86,7 +86,12 @@ def main() -> int:
     injections: list[float] = []
     samples: list[dict] = []
     try:
-        time.sleep(8.0)  # start-up and the ramp: the baseline is taken after it
+        # start-up (on a loaded machine it can take a while) and the 2 s ramp: the
+        # baseline and the first injection come after them
+        t_up = time.monotonic() + 60.0
+        while time.monotonic() < t_up and "-> RUNNING" not in (out / "daemon.log").read_text(errors="replace"):
+            time.sleep(0.2)
+        time.sleep(3.0)
         t_end = time.monotonic() + a.minutes * 60.0
         next_sample = 0.0
         next_inject = time.monotonic() + 2.0
@@ -118,6 +123,11 @@ def main() -> int:
         dlog.close()
         rlog.close()
     time.sleep(1.0)  # the telemetry process finishes its last batch
+    # An injection's time is when the drive took it (its log), not when the CLI was
+    # started: a Python tool's start-up on a loaded machine can take seconds, and that
+    # is not the stack's detection delay.
+    taken = log_times(out / "drive.log", r"fault abrupt .* scheduled at")
+    injections = [min((d for d in taken if d >= t - 0.5), default=t) for t in injections]
     dets = log_times(out / "daemon.log", r"smofc\.daemon INFO detection at tick")
     readm = log_times(out / "daemon.log", r"smofc\.daemon INFO readmission at tick")
     hit = [any(0.0 <= d - t <= 2.0 for d in dets) for t in injections]
