@@ -89,7 +89,7 @@ def main() -> int:
         # start-up (on a loaded machine it can take a while) and the 2 s ramp: the
         # baseline and the first injection come after them
         t_up = time.monotonic() + 60.0
-        while time.monotonic() < t_up and "-> RUNNING" not in (out / "daemon.log").read_text(errors="replace"):
+        while time.monotonic() < t_up and not log_times(out / "daemon.log", r"-> RUNNING"):
             time.sleep(0.2)
         time.sleep(3.0)
         t_end = time.monotonic() + a.minutes * 60.0

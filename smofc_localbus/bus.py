@@ -286,6 +286,8 @@ class LocalBus(BusABC):
                 self.tx_filtered += 1
                 continue
             try:
+                # nested: an OSError of the waiting retry (the peer went away meanwhile)
+                # must reach the dead-peer handler below, which a sibling except would not
                 try:
                     s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
                 except BlockingIOError:
