@@ -112,7 +112,10 @@ def main() -> int:
             key = ref.by_id[arb].name if arb in ref.by_id else f"{arb:#x}"
             sent_by_id[key] = sent_by_id.get(key, 0) + 1
             n += 1
-        t_next += 1_000_000
+        # A ceiling, never a catch-up: after a wait for a late receiver (or our own
+        # descheduling) the missed milliseconds are not sent in one burst onto the
+        # receiver that was just behind.
+        t_next = max(t_next + 1_000_000, time.monotonic_ns())
         sleep_until_ns(t_next)
     wall = time.monotonic() - t0
     report = {
