@@ -1,10 +1,17 @@
 """The CAN protocol, read from ``hw/imdu.dbc``: the only place frame layouts live.
 
-Both sides encode and decode by message and signal name through cantools. A receive
-path calls :meth:`Codec.decode`, which never raises: a frame that is not ours, has the
-wrong length, a mux or choice value the DBC does not define, or a value that is not
-finite or lies outside the DBC's [min|max] is counted by kind in :attr:`Codec.errors`
-and returns ``None``.
+Both sides encode and decode by message and signal name. Every message without
+multiplexing is compiled from the DBC at start (:mod:`hw.frame_layout`: no cantools on
+the hot path, the same bits); the multiplexed ones (FAULT_INJECT, SPEED_REF) go through
+cantools. A receive path calls :meth:`Codec.decode` (a python-can Message) or
+:meth:`Codec.decode_frame` (a raw frame, :mod:`smofc_common.frameio`), which never
+raise: a frame that is not ours, has the wrong length, a mux or choice value the DBC
+does not define, or a value that is not finite or lies outside the DBC's [min|max] is
+counted by kind in :attr:`Codec.errors` and returns ``None``.
+
+Encoding clips each value to the DBC's [min|max] (``Codec.pack``, and ``encode`` with
+``strict=False``): the range limits of the hot path are the DBC's, written nowhere else;
+``strict=True`` (tools) refuses a value out of range instead.
 
 FAULT_INJECT and SPEED_REF carry more parameters than one frame holds: frame 0 (the
 header) names the kind or profile and ``n_params``; frames 1..n carry one IEEE float
@@ -24,6 +31,9 @@ from typing import Any
 
 import can
 import cantools
+
+from hw.frame_layout import MessageLayout, compile_database
+from smofc_common.frameio import NOT_DATA, message_flags
 
 DBC_PATH = Path(__file__).with_name("imdu.dbc")
 
@@ -63,6 +73,11 @@ class Codec:
             m.name: {s.name: set(s.choices) for s in m.signals if s.choices} for m in self.db.messages
         }
         self.ids = {m.name: m.frame_id for m in self.db.messages}
+        #: compiled layouts of the messages without multiplexing (hw.frame_layout)
+        self.layouts: dict[str, MessageLayout] = compile_database(self.db)
+        #: frame id -> (name, compiled decode or None, consumed?) for the receive path
+        self._rx = {m.frame_id: (m.name, self.layouts[m.name].decode if m.name in self.layouts else None,
+                                 m.name in self.accept) for m in self.db.messages}
 
     def can_filters(self) -> list[dict]:
         """python-can filters for the IDs this node consumes (kernel filters on SocketCAN,
@@ -72,30 +87,63 @@ class Codec:
     def message(self, name: str) -> cantools.database.can.Message:
         return self.by_name[name]
 
+    def pack(self, name: str, **values: Any) -> bytes:
+        """The payload of ``name`` with each value clipped to the DBC's range (compiled
+        messages; a non-finite value raises ValueError)."""
+        return self.layouts[name].encode(**values)
+
     def encode(self, name: str, strict: bool = True, **values: Any) -> can.Message:
-        """``strict=False`` skips cantools' range check: for hot paths whose values are
-        already clipped to the DBC's range and checked finite (about a third faster)."""
+        """A python-can Message. ``strict=True`` refuses a value outside the DBC's range
+        (ValueError naming signal, value and range); ``strict=False`` clips it."""
         m = self.by_name[name]
-        data = m.encode(values, scaling=True, padding=False, strict=strict)
+        lay = self.layouts.get(name)
+        if lay is None:
+            data = m.encode(values, scaling=True, padding=False, strict=strict)
+        else:
+            if strict:
+                self._check_range(name, values)
+            data = lay.encode(**values)
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+
+    def _check_range(self, name: str, values: dict[str, Any]) -> None:
+        for sig, v in values.items():
+            b = self._limits[name].get(sig)
+            if b is not None and not (b.lo <= v <= b.hi):
+                raise ValueError(f"{name}.{sig}: {v!r} is out of range (allowed: {b.lo} .. {b.hi})")
 
     def decode(self, msg: can.Message) -> tuple[str, dict[str, Any]] | None:
         """(message name, signal values) or ``None`` (counted) for a frame we refuse."""
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            if msg.arbitration_id in self.accept_ids:
+        return self.decode_frame(msg.arbitration_id, bytes(msg.data), message_flags(msg))
+
+    def decode_frame(self, arbitration_id: int, data: bytes, flags: int = 0) -> tuple[str, dict[str, Any]] | None:
+        """:meth:`decode` of a raw frame (:mod:`smofc_common.frameio`)."""
+        if flags & NOT_DATA:
+            if arbitration_id in self.accept_ids:
                 self.errors["bad_length"] += 1
             return None
-        m = self.by_id.get(msg.arbitration_id)
-        if m is None:
+        entry = self._rx.get(arbitration_id)
+        if entry is None:
             self.errors["unknown_id"] += 1
             return None
-        if m.name not in self.accept:
+        name, fast, consumed = entry
+        if not consumed:
             return None
-        if len(msg.data) != m.length:
+        if fast is not None:
+            values = fast(data)
+            if values.__class__ is str:
+                self.errors[values] += 1
+                return None
+            self.decoded[name] += 1
+            return name, values
+        return self._decode_cantools(name, data)
+
+    def _decode_cantools(self, name: str, data: bytes) -> tuple[str, dict[str, Any]] | None:
+        m = self.by_name[name]
+        if len(data) != m.length:
             self.errors["bad_length"] += 1
             return None
         try:
-            values = m.decode(bytes(msg.data), decode_choices=False, scaling=True)
+            values = m.decode(data, decode_choices=False, scaling=True)
         except Exception:  # noqa: BLE001 - cantools raises several kinds for bad mux ids
             self.errors["bad_mux"] += 1
             return None
@@ -116,6 +164,11 @@ class Codec:
                 return None
         self.decoded[m.name] += 1
         return m.name, values
+
+    def limits(self, message: str, signal: str) -> tuple[float, float]:
+        """The DBC's [min|max] of a signal."""
+        b = self._limits[message][signal]
+        return b.lo, b.hi
 
     def counts(self) -> dict[str, dict[str, int]]:
         """What this codec has seen: errors by kind and decoded frames by name."""

@@ -26,6 +26,11 @@ to its socket (``<node>.flt``), and senders do not send it frames it would drop,
 node is never woken for traffic it does not want (the counterpart of SocketCAN's kernel
 filters). Receivers still filter in software as well.
 
+Two APIs: python-can's (``send(Message)``, ``recv() -> Message``) and the raw one of the
+real-time path (``send_frame(id, data)``, ``recv_frame() -> (time, id, flags, data)``,
+see :mod:`smofc_common.frameio`), which builds no Message and runs no python-can
+filter loop; both see the same frames in the same order.
+
 A sender does not block by default (``timeout`` None or 0, which the control loop
 uses): if a receiver's queue is full (a node that stopped reading) the frame is dropped
 for that receiver only and counted in :attr:`LocalBus.tx_dropped`. With ``timeout`` > 0
@@ -54,17 +59,21 @@ from typing import Any
 import can
 from can import BusABC, Message
 
+from smofc_common.frameio import F_BRS as _F_BRS, F_ERR as _F_ERR, F_ESI as _F_ESI, F_EXT as _F_EXT
+from smofc_common.frameio import F_FD as _F_FD, F_OWN as _F_OWN, F_RTR as _F_RTR, Frame, message_flags
 from smofc_common.procs import pid_alive
 
 #: Wire header: send time (CLOCK_REALTIME, s), arbitration id, flags, data length.
 WIRE_HEADER = struct.Struct("<dIBB")
-_F_EXT, _F_RTR, _F_ERR, _F_FD, _F_BRS, _F_ESI = 1, 2, 4, 8, 16, 32
+_HDR = WIRE_HEADER.size
 _MAX_DATA = 64
+_RECV_SIZE = WIRE_HEADER.size + _MAX_DATA + 1
 _SNDBUF = 1 << 20
 #: How often a sender re-reads the channel directory even if its mtime did not move:
 #: directory mtimes are coarse (a jiffy), two joins within one tick look like one.
 _RESCAN_S = 0.1
 _STAT_S = 0.002
+_SEND_FLAGS = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
 
@@ -83,6 +92,35 @@ def default_bus_dir() -> Path:
     if xdg and os.path.isdir(xdg):
         return Path(xdg) / "smofc-bus"
     return Path(f"/tmp/smofc-bus-{os.geteuid()}")
+
+
+def compile_filters(filters) -> tuple[frozenset[int], tuple[tuple[int, int, bool | None], ...]] | None:
+    """python-can ``can_filters`` as (standard ids matched exactly, the other filters), or
+    ``None`` for "everything". The semantics of :meth:`can.BusABC._matches_filters`; the
+    usual filter (one standard id, mask 0x7FF, extended False) becomes a set lookup."""
+    if not filters:
+        return None
+    exact, other = set(), []
+    for f in filters:
+        cid, mask, ext = int(f["can_id"]), int(f["can_mask"]), f.get("extended")
+        if ext is False and mask & 0x7FF == 0x7FF and cid <= 0x7FF:
+            exact.add(cid)
+        else:
+            other.append((cid, mask, ext))
+    return frozenset(exact), tuple(other)
+
+
+def matches(compiled, arb: int, ext: bool) -> bool:
+    """Does a frame pass filters compiled by :func:`compile_filters`?"""
+    if compiled is None:
+        return True
+    exact, other = compiled
+    if not ext and arb in exact:
+        return True
+    for cid, mask, e in other:
+        if (e is None or e == ext) and ((cid ^ arb) & mask) == 0:
+            return True
+    return False
 
 
 def _make_private_dir(path: Path, gid: int | None) -> None:
@@ -142,9 +180,11 @@ class LocalBus(BusABC):
         self._epfd = self._epoll.fileno()
         self._incoming: dict[int, socket.socket] = {}
         self._peers: dict[str, socket.socket] = {}
-        self._peer_filters: dict[str, list[tuple[int, int, bool | None]] | None] = {}
+        #: each peer's published filters, compiled (None: it takes everything)
+        self._peer_filters: dict[str, Any] = {}
         self._flt_path = self._dir / f"{self._name}.flt"
-        self._rx: collections.deque[Message] = collections.deque()
+        self._rx: collections.deque[Frame] = collections.deque()
+        self._rx_filter = compile_filters(can_filters)
         self._dir_mtime = -1
         self._next_scan = 0.0
         self._next_stat = 0.0
@@ -179,15 +219,18 @@ class LocalBus(BusABC):
         for name in self._peers:
             self._peer_filters[name] = self._read_filters(name)
 
-    def _read_filters(self, name: str) -> list[tuple[int, int, bool | None]] | None:
+    def _read_filters(self, name: str):
         try:
             raw = json.loads((self._dir / f"{name}.flt").read_text())
-            return [(int(f["can_id"]), int(f["can_mask"]), f.get("extended")) for f in raw]
+            return compile_filters([{"can_id": int(f["can_id"]), "can_mask": int(f["can_mask"]),
+                                     **({"extended": f["extended"]} if "extended" in f else {})} for f in raw])
         except (OSError, ValueError, KeyError, TypeError):
             return None  # no file (or a half-written one): send everything
 
     def _apply_filters(self, filters) -> None:
-        """Publish our filters so that senders can skip what we would drop."""
+        """Filter what we receive; publish the filters so that senders can skip what we
+        would drop."""
+        self._rx_filter = compile_filters(filters)
         path = getattr(self, "_flt_path", None)
         if path is None:
             return
@@ -252,17 +295,19 @@ class LocalBus(BusABC):
         limit = 0x1FFFFFFF if msg.is_extended_id else 0x7FF
         if not 0 <= msg.arbitration_id <= limit:
             raise can.CanOperationError(f"localbus: arbitration id {msg.arbitration_id:#x} out of range")
-        flags = (
-            (_F_EXT if msg.is_extended_id else 0)
-            | (_F_RTR if msg.is_remote_frame else 0)
-            | (_F_ERR if msg.is_error_frame else 0)
-            | (_F_FD if msg.is_fd else 0)
-            | (_F_BRS if msg.bitrate_switch else 0)
-            | (_F_ESI if msg.error_state_indicator else 0)
-        )
+        flags = message_flags(msg)
         dlc = len(data) if not msg.is_remote_frame else (msg.dlc or 0)
-        wire = WIRE_HEADER.pack(time.time(), msg.arbitration_id, flags, dlc) + data
+        self._send_wire(WIRE_HEADER.pack(time.time(), msg.arbitration_id, flags, dlc) + data, msg.arbitration_id,
+                        bool(msg.is_extended_id), timeout)
 
+    def send_frame(self, arbitration_id: int, data: bytes, timeout: float | None = None) -> None:
+        """A standard (11-bit) data frame of at most 8 bytes: the real-time path's send."""
+        if not 0 <= arbitration_id <= 0x7FF or len(data) > 8:
+            raise can.CanOperationError(f"localbus: not a standard frame: id {arbitration_id:#x}, {len(data)} bytes")
+        self._send_wire(WIRE_HEADER.pack(time.time(), arbitration_id, 0, len(data)) + data, arbitration_id, False,
+                        timeout)
+
+    def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None) -> None:
         now = time.monotonic()
         if self._rescan_now or now >= self._next_scan:
             self._scan_peers()
@@ -276,20 +321,17 @@ class LocalBus(BusABC):
             except FileNotFoundError:
                 pass
         dead = None
-        arb, ext = msg.arbitration_id, bool(msg.is_extended_id)
         pf = self._peer_filters
         for name, s in self._peers.items():
             flt = pf.get(name)
-            if flt is not None and not any(
-                (e is None or e == ext) and ((cid ^ arb) & mask) == 0 for cid, mask, e in flt
-            ):
+            if flt is not None and not ((not ext and arb in flt[0]) or (flt[1] and matches(flt, arb, ext))):
                 self.tx_filtered += 1
                 continue
             try:
                 # nested: an OSError of the waiting retry (the peer went away meanwhile)
                 # must reach the dead-peer handler below, which a sibling except would not
                 try:
-                    s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+                    s.send(wire, _SEND_FLAGS)
                 except BlockingIOError:
                     if not (timeout and timeout > 0 and self._send_waiting(s, wire, timeout)):
                         self.tx_dropped += 1
@@ -300,7 +342,9 @@ class LocalBus(BusABC):
             for name in dead:
                 self._drop_peer(name)
         if self._receive_own:
-            self._rx.append(self._to_message(wire, is_rx=False))
+            fr = self._parse(wire)
+            if fr is not None:
+                self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
 
     @staticmethod
     def _send_waiting(s: socket.socket, wire: bytes, timeout: float) -> bool:
@@ -314,20 +358,29 @@ class LocalBus(BusABC):
                 return False
             p.poll(max(1, int(left * 1000)))
             try:
-                s.send(wire, socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL)
+                s.send(wire, _SEND_FLAGS)
                 return True
             except (BlockingIOError, InterruptedError):
                 continue
 
     # ---------------------------------------------------------------- receive
-    def _to_message(self, wire: bytes, is_rx: bool = True) -> Message | None:
-        if len(wire) < WIRE_HEADER.size:
+    @staticmethod
+    def _parse(wire: bytes) -> Frame | None:
+        """A wire record as (time, id, flags, data), or None if it is not a frame."""
+        if len(wire) < _HDR:
             return None
         ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
-        data = wire[WIRE_HEADER.size :]
-        remote = bool(flags & _F_RTR)
-        if (not remote and len(data) != dlc) or len(data) > _MAX_DATA:
+        data = wire[_HDR:]
+        if flags & _F_RTR:
+            # a remote frame carries no data, only the length it asks for (in flags >> 8)
+            return (ts, arb, flags | (dlc << 8), data) if not data else None
+        if len(data) != dlc or len(data) > _MAX_DATA:
             return None
+        return ts, arb, flags, data
+
+    def _to_message(self, frame: Frame) -> Message:
+        ts, arb, flags, data = frame
+        remote = bool(flags & _F_RTR)
         return Message(
             timestamp=ts,
             arbitration_id=arb,
@@ -337,10 +390,10 @@ class LocalBus(BusABC):
             is_fd=bool(flags & _F_FD),
             bitrate_switch=bool(flags & _F_BRS),
             error_state_indicator=bool(flags & _F_ESI),
-            dlc=dlc,
+            dlc=(flags >> 8) if remote else len(data),
             data=data,
             channel=self.channel,
-            is_rx=is_rx,
+            is_rx=not flags & _F_OWN,
         )
 
     def _accept_all(self) -> None:
@@ -367,6 +420,7 @@ class LocalBus(BusABC):
     def _pump(self, timeout: float | None) -> None:
         """Move what the kernel holds into ``self._rx``, waiting at most ``timeout`` s."""
         deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
+        lfd = self._listener.fileno()
         while not self._rx:
             wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)
             try:
@@ -379,10 +433,10 @@ class LocalBus(BusABC):
                     events = self._epoll.poll(-1 if wait is None else 0)
             except InterruptedError:
                 events = []
-            batch: list[tuple[float, int, bytes]] = []
-            sources = 0
+            batch: list[tuple[float, int, bytes]] | None = None
+            rx = self._rx
             for fd, ev in events:
-                if fd == self._listener.fileno():
+                if fd == lfd:
                     self._accept_all()
                     continue
                 conn = self._incoming.get(fd)
@@ -391,7 +445,7 @@ class LocalBus(BusABC):
                 got = 0
                 while True:
                     try:
-                        wire = conn.recv(WIRE_HEADER.size + _MAX_DATA + 1)
+                        wire = conn.recv(_RECV_SIZE)
                     except (BlockingIOError, InterruptedError):
                         break
                     except OSError:
@@ -399,32 +453,59 @@ class LocalBus(BusABC):
                     if not wire:
                         self._close_incoming(fd)
                         break
-                    if len(wire) < WIRE_HEADER.size:
+                    got += 1
+                    if batch is None and len(events) == 1:
+                        # one link ready (the usual case): its frames are in send order already
+                        fr = self._parse(wire)
+                        if fr is None:
+                            self.rx_malformed += 1
+                        else:
+                            rx.append(fr)
+                        continue
+                    if len(wire) < _HDR:
                         self.rx_malformed += 1
                         continue
+                    if batch is None:
+                        batch = []
                     batch.append((WIRE_HEADER.unpack_from(wire)[0], len(batch), wire))
-                    got += 1
-                if got:
-                    sources += 1
-                elif ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
+                if not got and ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
                     self._close_incoming(fd)
-            if sources > 1:
-                batch.sort()
-            for _ts, _n, wire in batch:
-                msg = self._to_message(wire)
-                if msg is None:
-                    self.rx_malformed += 1
-                else:
-                    self._rx.append(msg)
+            if batch:
+                batch.sort()  # frames of several senders read in one go: merged by send time
+                for _ts, _n, wire in batch:
+                    fr = self._parse(wire)
+                    if fr is None:
+                        self.rx_malformed += 1
+                    else:
+                        rx.append(fr)
             if deadline is not None and time.monotonic() >= deadline:
                 return
 
+    def recv_frame(self, timeout: float | None = None) -> Frame | None:
+        """The next frame that passes our filters, as (time, id, flags, data), waiting at
+        most ``timeout`` s (None: forever); the real-time path's receive."""
+        rx = self._rx
+        flt = self._rx_filter
+        deadline = None if timeout is None or timeout <= 0 else time.monotonic() + timeout
+        while True:
+            if not rx:
+                if deadline is None:
+                    self._pump(timeout if timeout is None else 0.0)
+                else:
+                    left = deadline - time.monotonic()
+                    self._pump(left if left > 0 else 0.0)
+            while rx:
+                fr = rx.popleft()
+                if flt is None or matches(flt, fr[1], bool(fr[2] & _F_EXT)):
+                    return fr
+            if timeout is not None and (deadline is None or time.monotonic() >= deadline):
+                return None
+
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
-        if not self._rx:
-            self._pump(timeout)
-        if self._rx:
-            return self._rx.popleft(), False
-        return None, False
+        fr = self.recv_frame(timeout)
+        if fr is None:
+            return None, True
+        return self._to_message(fr), True
 
     def fileno(self) -> int:
         """The epoll descriptor: readable when any link has frames."""

@@ -258,3 +258,47 @@ def test_send_with_a_timeout_waits_for_a_late_reader_and_without_one_drops(bus_e
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_raw_frames_and_messages_are_the_same_frames(bus_env, channel):
+    """The real-time path's raw API (send_frame / recv_frame, through FrameIO) and
+    python-can's Messages move the same frames in the same order, filters honoured the
+    same way; FrameIO's generic path (any python-can bus: SocketCAN on a rig) gives the
+    same tuples as the native one."""
+    from smofc_common.frameio import F_EXT, F_OWN, F_RTR, FrameIO
+
+    flt = [{"can_id": 0x180, "can_mask": 0x7FF, "extended": False}, {"can_id": 0x200, "can_mask": 0x700}]
+    a = can.Bus(interface="localbus", channel=channel)
+    rx = {n: can.Bus(interface="localbus", channel=channel, can_filters=flt) for n in ("native", "generic", "msg")}
+    own = can.Bus(interface="localbus", channel=channel, receive_own_messages=True, can_filters=flt)
+    try:
+        tx = FrameIO(a)
+        assert tx.native
+        sent = [(0x180, b"\x01\x02"), (0x181, b"x"), (0x2AB, bytes(8)), (0x080, b"")]
+        for arb, data in sent:
+            tx.send(arb, data)
+        a.send(can.Message(arbitration_id=0x180, is_extended_id=True, data=b"e"))  # extended: not the exact filter
+        a.send(can.Message(arbitration_id=0x200, is_remote_frame=True, dlc=3, is_extended_id=False))
+        FrameIO(own).send(0x180, b"me")
+
+        def frames(io):
+            out = []
+            while (f := io.recv(0.3)) is not None:
+                out.append(f[1:])
+            return out
+
+        native = frames(FrameIO(rx["native"]))
+        generic = frames(FrameIO(rx["generic"], native=False))
+        msgs = []
+        while (m := rx["msg"].recv(timeout=0.3)) is not None:
+            msgs.append((m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.dlc, bytes(m.data)))
+        want = [(0x180, 0, b"\x01\x02"), (0x2AB, 0, bytes(8)), (0x200, F_RTR | (3 << 8), b""), (0x180, 0, b"me")]
+        assert native == want
+        assert generic == want
+        assert msgs == [(0x180, False, False, 2, b"\x01\x02"), (0x2AB, False, False, 8, bytes(8)),
+                        (0x200, False, True, 3, b""), (0x180, False, False, 2, b"me")]
+        assert FrameIO(own).recv(0.3)[1:] == (0x180, F_OWN, b"me")
+        assert not any(f[1] & F_EXT for f in native)
+    finally:
+        for bus in (a, own, *rx.values()):
+            bus.shutdown()

@@ -1,0 +1,105 @@
+"""The layouts compiled from the DBC agree with cantools bit for bit (hw/frame_layout.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hw.frame_layout import compile_message
+from hw.protocol import Codec
+
+CODEC = Codec()
+COMPILED = sorted(CODEC.layouts)
+OURS, THEIRS = Codec(), Codec()  # counters cleared per example
+
+
+def test_every_message_without_multiplexing_is_compiled():
+    plain = {m.name for m in CODEC.db.messages if not m.is_multiplexed()}
+    assert set(COMPILED) == plain
+    # the multiplexed ones stay on cantools
+    assert compile_message(CODEC.by_name["FAULT_INJECT"]) is None
+    assert compile_message(CODEC.by_name["SPEED_REF"]) is None
+
+
+def _value_for(sig, draw):
+    """Anything a caller might hand over: in range, beyond it, on its edges, on an LSB."""
+    lo, hi = sig.minimum, sig.maximum
+    span = hi - lo
+    return draw(st.one_of(
+        st.floats(lo, hi, allow_nan=False),
+        st.floats(lo - 2 * span - 1, hi + 2 * span + 1, allow_nan=False),
+        st.sampled_from([lo, hi, 0.0, -0.0]),
+        # exact multiples of the scale plus half an LSB: where rounding shows
+        st.integers(int(lo / sig.scale) - 2, int(hi / sig.scale) + 2).map(lambda r: r * sig.scale + sig.scale / 2),
+        st.integers(int(lo) - 3, int(hi) + 3),
+    ))
+
+
+@st.composite
+def message_values(draw):
+    name = draw(st.sampled_from(COMPILED))
+    m = CODEC.by_name[name]
+    return name, {s.name: _value_for(s, draw) for s in m.signals}
+
+
+def _clip(m, values):
+    return {k: min(max(v, m.get_signal_by_name(k).minimum), m.get_signal_by_name(k).maximum) for k, v in values.items()}
+
+
+@settings(max_examples=1500, deadline=None)
+@given(message_values())
+def test_encode_is_cantools_on_the_value_clipped_to_the_dbc_range(mv):
+    name, values = mv
+    m = CODEC.by_name[name]
+    ours = CODEC.layouts[name].encode(**values)
+    theirs = m.encode(_clip(m, values), scaling=True, padding=False, strict=True)
+    assert ours == theirs, (name, values)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(st.sampled_from(COMPILED), st.data())
+def test_decode_is_cantools_with_the_codec_checks_on_random_payloads(name, data):
+    m = CODEC.by_name[name]
+    payload = data.draw(st.one_of(st.binary(min_size=m.length, max_size=m.length), st.binary(max_size=9)))
+    a, b = OURS, THEIRS
+    for c in (a, b):
+        c.errors.clear()
+        c.decoded.clear()
+    ours = a.decode_frame(m.frame_id, payload)
+    theirs = b._decode_cantools(name, payload)  # the cantools path every frame took before
+    assert ours == theirs
+    assert dict(a.errors) == dict(b.errors) and dict(a.decoded) == dict(b.decoded)
+    if ours is not None:
+        for k, v in ours[1].items():
+            assert type(v) is type(theirs[1][k]), k  # int stays int, float stays float
+
+
+@settings(max_examples=300, deadline=None)
+@given(message_values())
+def test_encode_then_decode_is_the_value_to_half_an_lsb(mv):
+    name, values = mv
+    m = CODEC.by_name[name]
+    got = CODEC.decode_frame(m.frame_id, CODEC.pack(name, **values))
+    if got is None:  # a choice signal given a value the DBC has no name for
+        assert any(s.choices and round(min(max(values[s.name], s.minimum), s.maximum)) not in s.choices
+                   for s in m.signals)
+        return
+    for s in m.signals:
+        want = min(max(values[s.name], s.minimum), s.maximum)
+        assert abs(got[1][s.name] - want) <= s.scale / 2 + 1e-9 * abs(want), s.name
+
+
+def test_non_finite_values_are_refused_not_encoded():
+    for v in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ValueError, match="VOLTAGE_CMD.voltage"):
+            CODEC.pack("VOLTAGE_CMD", voltage=v, counter=1, enable=1)
+
+
+def test_strict_encode_names_the_signal_the_value_and_the_range():
+    with pytest.raises(ValueError, match=r"VOLTAGE_CMD.voltage: 150.0 is out of range \(allowed: -100(\.0)? .. 100"):
+        CODEC.encode("VOLTAGE_CMD", voltage=150.0, counter=1, enable=1)
+    # not strict: clipped to the DBC's range
+    assert CODEC.decode(CODEC.encode("VOLTAGE_CMD", strict=False, voltage=150.0, counter=1, enable=1))[1]["voltage"] == 100.0
