@@ -29,6 +29,9 @@ class DriveSection:
     cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")
     nice: int = param(-10, "", "CFS nice value with normal scheduling (a start-up burst of another process must not starve the drive)", min=-20, max=19)
     spin_us: float = param(0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)", min=0, max=2000)
+    presync_us: float = param(300.0, "us", "integrate the plant up to the next SYNC from this long before it is due (once "
+                              "the cycle's command is in), so that a SYNC is answered from a state already at its time; "
+                              "a frame of another kind arriving then acts at most this late", min=0, max=2000)
 
 
 @dataclass

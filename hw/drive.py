@@ -1,9 +1,22 @@
 """The DS1104-like drive node: the plant in real time behind the CAN protocol.
 
 Timing follows CANopen's synchronous model. The controller sends SYNC each period;
-on each SYNC the drive advances the plant to now, samples encoder and current, and
-answers with DRIVE_ENCODER, DRIVE_CURRENT (and DRIVE_TRUTH) carrying that SYNC's
-counter. A VOLTAGE_CMD is applied the moment it arrives and held until the next.
+on each SYNC the drive advances the plant to the SYNC's bus time, samples encoder and
+current, and answers with DRIVE_ENCODER, DRIVE_CURRENT (then DRIVE_TRUTH) carrying that
+SYNC's counter. A VOLTAGE_CMD is applied the moment it arrives and held until the next.
+
+Sampling is phase-locked to the SYNC grid, as a DS1104's I/O latched by its own 500 Hz
+timer (or a CANopen drive that locks its cycle to SYNC): :class:`hw.sync_clock.SyncClock`
+learns from the SYNCs seen when the next one is due (the master's deadline, the earliest
+it ever comes), and the drive latches its sensors at that instant. Once the cycle's
+command is in, the voltage is known until the next SYNC's command, so ``presync_us``
+before the instant the drive integrates the plant up to it, samples and encodes the
+answers; the SYNC itself only puts its counter in and sends them. Until the clock is
+locked (the first SYNCs, a new master), after an overrun of the master (a SYNC more than
+a period after the latch) and whenever the latch could not be taken, the drive samples
+at the SYNC's bus time instead. Frames of other kinds (ESTOP, CLEAR, FAULT_INJECT) act at
+their bus time, or at the plant's present if that is later: at most ``presync_us`` late,
+in the stretch before a latch (a real drive acts at its next interrupt).
 
 Safety: no valid VOLTAGE_CMD for ``cmd_timeout`` -> 0 V at once and state WATCHDOG,
 latched. The latch is released by a CTRL_COMMAND CLEAR, or by the controller sending
@@ -32,6 +45,8 @@ from hw.drive_io import DriveIO
 from hw.plant import PlantState
 from hw.protocol import Assembler, Codec, bus_counters
 from hw.sensors import wrap_signed
+from hw.sync_clock import SyncClock
+from smofc_common.frameio import FrameIO, message_flags
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
 
@@ -44,10 +59,11 @@ STATE_NAMES = ("DISABLED", "ENABLED", "WATCHDOG", "ESTOP", "FAULT")
 F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = (1 << k for k in range(6))
 
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
-#: idle integration step of the real-time shell, s
-IDLE_ADVANCE_S = 0.0005
-#: how far behind now idle integration stays (frames in flight), s
+#: how far behind now idle integration stays while the cycle's command is awaited (it is
+#: in flight: it must still find the plant before its bus time), s
 IDLE_LAG_S = 0.001
+#: longest sleep of the shell (the SYNC itself wakes it), s
+MAX_SLEEP_S = 0.05
 
 
 @dataclass
@@ -58,6 +74,9 @@ class DriveCounters:
     bad_params: int = 0
     stale_cmd: int = 0  #: VOLTAGE_CMDs whose counter was not the latest SYNC's
     refused_ctrl: int = 0  #: CTRL_COMMANDs refused (accept_remote_commands false)
+    latched: int = 0  #: SYNCs answered with the sample latched on the SYNC grid
+    early_syncs: int = 0  #: of those, SYNCs that came before the latch instant (the clock was late)
+    stale_latches: int = 0  #: latches not used: the SYNC came more than a period after (master overran)
 
 
 class DriveNode:
@@ -79,7 +98,23 @@ class DriveNode:
         self.next_heartbeat = 0.0
         self._cmd_kind = self.codec.choices("CTRL_COMMAND", "command")
         self.sync_counter: int | None = None  #: counter of the latest SYNC
+        self._cmd_counter: int | None = None  #: counter of the latest applied command
         self._trip_logged = False
+        self.sync_clock = SyncClock()
+        self._presync = cfg.drive.presync_us * 1e-6
+        #: the latched sample for the next SYNC: (instant, [(id, payload with counter 0 as
+        #: int, counter's bit position, length)], sample flags) or None
+        self._latch: tuple | None = None
+        self.last_sample_t: float | None = None  #: plant time of the last sample sent, s
+        ids = self.codec.ids
+        self._id_sync, self._id_cmd = ids["SYNC"], ids["VOLTAGE_CMD"]
+        self._id_enc, self._id_cur, self._id_truth = ids["DRIVE_ENCODER"], ids["DRIVE_CURRENT"], ids["DRIVE_TRUTH"]
+        lay = self.codec.layouts
+        self._pack_enc, self._pack_cur = lay["DRIVE_ENCODER"].encode, lay["DRIVE_CURRENT"].encode
+        self._pack_truth = lay["DRIVE_TRUTH"].encode
+        self._decode_sync = lay["SYNC"].decode
+        self._counter_bit = {name: next(sg.start for sg in lay[name].signals if sg.name == "counter")
+                             for name in ("DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_TRUTH")}
 
     # --------------------------------------------------------------- helpers
     @property
@@ -98,37 +133,75 @@ class DriveNode:
             self.v_cmd = 0.0
             self._flags_since_hb |= F_NONFINITE
 
+    @property
+    def command_in(self) -> bool:
+        """Has the latest SYNC's command been applied (the voltage is known until the next)?"""
+        return self.sync_counter is not None and self._cmd_counter == self.sync_counter
+
+    def _expiry(self) -> float | None:
+        if self.state == ENABLED and self.last_cmd_t is not None:
+            return self.last_cmd_t + self.cfg.drive.cmd_timeout
+        return None
+
     def advance_idle(self, now: float) -> None:
-        """Keep the plant near the present while waiting for frames, so that a SYNC
-        finds little left to integrate and is answered sooner. The voltage is held
-        until the next command anyway, so this changes nothing but when the work is
-        done (a command in flight is applied a transit time later, as on a real bus)."""
-        # Stop IDLE_LAG_S short of now: a command already on the bus but not yet read
-        # (its bus time lies in that last stretch) must still find the plant before it,
-        # or it would take effect late.
-        if now - self.plant.state.t > IDLE_ADVANCE_S + IDLE_LAG_S:
-            self._advance(now - IDLE_LAG_S)
+        """Integrate while waiting for frames, so that a SYNC finds little left to do; the
+        voltage is held until the next command anyway, this changes only when the work
+        is done. Waiting for the cycle's command, stay ``IDLE_LAG_S`` behind now (the
+        command may be on the bus, not yet read: it must find the plant before its bus
+        time); with it in, follow now; from ``presync_us`` before the next SYNC is due,
+        integrate up to that instant and latch the sample. Never past a watchdog expiry."""
+        expiry = self._expiry()
+        cmd_in = self.command_in
+        target = now if cmd_in else now - IDLE_LAG_S
+        if expiry is not None and target > expiry:
+            target = expiry
+        if target - self.plant.state.t >= self.plant.h:
+            self._advance(target)
+        if cmd_in and self._latch is None:
+            t_latch = self.sync_clock.next_sync()
+            if (t_latch is not None and now >= t_latch - self._presync and t_latch >= self.plant.state.t
+                    and (expiry is None or t_latch <= expiry)):
+                self._advance(t_latch)
+                self._latch = (t_latch, *self._sample_frames(0))
 
     def next_deadline(self) -> float:
-        """The next time :meth:`poll` has work: heartbeat or watchdog expiry."""
+        """The next time the shell must wake without a frame: heartbeat, watchdog
+        expiry, the latch before the next SYNC, or (awaiting the cycle's command) the
+        lagging integration's next millisecond."""
         t = self.next_heartbeat
-        if self.state == ENABLED and self.last_cmd_t is not None:
-            t = min(t, self.last_cmd_t + self.cfg.drive.cmd_timeout)
+        expiry = self._expiry()
+        if expiry is not None:
+            t = min(t, expiry)
+        if not self.command_in:
+            return min(t, self.plant.state.t + IDLE_LAG_S + 0.001)
+        if self._latch is None:
+            t_latch = self.sync_clock.next_sync()
+            if t_latch is not None:
+                t = min(t, t_latch - self._presync)
         return t
 
     # ---------------------------------------------------------------- input
     def handle(self, msg: can.Message, now: float) -> list[can.Message]:
-        """React to one received frame; return the frames to send."""
-        decoded = self.codec.decode(msg)
+        """:meth:`handle_frame` for a python-can Message (tools, tests)."""
+        return [can.Message(arbitration_id=a, data=d, is_extended_id=False)
+                for a, d in self.handle_frame(msg.arbitration_id, bytes(msg.data), message_flags(msg), now)]
+
+    def handle_frame(self, arbitration_id: int, data: bytes, flags: int, now: float) -> list[tuple[int, bytes]]:
+        """React to one received frame at drive time ``now``; return the frames to send
+        as (arbitration id, data), the SYNC's answers first."""
+        if arbitration_id == self._id_sync and not flags:
+            v = self._decode_sync(data)
+            if v.__class__ is dict:  # the hot path: one frame a period
+                self.codec.decoded["SYNC"] += 1
+                return self._on_sync(v["counter"], now)
+        decoded = self.codec.decode_frame(arbitration_id, data, flags)
         if decoded is None:
-            if msg.arbitration_id in self.codec.accept_ids:
+            if arbitration_id in self.codec.accept_ids:
                 self._flags_since_hb |= F_BAD_FRAME
-                if msg.arbitration_id == self.codec.ids["VOLTAGE_CMD"]:
+                if arbitration_id == self._id_cmd:
                     self._flags_since_hb |= F_CMD_RANGE
             return []
         name, v = decoded
-        if name == "SYNC":
-            return self._on_sync(int(v["counter"]), now)
         if name == "VOLTAGE_CMD":
             self._on_command(v, now)
         elif name == "FAULT_INJECT":
@@ -137,42 +210,51 @@ class DriveNode:
             self._on_ctrl_command(v, now)
         return []
 
-    def _on_sync(self, counter: int, now: float) -> list[can.Message]:
+    def _sample_frames(self, counter: int) -> tuple[list[tuple[int, int, int, int]], int]:
+        """Sample the sensors at the plant's present: the answer frames (payload as an
+        int, to take the counter later) and the heartbeat flags the sample raises."""
+        sm = self.io.sample()
+        self.last_sample_t = sm.t
+        bits = self._counter_bit
+        out = [
+            (self._id_enc, int.from_bytes(self._pack_enc(position=wrap_signed(sm.count, 24), speed_meas=sm.speed_meas,
+                                                         counter=counter), "little"), bits["DRIVE_ENCODER"], 8),
+            (self._id_cur, int.from_bytes(self._pack_cur(current=sm.current, voltage_applied=sm.voltage_applied,
+                                                         counter=counter, current_limited=int(sm.current_limited),
+                                                         voltage_saturated=int(sm.voltage_saturated)), "little"),
+             bits["DRIVE_CURRENT"], 8),
+        ]
+        if self.cfg.drive.send_truth:
+            out.append((self._id_truth, int.from_bytes(self._pack_truth(speed_true=sm.speed_true, counter=counter,
+                                                                        load_torque=sm.load_torque), "little"),
+                        bits["DRIVE_TRUTH"], 8))
+        flags = (F_CURRENT_LIMIT if sm.current_limited else 0) | (F_VOLTAGE_SAT if sm.voltage_saturated else 0)
+        return out, flags
+
+    def _on_sync(self, counter: int, now: float) -> list[tuple[int, bytes]]:
         # The watchdog is judged at the SYNC's bus time: a command that was on the bus
         # before this SYNC has been handled already, however late this process reads.
         self.poll_watchdog(now)
-        self._advance(now)
-        self.counters.syncs += 1
+        latch, self._latch = self._latch, None
+        c = self.counters
+        period = self.sync_clock.period
+        if latch is not None and period is not None and now < latch[0] + period:
+            # the sample was latched on the grid while we waited: counter in, send
+            _t, frames, sflags = latch
+            out = [(a, (base | (counter << bit)).to_bytes(n, "little")) for a, base, bit, n in frames]
+            c.latched += 1
+            if now < _t:
+                c.early_syncs += 1
+        else:
+            if latch is not None:
+                c.stale_latches += 1
+            self._advance(now)
+            frames, sflags = self._sample_frames(counter)
+            out = [(a, base.to_bytes(n, "little")) for a, base, _bit, n in frames]
+        c.syncs += 1
         self.sync_counter = counter
-        sm = self.io.sample()
-        c = self.codec
-        out = [
-            c.encode("DRIVE_ENCODER", strict=False, position=wrap_signed(sm.count, 24), speed_meas=_clip(sm.speed_meas, 83886.0),
-                     counter=counter),
-            c.encode(
-                "DRIVE_CURRENT",
-                strict=False,
-                current=_clip(sm.current, 52.0),
-                voltage_applied=_clip(sm.voltage_applied, 524.0),
-                counter=counter,
-                current_limited=int(sm.current_limited),
-                voltage_saturated=int(sm.voltage_saturated),
-            ),
-        ]
-        if sm.current_limited:
-            self._flags_since_hb |= F_CURRENT_LIMIT
-        if sm.voltage_saturated:
-            self._flags_since_hb |= F_VOLTAGE_SAT
-        if self.cfg.drive.send_truth:
-            out.append(
-                c.encode(
-                    "DRIVE_TRUTH",
-                    strict=False,
-                    speed_true=_clip(sm.speed_true, 214748.0),
-                    counter=counter,
-                    load_torque=_clip(sm.load_torque, 3.2767),
-                )
-            )
+        self._flags_since_hb |= sflags
+        self.sync_clock.observe(counter, now)
         return out
 
     def _on_command(self, v: dict, now: float) -> None:
@@ -186,6 +268,7 @@ class DriveNode:
         self._advance(now)
         self.counters.commands += 1
         self.last_cmd_t = now
+        self._cmd_counter = self.sync_counter
         enable = int(v["enable"])
         if self.state in (ESTOP, FAULT):
             return
@@ -253,7 +336,7 @@ class DriveNode:
             log.warning("watchdog: no VOLTAGE_CMD for %.0f ms -> 0 V, latched (trip %d)",
                         self.cfg.drive.cmd_timeout * 1e3, self.watchdog_trips)
 
-    def poll(self, now: float) -> list[can.Message]:
+    def poll(self, now: float) -> list[tuple[int, bytes]]:
         """Timed work (watchdog, heartbeat); return frames to send."""
         self.poll_watchdog(now)
         if now < self.next_heartbeat:
@@ -261,30 +344,30 @@ class DriveNode:
         self.next_heartbeat = max(self.next_heartbeat + self.cfg.drive.heartbeat_period, now)
         return self.heartbeat(now)
 
-    def heartbeat(self, now: float) -> list[can.Message]:
+    def heartbeat(self, now: float) -> list[tuple[int, bytes]]:
         flags = self._flags_since_hb | (F_NONFINITE if self.state == FAULT else 0)
         self._flags_since_hb = 0
         e = self.codec.errors
         c = self.codec
         m16 = 0xFFFF
         return [
-            c.encode(
+            (c.ids["DRIVE_HEARTBEAT"], c.pack(
                 "DRIVE_HEARTBEAT",
                 state=self.state,
                 error_flags=flags,
                 watchdog_trips=self.watchdog_trips & m16,
                 fault_kind=self.faults.kind_code,
-                uptime=min(now, 167772.0),
-            ),
-            c.encode(
+                uptime=now,  # saturates at the DBC's maximum (46 h)
+            )),
+            (c.ids["DRIVE_DIAG"], c.pack(
                 "DRIVE_DIAG",
                 bad_length=e["bad_length"] & m16,
                 bad_value=(e["bad_value"] + self.counters.bad_params + self.assembler.orphans) & m16,
                 unknown_kind=(e["unknown_kind"] + e["bad_mux"]) & m16,
                 refused_inject=self.counters.refused_inject & m16,
-            ),
-            c.encode("DRIVE_DIAG2", stale_cmd=self.counters.stale_cmd & m16,
-                     refused_ctrl=self.counters.refused_ctrl & m16),
+            )),
+            (c.ids["DRIVE_DIAG2"], c.pack("DRIVE_DIAG2", stale_cmd=self.counters.stale_cmd & m16,
+                                          refused_ctrl=self.counters.refused_ctrl & m16)),
         ]
 
     def stats(self) -> dict:
@@ -297,10 +380,6 @@ class DriveNode:
     def safe_stop(self, now: float) -> None:
         self._advance(now)
         self.state, self.v_cmd = DISABLED, 0.0
-
-
-def _clip(x: float, lim: float) -> float:
-    return lim if x > lim else (-lim if x < -lim else x)
 
 
 def open_bus(can_kwargs: dict) -> can.BusABC:
@@ -322,71 +401,59 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
     own_bus = bus is None
     node = DriveNode(cfg)
     bus = bus or open_bus({"can_filters": node.codec.can_filters(), **cfg.can})
+    io = FrameIO(bus)
+    send, recv = io.send, io.recv
     apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None, nice=cfg.drive.nice)
     freeze_gc()
-    t0 = time.monotonic()
-
-    def bus_time(msg: can.Message) -> float:
-        """Drive time at which ``msg`` entered the bus (its timestamp), else now."""
-        now = time.monotonic() - t0
-        age = time.time() - msg.timestamp
-        return now - age if 0.0 <= age < 1.0 else now
+    mono, wall = time.monotonic, time.time
+    t0 = mono()
 
     latency = LoopTiming()
     sync_id = node.codec.ids["SYNC"]
-    cmd_id = node.codec.ids["VOLTAGE_CMD"]
-    awaiting_cmd = False
     spin = cfg.drive.spin_us * 1e-6
-    last_sync: float | None = None
-    sync_period = 0.002
     log.info("drive up on %s (injection %s)", bus.channel_info,
              "allowed" if cfg.drive.allow_fault_injection else "refused")
-    for f in node.heartbeat(0.0):
-        bus.send(f)
+    for a, d in node.heartbeat(0.0):
+        send(a, d)
     notifier = Notifier()
     notifier.ready("drive up")
     wd_every = notifier.watchdog_usec / 2e6 if notifier.watchdog_usec else 0.0
     next_wd = 0.0
     try:
         while not stop:
-            now = time.monotonic() - t0
-            wait = min(node.next_deadline() - now, IDLE_ADVANCE_S)
-            if spin > 0 and last_sync is not None:
+            now = mono() - t0
+            wait = min(node.next_deadline() - now, MAX_SLEEP_S)
+            if spin > 0:
                 # Busy-poll from `spin` before the SYNC we expect until that cycle's
-                # VOLTAGE_CMD is in (or a period later). On this VM a frame sent to a
-                # sleeping process costs its sender 60-300 us (the wake-up), and the
-                # sleeper answers ~130 us late; a polling receiver costs neither. Costs
-                # (spin + SYNC->command time) / period of a core: pin the drive and the
-                # daemon to different CPUs.
-                expected = last_sync + sync_period
-                if awaiting_cmd and now <= last_sync + sync_period:
+                # VOLTAGE_CMD is in. A frame sent to a polling process costs its sender no
+                # wake-up; costs (spin + SYNC->command time) / period of a core: pin the
+                # drive and the daemon to different CPUs.
+                t_sync = node.sync_clock.next_sync()
+                if not node.command_in and node.sync_counter is not None:
                     wait = 0.0
-                elif expected - spin <= now <= expected + sync_period:
-                    wait = 0.0
-                else:
-                    wait = min(wait, max(expected - spin - now, 0.0))
-            msg = bus.recv(timeout=max(wait, 0.0))
+                elif t_sync is not None:
+                    wait = 0.0 if now >= t_sync - spin else min(wait, t_sync - spin - now)
+            fr = recv(wait if wait > 0.0 else 0.0)
             # Drain what is queued before judging the watchdog: a stall of this process
             # must not look like a silent controller.
             drained = 0
-            while msg is not None:
-                age_in = time.time() - msg.timestamp
-                for f in node.handle(msg, bus_time(msg)):
-                    bus.send(f)
-                if msg.arbitration_id == cmd_id:
-                    awaiting_cmd = False
-                elif msg.arbitration_id == sync_id:
-                    awaiting_cmd = True
-                    latency.read.add(age_in * 1e6)  # SYNC on the bus -> read by us
-                    latency.exec.add((time.time() - msg.timestamp - age_in) * 1e6)  # -> answers sent
-                    t_sync = bus_time(msg)
-                    if last_sync is not None and 0.0 < t_sync - last_sync < 0.1:
-                        sync_period += 0.05 * (t_sync - last_sync - sync_period)
-                    last_sync = t_sync
+            while fr is not None:
+                ts, arb, flags, data = fr
+                # the frame's bus time in drive time (bus stamps are CLOCK_REALTIME)
+                t_read = wall()
+                age = t_read - ts
+                now = mono() - t0
+                t_bus = now - age if 0.0 <= age < 1.0 else now
+                out = node.handle_frame(arb, data, flags, t_bus)
+                for a, d in out:  # the SYNC's answers first
+                    send(a, d)
+                if arb == sync_id and out:
+                    latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
+                    latency.exec.add((wall() - ts) * 1e6)  # -> answers sent
                 drained += 1
                 # bounded, so that a flood cannot starve the heartbeat and the watchdog
-                msg = bus.recv(timeout=0.0) if drained < 256 else None
-            now = time.monotonic() - t0
+                fr = recv(0.0) if drained < 256 else None
+            now = mono() - t0
             node.advance_idle(now)
             hb_due = now >= node.next_heartbeat
             out = node.poll(now)
@@ -395,13 +462,13 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
             if wd_every and now >= next_wd:
                 next_wd = now + wd_every
                 notifier.watchdog()  # from the loop itself: a stalled drive gets restarted
-            for f in out:
-                bus.send(f)
+            for a, d in out:
+                send(a, d)
     finally:
-        node.safe_stop(time.monotonic() - t0)
+        node.safe_stop(mono() - t0)
         try:
-            for f in node.heartbeat(time.monotonic() - t0):
-                bus.send(f)
+            for a, d in node.heartbeat(mono() - t0):
+                send(a, d)
         except Exception:  # noqa: BLE001 - the bus may already be gone; 0 V is set anyway
             pass
         if own_bus:
@@ -412,6 +479,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
             import json
 
             with open(stats_json, "w") as f:
-                json.dump({**node.stats(), "bus": bus_counters(bus)}, f, indent=2)
+                json.dump({**node.stats(), "bus": bus_counters(bus),
+                           "timing": {"sync_read": latency.read.summary(), "sync_to_answers": latency.exec.summary()}},
+                          f, indent=2)
     return 0
-

@@ -14,7 +14,9 @@ C = Codec()
 
 
 def frames_by_name(out):
-    return {C.decode(m)[0]: C.decode(m)[1] for m in out}
+    """Decoded frames by name; ``out`` holds Messages (handle) or (id, data) (heartbeat, poll)."""
+    dec = [C.decode(m) if hasattr(m, "arbitration_id") else C.decode_frame(*m) for m in out]
+    return {n: v for n, v in dec}
 
 
 def cycle(node: DriveNode, k: int, t: float, v: float | None, enable: int = 1):
@@ -129,3 +131,103 @@ def test_only_the_current_cycles_command_is_applied_and_feeds_the_watchdog():
     assert node.state == WATCHDOG and node.v_out == 0.0
     cycle(node, 6, 0.060, 0.0, enable=0)  # the real controller acknowledges with its own counter
     assert node.state == DISABLED
+
+
+def _jittered_run(node: DriveNode, n: int, idle: bool, seed: int = 3, sample_at=None):
+    """n cycles of a master whose SYNCs come 0-300 us after their 2 ms deadlines (a
+    wake-up latency), commands 250-700 us after the SYNC with a varying voltage. With
+    ``idle`` the shell's waits are played too: advance_idle after the command and at the
+    wake-up time next_deadline() asks for. ``sample_at[k]``: hand SYNC k to the node at
+    that time instead (a drive told when to sample). Returns the answers, the sample
+    instants, and per SYNC how many sub-steps the SYNC itself integrated."""
+    import random
+
+    rng = random.Random(seed)
+    answers, instants, work = [], [], []
+    for k in range(n):
+        t_sync = k * 0.002 + rng.uniform(0.0, 3e-4)
+        if idle:
+            wake = node.next_deadline()
+            if wake < t_sync:
+                node.advance_idle(wake)
+        before = node.plant.state.t
+        out = node.handle(C.encode("SYNC", counter=k & 0xFFFF), sample_at[k] if sample_at else t_sync)
+        work.append(round((node.plant.state.t - before) / node.plant.h))
+        answers.append([(m.arbitration_id, bytes(m.data)) for m in out])
+        instants.append(node.last_sample_t)
+        t_cmd = t_sync + rng.uniform(2.5e-4, 7e-4)
+        node.handle(C.encode("VOLTAGE_CMD", voltage=6.0 + 4.0 * math.sin(k / 40.0), counter=k & 0xFFFF, enable=1),
+                    t_cmd)
+        if idle:
+            node.advance_idle(t_cmd)
+        node.poll(t_cmd)
+    return answers, instants, work
+
+
+def _arrivals(n: int, seed: int = 3) -> list[float]:
+    """The SYNC arrival times _jittered_run uses (its random draws, replayed)."""
+    import random
+
+    rng = random.Random(seed)
+    out = []
+    for k in range(n):
+        out.append(k * 0.002 + rng.uniform(0.0, 3e-4))
+        rng.uniform(2.5e-4, 7e-4)
+    return out
+
+
+def test_samples_are_latched_on_the_sync_grid_while_the_drive_waits():
+    """Once the SYNC clock is locked, the drive integrates and samples while it waits,
+    at the SYNC grid's instants (the master's deadlines as the earliest SYNCs show them),
+    and the SYNC only takes its counter: no sub-step on its path. The answers are the very
+    bits a drive gives that is handed each SYNC at those instants (the plant's trajectory
+    does not depend on when the work is done), and the instants are regular where the
+    SYNCs' arrivals jitter by 300 us."""
+    node = DriveNode(DriveConfig())
+    ahead, instants, work = _jittered_run(node, 1500, idle=True)
+    told, told_instants, _ = _jittered_run(DriveNode(DriveConfig()), 1500, idle=False, sample_at=instants)
+    assert ahead == told and instants == told_instants
+    assert node.counters.latched >= 1500 - 40  # all but the first SYNCs (the clock needs 16 to lock)
+    assert max(work[40:]) == 0
+    # on the grid: 2 ms apart, give or take the one sub-step (50 us) the instants are
+    # rounded to, where the SYNCs' arrivals are 0-300 us late
+    gaps = [b - a for a, b in zip(instants[100:], instants[101:])]
+    assert sum(1 for g in gaps if abs(g - 0.002) <= 0.00005 + 1e-9) >= 0.98 * len(gaps)
+    assert sum(1 for g in gaps if abs(g - 0.002) < 1e-9) > 0.85 * len(gaps)
+    arrivals = [b - a for a, b in zip(_arrivals(1500)[100:], _arrivals(1500)[101:])]
+    assert sum(1 for g in arrivals if abs(g - 0.002) <= 0.00005) < 0.5 * len(arrivals)
+    _, _, lazy_work = _jittered_run(DriveNode(DriveConfig()), 200, idle=False)
+    assert sum(lazy_work[40:]) / len(lazy_work[40:]) > 25  # without it: from the command to the SYNC
+
+
+def test_a_sync_off_the_grid_is_counted_and_a_late_one_sampled_at_its_arrival():
+    node = DriveNode(DriveConfig())
+    for k in range(100):
+        cycle(node, k, k * 0.002, 3.0)
+        node.advance_idle(k * 0.002 + 3e-4)
+    node.advance_idle(node.next_deadline())  # the latch before 0.2 s
+    t_latch = node._latch[0]
+    assert abs(t_latch - 0.2) < 1e-6 and node.plant.state.t <= t_latch
+    cycle(node, 100, 0.2 - 2e-4, 3.0)  # a master 200 us early: answered from the latch, counted
+    assert node.counters.early_syncs == 1 and node.last_sample_t == pytest.approx(0.2, abs=5e-5)
+    node.advance_idle(node.next_deadline())
+    cycle(node, 103, 0.2 + 3 * 0.002 + 1e-4, 3.0)  # the master overran two periods: sampled at its arrival
+    assert node.counters.stale_latches == 1
+    assert node.last_sample_t == pytest.approx(0.2061, abs=5e-5)
+
+
+def test_look_ahead_waits_for_the_cycles_command_and_stops_at_the_watchdog():
+    node = DriveNode(DriveConfig())
+    for k in range(50):
+        cycle(node, k, k * 0.002, 3.0)
+    # SYNC 50 answered, its command not yet in: the plant stays IDLE_LAG_S behind now
+    node.handle(C.encode("SYNC", counter=50), 0.1)
+    node.advance_idle(0.1019)
+    assert node.plant.state.t <= 0.1019 - 0.001 + 1e-9
+    # no command for cmd_timeout: the look-ahead never integrates the old voltage past
+    # the expiry (the watchdog cuts at its own time, exactly)
+    t_last = 49 * 0.002 + 3e-4
+    node.advance_idle(0.5)
+    assert node.plant.state.t <= t_last + 0.02 + 1e-9
+    node.poll(0.5)
+    assert node.state == WATCHDOG
