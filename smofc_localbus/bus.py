@@ -69,10 +69,16 @@ _HDR = WIRE_HEADER.size
 _MAX_DATA = 64
 _RECV_SIZE = WIRE_HEADER.size + _MAX_DATA + 1
 _SNDBUF = 1 << 20
-#: How often a sender re-reads the channel directory even if its mtime did not move:
-#: directory mtimes are coarse (a jiffy), two joins within one tick look like one.
-_RESCAN_S = 0.1
-_STAT_S = 0.002
+#: Membership (who is on the channel, their filters) is the channel directory. A sender
+#: looks at the directory's mtime (fstat of an open descriptor: no path walk) at most every
+#: _STAT_S, and reads the directory only when it moved, or when a node connected to us.
+#: Directory mtimes are coarse (a jiffy): a change is looked at again _FOLLOWUP_S later,
+#: so that two changes within one jiffy are both seen. A full re-read every _RESCAN_S,
+#: after the frame has gone out, is the safety net.
+_STAT_S = 0.01
+_FOLLOWUP_S = 0.02
+_RESCAN_S = 2.0
+_HOT_READS = 16
 _SEND_FLAGS = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
@@ -182,11 +188,17 @@ class LocalBus(BusABC):
         self._peers: dict[str, socket.socket] = {}
         #: each peer's published filters, compiled (None: it takes everything)
         self._peer_filters: dict[str, Any] = {}
+        #: (id, extended) -> (the peers to send it to, how many filter it): see _route
+        self._routes: dict[tuple[int, bool], tuple[list, int]] = {}
         self._flt_path = self._dir / f"{self._name}.flt"
         self._rx: collections.deque[Frame] = collections.deque()
+        self._hot: socket.socket | None = None  #: the link read last, when it was the only one ready
+        self._hot_left = 0
         self._rx_filter = compile_filters(can_filters)
         self._dir_mtime = -1
-        self._next_scan = 0.0
+        self._dir_fd = os.open(self._dir, os.O_RDONLY | os.O_DIRECTORY)
+        self._next_scan = 0.0  #: the safety net's next full re-read
+        self._followup = 0.0  #: a re-read due after a change (0: none)
         self._next_stat = 0.0
         self._rescan_now = True
 
@@ -207,7 +219,12 @@ class LocalBus(BusABC):
         self._next_scan = now + _RESCAN_S
         self._rescan_now = False
         try:
-            self._dir_mtime = os.stat(self._dir).st_mtime_ns
+            mtime = os.fstat(self._dir_fd).st_mtime_ns
+            if mtime != self._dir_mtime:
+                self._followup = now + _FOLLOWUP_S  # the same jiffy may hold another change
+            elif self._followup and now >= self._followup:
+                self._followup = 0.0
+            self._dir_mtime = mtime
             names = {n[:-5] for n in os.listdir(self._dir) if n.endswith(".sock")}
         except FileNotFoundError:
             names = set()
@@ -218,6 +235,7 @@ class LocalBus(BusABC):
             self._connect_peer(name)
         for name in self._peers:
             self._peer_filters[name] = self._read_filters(name)
+        self._routes.clear()
 
     def _read_filters(self, name: str):
         try:
@@ -278,8 +296,10 @@ class LocalBus(BusABC):
             return
         s.shutdown(socket.SHUT_RD)  # outgoing only: the peer sends to us on its own link
         self._peers[name] = s
+        self._routes.clear()
 
     def _drop_peer(self, name: str) -> None:
+        self._routes.clear()
         self._peer_filters.pop(name, None)
         s = self._peers.pop(name, None)
         if s is not None:
@@ -309,24 +329,20 @@ class LocalBus(BusABC):
 
     def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None) -> None:
         now = time.monotonic()
-        if self._rescan_now or now >= self._next_scan:
+        if self._rescan_now or (self._followup and now >= self._followup):
             self._scan_peers()
         elif now >= self._next_stat:
-            # A directory stat (~1 us) at most every few ms: joins show within one
-            # control period without paying for a stat on every frame.
             self._next_stat = now + _STAT_S
-            try:
-                if os.stat(self._dir).st_mtime_ns != self._dir_mtime:
-                    self._scan_peers()
-            except FileNotFoundError:
-                pass
+            if os.fstat(self._dir_fd).st_mtime_ns != self._dir_mtime:
+                self._scan_peers()
+        route = self._routes.get((arb, ext))
+        if route is None:
+            route = self._route(arb, ext)
+        socks, skipped = route
+        if skipped:
+            self.tx_filtered += skipped
         dead = None
-        pf = self._peer_filters
-        for name, s in self._peers.items():
-            flt = pf.get(name)
-            if flt is not None and not ((not ext and arb in flt[0]) or (flt[1] and matches(flt, arb, ext))):
-                self.tx_filtered += 1
-                continue
+        for name, s in socks:
             try:
                 # nested: an OSError of the waiting retry (the peer went away meanwhile)
                 # must reach the dead-peer handler below, which a sibling except would not
@@ -345,6 +361,21 @@ class LocalBus(BusABC):
             fr = self._parse(wire)
             if fr is not None:
                 self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
+        if now >= self._next_scan:
+            self._scan_peers()  # the safety net, after the frame is out
+
+    def _route(self, arb: int, ext: bool) -> tuple[list[tuple[str, socket.socket]], int]:
+        """The peers whose published filters take frame id ``arb`` (and how many do not),
+        kept until the membership or a filter changes."""
+        socks, skipped = [], 0
+        for name, s in self._peers.items():
+            flt = self._peer_filters.get(name)
+            if flt is None or matches(flt, arb, ext):
+                socks.append((name, s))
+            else:
+                skipped += 1
+        self._routes[(arb, ext)] = (socks, skipped)
+        return socks, skipped
 
     @staticmethod
     def _send_waiting(s: socket.socket, wire: bytes, timeout: float) -> bool:
@@ -410,6 +441,8 @@ class LocalBus(BusABC):
 
     def _close_incoming(self, fd: int) -> None:
         conn = self._incoming.pop(fd, None)
+        if conn is self._hot:
+            self._hot = None
         if conn is not None:
             try:
                 self._epoll.unregister(fd)
@@ -417,88 +450,138 @@ class LocalBus(BusABC):
                 pass
             conn.close()
 
-    def _pump(self, timeout: float | None) -> None:
-        """Move what the kernel holds into ``self._rx``, waiting at most ``timeout`` s."""
-        deadline = None if timeout is None else time.monotonic() + max(timeout, 0.0)
+    def _wait(self, deadline: float | None) -> list[tuple[int, int]]:
+        """Ready links, waiting until ``deadline`` (monotonic s; None: forever).
+
+        epoll_wait counts in whole milliseconds and rounds a timeout up (1.3 ms becomes
+        2): the whole milliseconds are waited for in epoll (a frame ends the wait at once,
+        one system call), the sub-millisecond rest with select's microsecond timeout on
+        the epoll descriptor."""
+        try:
+            if deadline is None:
+                return self._epoll.poll(-1)
+            left = deadline - time.monotonic()
+            if left >= 0.001:
+                # n ms at most: (n - 0.5) ms, which epoll rounds up to n
+                return self._epoll.poll((int(left * 1000) - 0.5) / 1000)
+            if left > 0:
+                select.select((self._epfd,), (), (), left)
+            return self._epoll.poll(0)
+        except InterruptedError:
+            return []
+
+    def _pump(self, deadline: float | None) -> bool:
+        """One wait (until ``deadline``, monotonic s; None: forever; 0.0: not at all) and
+        what the kernel holds into ``self._rx``. False once the deadline has passed with
+        nothing read."""
         lfd = self._listener.fileno()
-        while not self._rx:
-            wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+        rx = self._rx
+        hot = self._hot
+        if hot is not None and self._hot_left > 0:
+            self._hot_left -= 1
+            # The link we read last, alone: its next record is likely there already (the
+            # second answer of a pair); one recv, no wait, no epoll call.
             try:
-                if wait:
-                    # epoll_wait counts in whole milliseconds (1.3 ms becomes 2): wait
-                    # with select's microsecond timeout on the epoll descriptor instead.
-                    select.select((self._epfd,), (), (), wait)
-                    events = self._epoll.poll(0)
+                wire = hot.recv(_RECV_SIZE)
+            except (BlockingIOError, InterruptedError):
+                wire = None
+            except OSError:
+                wire = b""
+            if wire:
+                fr = self._parse(wire)
+                if fr is None:
+                    self.rx_malformed += 1
                 else:
-                    events = self._epoll.poll(-1 if wait is None else 0)
+                    rx.append(fr)
+                    return True
+            self._hot = None  # empty (or closed: epoll reports that below)
+        if deadline == 0.0:
+            try:
+                events = self._epoll.poll(0)
             except InterruptedError:
                 events = []
-            batch: list[tuple[float, int, bytes]] | None = None
-            rx = self._rx
-            for fd, ev in events:
-                if fd == lfd:
-                    self._accept_all()
-                    continue
-                conn = self._incoming.get(fd)
-                if conn is None:
-                    continue
-                got = 0
-                while True:
-                    try:
-                        wire = conn.recv(_RECV_SIZE)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        wire = b""
-                    if not wire:
-                        self._close_incoming(fd)
-                        break
-                    got += 1
-                    if batch is None and len(events) == 1:
-                        # one link ready (the usual case): its frames are in send order already
-                        fr = self._parse(wire)
-                        if fr is None:
-                            self.rx_malformed += 1
-                        else:
-                            rx.append(fr)
-                        continue
-                    if len(wire) < _HDR:
-                        self.rx_malformed += 1
-                        continue
-                    if batch is None:
-                        batch = []
-                    batch.append((WIRE_HEADER.unpack_from(wire)[0], len(batch), wire))
-                if not got and ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
-                    self._close_incoming(fd)
-            if batch:
-                batch.sort()  # frames of several senders read in one go: merged by send time
-                for _ts, _n, wire in batch:
+        else:
+            events = self._wait(deadline)
+        if len(events) == 1 and events[0][0] != lfd:
+            # One link ready (the usual case): one record, no drain to EAGAIN (a system
+            # call and an exception per wake-up); the next call reads on.
+            fd, ev = events[0]
+            conn = self._incoming.get(fd)
+            if conn is not None:
+                try:
+                    wire = conn.recv(_RECV_SIZE)
+                except (BlockingIOError, InterruptedError):
+                    wire = None
+                except OSError:
+                    wire = b""
+                if wire:
                     fr = self._parse(wire)
                     if fr is None:
                         self.rx_malformed += 1
                     else:
                         rx.append(fr)
-            if deadline is not None and time.monotonic() >= deadline:
-                return
+                        # at most _HOT_READS in a row from one link: a flood on it must
+                        # not keep the others waiting
+                        self._hot, self._hot_left = conn, _HOT_READS
+                elif wire is not None or ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
+                    self._close_incoming(fd)
+        elif events:
+            self._read_all(events, lfd)
+        if rx or deadline is None:
+            return True
+        return deadline != 0.0 and time.monotonic() < deadline
+
+    def _read_all(self, events: list[tuple[int, int]], lfd: int) -> None:
+        """Drain every ready link; frames of several senders read in one go are merged by
+        send time."""
+        batch: list[tuple[float, int, bytes]] = []
+        for fd, ev in events:
+            if fd == lfd:
+                self._accept_all()
+                continue
+            conn = self._incoming.get(fd)
+            if conn is None:
+                continue
+            got = 0
+            while True:
+                try:
+                    wire = conn.recv(_RECV_SIZE)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    wire = b""
+                if not wire:
+                    self._close_incoming(fd)
+                    break
+                got += 1
+                if len(wire) < _HDR:
+                    self.rx_malformed += 1
+                    continue
+                batch.append((WIRE_HEADER.unpack_from(wire)[0], len(batch), wire))
+            if not got and ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
+                self._close_incoming(fd)
+        batch.sort()
+        rx = self._rx
+        for _ts, _n, wire in batch:
+            fr = self._parse(wire)
+            if fr is None:
+                self.rx_malformed += 1
+            else:
+                rx.append(fr)
 
     def recv_frame(self, timeout: float | None = None) -> Frame | None:
         """The next frame that passes our filters, as (time, id, flags, data), waiting at
         most ``timeout`` s (None: forever); the real-time path's receive."""
         rx = self._rx
         flt = self._rx_filter
-        deadline = None if timeout is None or timeout <= 0 else time.monotonic() + timeout
+        deadline = None if timeout is None else (0.0 if timeout <= 0 else time.monotonic() + timeout)
         while True:
-            if not rx:
-                if deadline is None:
-                    self._pump(timeout if timeout is None else 0.0)
-                else:
-                    left = deadline - time.monotonic()
-                    self._pump(left if left > 0 else 0.0)
             while rx:
                 fr = rx.popleft()
-                if flt is None or matches(flt, fr[1], bool(fr[2] & _F_EXT)):
+                if flt is None or (not fr[2] & _F_EXT and fr[1] in flt[0]) or (flt[1] and matches(
+                        flt, fr[1], bool(fr[2] & _F_EXT))):
                     return fr
-            if timeout is not None and (deadline is None or time.monotonic() >= deadline):
+            if not self._pump(deadline):
                 return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
@@ -529,6 +612,10 @@ class LocalBus(BusABC):
         except OSError:
             pass
         self._listener.close()
+        try:
+            os.close(self._dir_fd)
+        except OSError:
+            pass
         for own in (self._path, self._flt_path):
             try:
                 own.unlink()
