@@ -105,6 +105,7 @@ class DriveNode:
         #: the latched sample for the next SYNC: (instant, [(id, payload with counter 0 as
         #: int, counter's bit position, length)], sample flags) or None
         self._latch: tuple | None = None
+        self._sync_pending: tuple | None = None  #: a SYNC answered, its bookkeeping not yet done
         self.last_sample_t: float | None = None  #: plant time of the last sample sent, s
         ids = self.codec.ids
         self._id_sync, self._id_cmd = ids["SYNC"], ids["VOLTAGE_CMD"]
@@ -150,6 +151,7 @@ class DriveNode:
         command may be on the bus, not yet read: it must find the plant before its bus
         time); with it in, follow now; from ``presync_us`` before the next SYNC is due,
         integrate up to that instant and latch the sample. Never past a watchdog expiry."""
+        self.finish_sync()
         expiry = self._expiry()
         cmd_in = self.command_in
         target = now if cmd_in else now - IDLE_LAG_S
@@ -168,6 +170,7 @@ class DriveNode:
         """The next time the shell must wake without a frame: heartbeat, watchdog
         expiry, the latch before the next SYNC, or (awaiting the cycle's command) the
         lagging integration's next millisecond."""
+        self.finish_sync()
         t = self.next_heartbeat
         expiry = self._expiry()
         if expiry is not None:
@@ -182,13 +185,16 @@ class DriveNode:
 
     # ---------------------------------------------------------------- input
     def handle(self, msg: can.Message, now: float) -> list[can.Message]:
-        """:meth:`handle_frame` for a python-can Message (tools, tests)."""
-        return [can.Message(arbitration_id=a, data=d, is_extended_id=False)
-                for a, d in self.handle_frame(msg.arbitration_id, bytes(msg.data), message_flags(msg), now)]
+        """:meth:`handle_frame` for a python-can Message (tools, tests), bookkeeping included."""
+        out = self.handle_frame(msg.arbitration_id, bytes(msg.data), message_flags(msg), now)
+        self.finish_sync()
+        return [can.Message(arbitration_id=a, data=d, is_extended_id=False) for a, d in out]
 
     def handle_frame(self, arbitration_id: int, data: bytes, flags: int, now: float) -> list[tuple[int, bytes]]:
         """React to one received frame at drive time ``now``; return the frames to send
         as (arbitration id, data), the SYNC's answers first."""
+        if self._sync_pending is not None:
+            self.finish_sync()
         if arbitration_id == self._id_sync and not flags:
             v = self._decode_sync(data)
             if v.__class__ is dict:  # the hot path: one frame a period
@@ -232,30 +238,44 @@ class DriveNode:
         return out, flags
 
     def _on_sync(self, counter: int, now: float) -> list[tuple[int, bytes]]:
+        latch, self._latch = self._latch, None
+        period = self.sync_clock.period
+        if latch is not None and period is not None and now < latch[0] + period:
+            # The sample was latched on the grid while we waited: counter in, send. The
+            # rest waits until the answers are out (finish_sync): none of it changes them
+            # (the latch lies before any watchdog expiry).
+            self._sync_pending = (counter, now, latch)
+            return [(a, (base | (counter << bit)).to_bytes(n, "little")) for a, base, bit, n in latch[1]]
         # The watchdog is judged at the SYNC's bus time: a command that was on the bus
         # before this SYNC has been handled already, however late this process reads.
         self.poll_watchdog(now)
-        latch, self._latch = self._latch, None
+        if latch is not None:
+            self.counters.stale_latches += 1
+        self._advance(now)
+        frames, sflags = self._sample_frames(counter)
+        self._sync_done(counter, now, sflags)
+        return [(a, base.to_bytes(n, "little")) for a, base, _bit, n in frames]
+
+    def finish_sync(self) -> None:
+        """The bookkeeping of a SYNC answered from the latch, after its answers are sent;
+        every other entry point calls it first, so it is never skipped."""
+        pending = self._sync_pending
+        if pending is None:
+            return
+        self._sync_pending = None
+        counter, now, latch = pending
+        self.poll_watchdog(now)
         c = self.counters
-        period = self.sync_clock.period
-        if latch is not None and period is not None and now < latch[0] + period:
-            # the sample was latched on the grid while we waited: counter in, send
-            _t, frames, sflags = latch
-            out = [(a, (base | (counter << bit)).to_bytes(n, "little")) for a, base, bit, n in frames]
-            c.latched += 1
-            if now < _t:
-                c.early_syncs += 1
-        else:
-            if latch is not None:
-                c.stale_latches += 1
-            self._advance(now)
-            frames, sflags = self._sample_frames(counter)
-            out = [(a, base.to_bytes(n, "little")) for a, base, _bit, n in frames]
-        c.syncs += 1
+        c.latched += 1
+        if now < latch[0]:
+            c.early_syncs += 1
+        self._sync_done(counter, now, latch[2])
+
+    def _sync_done(self, counter: int, now: float, sflags: int) -> None:
+        self.counters.syncs += 1
         self.sync_counter = counter
         self._flags_since_hb |= sflags
         self.sync_clock.observe(counter, now)
-        return out
 
     def _on_command(self, v: dict, now: float) -> None:
         if int(v["counter"]) != self.sync_counter:
@@ -338,6 +358,7 @@ class DriveNode:
 
     def poll(self, now: float) -> list[tuple[int, bytes]]:
         """Timed work (watchdog, heartbeat); return frames to send."""
+        self.finish_sync()
         self.poll_watchdog(now)
         if now < self.next_heartbeat:
             return []
@@ -345,6 +366,7 @@ class DriveNode:
         return self.heartbeat(now)
 
     def heartbeat(self, now: float) -> list[tuple[int, bytes]]:
+        self.finish_sync()
         flags = self._flags_since_hb | (F_NONFINITE if self.state == FAULT else 0)
         self._flags_since_hb = 0
         e = self.codec.errors
@@ -372,12 +394,14 @@ class DriveNode:
 
     def stats(self) -> dict:
         """Everything counted, for ``--stats-json`` (tests and the soak read it)."""
+        self.finish_sync()
         from dataclasses import asdict
 
         return {"counters": asdict(self.counters), **self.codec.counts(), "assembler_orphans": self.assembler.orphans,
                 "watchdog_trips": self.watchdog_trips, "state": STATE_NAMES[self.state]}
 
     def safe_stop(self, now: float) -> None:
+        self.finish_sync()
         self._advance(now)
         self.state, self.v_cmd = DISABLED, 0.0
 
@@ -447,6 +471,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                 out = node.handle_frame(arb, data, flags, t_bus)
                 for a, d in out:  # the SYNC's answers first
                     send(a, d)
+                node.finish_sync()
                 if arb == sync_id and out:
                     latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
                     latency.exec.add((wall() - ts) * 1e6)  # -> answers sent
