@@ -31,7 +31,7 @@ import can  # noqa: E402
 from hw.drive import CONSUMED as DRIVE_CONSUMED  # noqa: E402
 from hw.protocol import Codec, bus_counters  # noqa: E402
 from smofc_common.rtclock import sleep_until_ns  # noqa: E402
-from smofc_daemon.daemon.loop import CONSUMED as DAEMON_CONSUMED  # noqa: E402
+from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED  # noqa: E402
 
 
 def pick_ids(codec: Codec, which: str) -> list[int]:

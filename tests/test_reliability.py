@@ -23,9 +23,10 @@ from hw.protocol import Codec
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.loop import CONSUMED as DAEMON_CONSUMED, Daemon
+from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED, R_IMPLAUSIBLE, R_MISSING, ControllerNode
 from tests.conftest import ROOT, SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.drive_fixture import start_drive
+from tests.node_harness import NodeHarness
 from tests.test_daemon import ROOMY, RUNNING, SAFE_STOP, start_daemon, wait_running
 
 C = Codec()
@@ -52,29 +53,16 @@ def test_drive_receive_path_never_raises_and_counts_every_frame(msgs):
     assert counted == n_consumed  # each frame on a consumed ID: decoded or an error, once
 
 
-@pytest.fixture(scope="module")
-def daemon_on_a_bus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("bus")
-    os.environ["SMOFC_BUS_DIR"] = str(d)
-    bus = can.Bus(interface="localbus", channel="hyp")
-    yield Daemon(DaemonConfig(), bus)
-    bus.shutdown()
-
-
 @settings(max_examples=300, deadline=None)
 @given(st.lists(frames, min_size=1, max_size=40))
-def test_daemon_receive_path_never_raises_and_counts_every_frame(daemon_on_a_bus, msgs):
-    dm = daemon_on_a_bus
-    dm.codec.errors.clear()
-    dm.codec.decoded.clear()
+def test_daemon_receive_path_never_raises_and_counts_every_frame(msgs):
+    node = ControllerNode(DaemonConfig())
+    node.begin(7)
     consumed = {C.ids[n] for n in DAEMON_CONSUMED}
-    got: dict = {}
-    for m in msgs:
-        d = dm.codec.decode(m)
-        if d is not None:
-            dm._handle(d[0], d[1], 7, got)  # never raises
+    for n, m in enumerate(msgs):
+        node.on_frame(m.arbitration_id, bytes(m.data), 0, 10**9 + n * 10**6)  # never raises
     n_consumed = sum(1 for m in msgs if m.arbitration_id in consumed)
-    counted = sum(dm.codec.decoded.values()) + sum(v for k, v in dm.codec.errors.items() if k != "unknown_id")
+    counted = sum(node.codec.decoded.values()) + sum(v for k, v in node.codec.errors.items() if k != "unknown_id")
     assert counted == n_consumed
 
 
@@ -283,57 +271,29 @@ def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_
         assert all(v["enable"] == 0 and v["voltage"] == 0.0 for _, v in node.seen["VOLTAGE_CMD"])
 
 
-def _tick_with(dm, peer, k: int, t0: float, speed: float | None) -> None:
-    """One tick of the real Daemon, its drive's answers already queued on its socket
-    (heartbeat always; encoder + current with this tick's counter unless speed is None)."""
-    peer.send(C.encode("DRIVE_HEARTBEAT", state=1, error_flags=0, watchdog_trips=0, fault_kind=0,
-                       uptime=round(time.monotonic() - t0, 2)))
-    if speed is not None:
-        peer.send(C.encode("DRIVE_ENCODER", position=0, speed_meas=speed, counter=k & 0xFFFF))
-        peer.send(C.encode("DRIVE_CURRENT", current=0.1, voltage_applied=0.0, counter=k & 0xFFFF,
-                           current_limited=0, voltage_saturated=0))
-    time.sleep(0.002)  # delivered before the tick reads
-    dm.tick(k, time.monotonic_ns())
-
-
 @pytest.mark.parametrize("late_every", [0, 2])
-def test_the_safe_stop_reason_names_the_run_not_its_last_tick(bus_env, channel, late_every):
+def test_the_safe_stop_reason_names_the_run_not_its_last_tick(late_every):
     """CI found it: on a loaded host some ticks of a run of implausible samples were
     merely late, the run's last tick was a late one, and the reason said samples_missing.
     A run of bad ticks holding any implausible sample ends in implausible_samples; a run of
     only missing ones in samples_missing."""
-    from smofc_daemon.daemon.loop import R_IMPLAUSIBLE, R_MISSING
     cfg = DaemonConfig()
-    bus = can.Bus(interface="localbus", channel=channel)
-    peer = can.Bus(interface="localbus", channel=channel)
-    try:
-        time.sleep(0.2)  # both directions connected
-        dm, t0, k = Daemon(cfg, bus), time.monotonic(), 0
-        while dm.state != RUNNING and k < cfg.loop.start_ticks + 20:
-            _tick_with(dm, peer, k, t0, 100.0)
-            k += 1
-        assert dm.state == RUNNING
-        # implausible samples with a late (missing) one in between and last: 9,100 rpm read
-        n = 0
-        while dm.state == RUNNING and n < 10:
-            late = late_every and n % late_every == 0
-            _tick_with(dm, peer, k, t0, None if late else 9100.0)
-            k, n = k + 1, n + 1
-        assert dm.state == SAFE_STOP and dm.reason == R_IMPLAUSIBLE, (dm.state, dm.reason)
-        assert dm.counters.implausible_samples >= 1
-        # only missing samples: the other reason (cleared first through a restart)
-        dm2 = Daemon(cfg, bus)
-        k = 0
-        while dm2.state != RUNNING and k < cfg.loop.start_ticks + 20:
-            _tick_with(dm2, peer, k, t0, 100.0)
-            k += 1
-        for _ in range(cfg.loop.missing_limit):
-            _tick_with(dm2, peer, k, t0, None)
-            k += 1
-        assert dm2.state == SAFE_STOP and dm2.reason == R_MISSING
-    finally:
-        peer.shutdown()
-        bus.shutdown()
+    h = NodeHarness(cfg)
+    assert h.run_until(lambda n: n.state == RUNNING, cfg.loop.start_ticks + 20) <= cfg.loop.start_ticks + 2
+    # implausible samples with a late (missing) one in between and last: 9,100 rpm read
+    n = 0
+    while h.node.state == RUNNING and n < 10:
+        late = late_every and n % late_every == 0
+        h.tick(speed=None if late else 9100.0)
+        n += 1
+    assert h.node.state == SAFE_STOP and h.node.reason == R_IMPLAUSIBLE, (h.node.state, h.node.reason)
+    assert n == cfg.loop.missing_limit and h.node.counters.implausible_samples >= 1
+    # only missing samples: the other reason
+    h2 = NodeHarness(cfg)
+    h2.run_until(lambda n: n.state == RUNNING, cfg.loop.start_ticks + 20)
+    for _ in range(cfg.loop.missing_limit):
+        h2.tick(speed=None)
+    assert h2.node.state == SAFE_STOP and h2.node.reason == R_MISSING
 
 
 def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs, tmp_path):
@@ -443,21 +403,11 @@ def test_cli_argument_errors_are_one_line_exit_2(args, needle):
     assert_one_line_error(run_cli(args), needle)
 
 
-def test_a_current_spike_is_refused_as_implausible(daemon_on_a_bus):
+def test_a_current_spike_is_refused_as_implausible():
     """A sample whose current no healthy ADC gives (30 A > its 10 A full scale) is not fed
-    to the observer; counted; the tick's command stays 0 V (not RUNNING yet) and finite."""
-    dm = daemon_on_a_bus
-    peer = can.Bus(interface="localbus", channel="hyp")
-    try:
-        time.sleep(0.2)
-        before = dm.counters.implausible_samples
-        k = 123
-        peer.send(C.encode("DRIVE_ENCODER", position=0, speed_meas=100.0, counter=k))
-        peer.send(C.encode("DRIVE_CURRENT", current=30.0, voltage_applied=1.0, counter=k, current_limited=0,
-                           voltage_saturated=0))
-        time.sleep(0.05)
-        dm.tick(k, time.monotonic_ns())
-        assert dm.counters.implausible_samples == before + 1
-        assert dm._missing_in_row >= 1  # treated like a missing sample
-    finally:
-        peer.shutdown()
+    to the observer; counted, treated like a missing sample; the command stays finite."""
+    h = NodeHarness()
+    h.run_until(lambda n: n.state == RUNNING, 80)
+    cmd = h.tick(current=30.0)
+    assert h.node.counters.implausible_samples == 1 and h.node._missing_in_row == 1
+    assert h.node.out is None and math.isfinite(cmd["voltage"])

@@ -46,7 +46,7 @@ def _run(args) -> int:
         sys.stderr.write(f"smofc run: warning: core.{pr}\n")
     from hw.protocol import Codec
 
-    from smofc_daemon.daemon.loop import CONSUMED
+    from smofc_daemon.daemon.node import CONSUMED
 
     try:
         bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED).can_filters(), **cfg.can})

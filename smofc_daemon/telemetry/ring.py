@@ -44,7 +44,7 @@ FIELDS = (
     "t",          # sample time, s (k * period)
     "wall",       # CLOCK_REALTIME at the tick, s
     "state",      # daemon state (INIT, WAIT_DRIVE, RUNNING, SAFE_STOP)
-    "reason",     # SAFE_STOP reason (smofc_daemon.daemon.loop.REASONS)
+    "reason",     # SAFE_STOP reason (smofc_daemon.daemon.node.REASONS)
     "mode",       # feedback mode (SENSOR 0, ESTIMATED 1, SAFE_STOP 2)
     "w_ref", "w_meas", "w_hat", "residual", "threshold",
     "i_ref", "i", "V", "sigma_w", "sigma_i",

@@ -1,0 +1,441 @@
+"""The controller node: the daemon's logic with no I/O (frames and times in, frames out).
+
+One tick k, as the real-time shell (``loop.py``) drives it::
+
+    begin(k)                 -> the SYNC frame; a new collect window
+    on_frame(...)            for each frame received in the window; True once both
+                             samples of tick k are in (the shell may stop waiting)
+    end(k, now)              -> VOLTAGE_CMD: plausibility, supervision, ControlCore.step
+    after(k, command_delay)  -> CTRL_STATUS / CTRL_SIGNALS; ControlCore.update
+    periodic(now, timing)    -> CTRL_HEARTBEAT / CTRL_TIMING / CTRL_DIAG at 10 Hz
+
+A frame is ``(arbitration id, data)``; times are CLOCK_MONOTONIC nanoseconds handed in
+by the shell (tests hand in exact ones). The node never sleeps, reads a clock or touches
+a socket, so every supervision rule can be tested in exact time with no bus.
+
+States INIT -> WAIT_DRIVE -> RUNNING, and SAFE_STOP (0 V, enable 0, reason reported) on a
+lost drive heartbeat, ``missing_limit`` consecutive missing or stale samples (the reason
+names the run: implausible if any tick of it refused an implausible sample), a
+non-finite value, an ESTOP, or a latched drive (its watchdog or ESTOP: not fought).
+CLEAR (or ``auto_recover``) leaves SAFE_STOP when the cause is gone; the core starts
+afresh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from hw.protocol import Assembler, Codec, bus_counters
+from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore, CoreOutput
+from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
+from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, reference_from_params
+from smofc_daemon.daemon.config import DaemonConfig
+
+log = logging.getLogger("smofc.daemon")
+
+INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = range(4)
+STATE_NAMES = ("INIT", "WAIT_DRIVE", "RUNNING", "SAFE_STOP")
+R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE = range(8)
+REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop", "drive_latched", "shutdown",
+           "implausible_samples")
+DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
+CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
+RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
+NAN = float("nan")
+EV_NONE, EV_DETECTION, EV_READMISSION, EV_SAFE_STOP, EV_RUNNING = range(5)  # = telemetry.ring.EVENT_CODES
+#: state transitions kept for --timing-json
+MAX_TRANSITIONS = 1000
+
+Frame = tuple[int, bytes]
+
+
+@dataclass
+class Counters:
+    syncs: int = 0
+    commands: int = 0
+    missed_samples: int = 0
+    stale_frames: int = 0
+    refused_commands: int = 0
+    detections: int = 0
+    implausible_samples: int = 0  #: decoded, in the DBC's range, but not physical (loop.max_*)
+    implausible_heartbeats: int = 0  #: DRIVE_HEARTBEATs whose uptime did not follow our clock
+
+
+class Throttle:
+    """At most one log line per ``interval`` s per key; counts what it held back."""
+
+    def __init__(self, interval: float = 5.0):
+        self.interval = interval
+        self._next: dict[str, float] = {}
+        self._held: dict[str, int] = {}
+
+    def warn(self, key: str, msg: str, *args) -> None:
+        now = time.monotonic()  # only when a line may be logged, never what the loop does
+        if now >= self._next.get(key, 0.0):
+            held = self._held.pop(key, 0)
+            log.warning(msg + (f" (+{held} more)" if held else ""), *args)
+            self._next[key] = now + self.interval
+        else:
+            self._held[key] = self._held.get(key, 0) + 1
+
+
+class ControllerNode:
+    """Gates, supervision, the core call and the frames to send (module docstring)."""
+
+    def __init__(self, cfg: DaemonConfig, codec: Codec | None = None,
+                 on_transition: Callable[[int, int, int], None] | None = None):
+        self.cfg = cfg
+        self.codec = codec or Codec(accept=CONSUMED)
+        #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
+        self.on_transition = on_transition
+        self.period_ns = int(round(cfg.core.period * 1e9))
+        self.state = INIT
+        self.reason = R_NONE
+        self.core = ControlCore(cfg.core)
+        self.counters = Counters()
+        self.assembler = Assembler()
+        self.throttle = Throttle()
+        self.drive_state: int | None = None
+        self.drive_hb_ns: int | None = None
+        self._drive_uptime: float | None = None
+        self._clear_requested = False
+        self._good_in_row = 0
+        self._missing_in_row = 0
+        self._implausible_in_row = 0  #: of those, ticks whose samples were refused as implausible
+        self._k_start = 0
+        self._last_v = 0.0
+        self._last_cmd_delay: float | None = None
+        self._k_last_sample: int | None = None
+        self._last_out: CoreOutput | None = None
+        self._pending_ref: Reference | None = None
+        self._profiles = self.codec.choices("SPEED_REF", "profile")
+        self._commands = self.codec.choices("CTRL_COMMAND", "command")
+        self.last_counter = 0  #: the counter of the last SYNC
+        self._next_hb_ns = 0
+        #: this tick: the samples in (values), the core's output, what the loop measured
+        self._enc: dict | None = None
+        self._cur: dict | None = None
+        self.out: CoreOutput | None = None
+        self.w_meas_rpm = NAN
+        self.i_meas = NAN
+        self.voltage = 0.0  #: the command of this tick, V
+        self.event = EV_NONE  #: what telemetry marks on this tick (consumed by the shell)
+        #: supervision history: transitions (k, t s since the first tick, from, to, reason)
+        self.transitions: list[tuple[int, float, str, str, str]] = []
+        self.safe_stops = 0
+        self.wait_drive_max_s = 0.0
+        self._wait_since_ns: int | None = None
+        self._t_first_ns: int | None = None
+        self._now_ns = 0
+        self._k = 0
+        c, lay = self.codec, self.codec.layouts
+        self._id_enc, self._id_cur = c.ids["DRIVE_ENCODER"], c.ids["DRIVE_CURRENT"]
+        self._dec_enc, self._dec_cur = lay["DRIVE_ENCODER"].decode, lay["DRIVE_CURRENT"].decode
+        self._id_sync, self._pack_sync = c.ids["SYNC"], lay["SYNC"].encode
+        self._id_cmd, self._pack_cmd = c.ids["VOLTAGE_CMD"], lay["VOLTAGE_CMD"].encode
+        self._id_status, self._pack_status = c.ids["CTRL_STATUS"], lay["CTRL_STATUS"].encode
+        self._id_signals, self._pack_signals = c.ids["CTRL_SIGNALS"], lay["CTRL_SIGNALS"].encode
+        self._decoded = c.decoded
+
+    # ------------------------------------------------------------- supervision
+    def _enter(self, state: int, reason: int = R_NONE) -> None:
+        if state == self.state and reason == self.reason:
+            return
+        old = self.state
+        now = self._now_ns
+        if old == WAIT_DRIVE and self._wait_since_ns is not None:
+            self.wait_drive_max_s = max(self.wait_drive_max_s, (now - self._wait_since_ns) / 1e9)
+            self._wait_since_ns = None
+        if state == WAIT_DRIVE:
+            self._wait_since_ns = now
+        if state == SAFE_STOP and old != SAFE_STOP:
+            self.safe_stops += 1
+        if len(self.transitions) < MAX_TRANSITIONS:
+            t = (now - self._t_first_ns) / 1e9 if self._t_first_ns is not None else 0.0
+            self.transitions.append((self._k, round(t, 4), STATE_NAMES[old], STATE_NAMES[state], REASONS[reason]))
+        self.state, self.reason = state, reason
+        if state in (SAFE_STOP, RUNNING):
+            self.event = EV_SAFE_STOP if state == SAFE_STOP else EV_RUNNING
+        if self.on_transition is not None:
+            self.on_transition(old, state, reason)
+
+    @property
+    def mode(self) -> int:
+        """The feedback mode reported: the core's while RUNNING, else SAFE_STOP."""
+        return self.core.fdi.mode if self.state == RUNNING else MODE_SAFE_STOP
+
+    def status_text(self, overruns: int = 0) -> str:
+        mode = MODE_NAMES[self.mode] if self.state in (RUNNING, SAFE_STOP) else "-"
+        reason = f" ({REASONS[self.reason]})" if self.state == SAFE_STOP else ""
+        return f"{STATE_NAMES[self.state]}{reason} mode={mode} overruns={overruns}"
+
+    def _start_core(self, k: int) -> None:
+        self.core = ControlCore(self.cfg.core)
+        self._k_last_sample = None
+        if self._pending_ref is not None:
+            self.core.set_reference(self._pending_ref)
+        self._k_start = k
+
+    # ---------------------------------------------------------------- frames
+    def begin(self, k: int) -> Frame:
+        """Tick k starts: its SYNC frame (send it first), a new collect window."""
+        counter = k & 0xFFFF
+        self._k = k
+        self.last_counter = counter
+        self._enc = self._cur = None
+        self.counters.syncs += 1
+        return self._id_sync, self._pack_sync(counter=counter)
+
+    def on_frame(self, arbitration_id: int, data: bytes, flags: int, now_ns: int) -> bool:
+        """One frame received in tick k's window at ``now_ns``; True once both samples are in."""
+        if not flags and (arbitration_id == self._id_enc or arbitration_id == self._id_cur):
+            # the hot path: the two answers of the tick, compiled decode
+            enc = arbitration_id == self._id_enc
+            v = (self._dec_enc if enc else self._dec_cur)(data)
+            if v.__class__ is dict:
+                self._decoded["DRIVE_ENCODER" if enc else "DRIVE_CURRENT"] += 1
+                if v["counter"] == self.last_counter:
+                    if enc:
+                        self._enc = v
+                    else:
+                        self._cur = v
+                else:
+                    self.counters.stale_frames += 1
+                return self._enc is not None and self._cur is not None
+        d = self.codec.decode_frame(arbitration_id, data, flags)
+        if d is not None:
+            self.handle(d[0], d[1], now_ns)
+        return self._enc is not None and self._cur is not None
+
+    def handle(self, name: str, v: dict, now_ns: int) -> None:
+        """A decoded frame that is not one of this tick's samples."""
+        if name in ("DRIVE_ENCODER", "DRIVE_CURRENT"):
+            if v["counter"] == self.last_counter:
+                if name == "DRIVE_ENCODER":
+                    self._enc = v
+                else:
+                    self._cur = v
+            else:
+                self.counters.stale_frames += 1
+        elif name == "DRIVE_HEARTBEAT":
+            up = float(v["uptime"])
+            if self.drive_hb_ns is not None and self._drive_uptime is not None:
+                # End-to-end check (as AUTOSAR E2E counters): the drive's uptime must
+                # advance with our clock. CAN does not say who sent a frame; a forged or
+                # replayed heartbeat would otherwise latch us (state) or keep a dead drive
+                # alive (liveness). After a silence longer than the timeout any uptime is
+                # taken: a restarted drive starts again from 0.
+                silent = (now_ns - self.drive_hb_ns) / 1e9
+                if silent <= self.cfg.loop.drive_heartbeat_timeout and abs(up - (self._drive_uptime + silent)) > 0.5:
+                    self.counters.implausible_heartbeats += 1
+                    return
+            self._drive_uptime = up
+            self.drive_state = int(v["state"])
+            self.drive_hb_ns = now_ns
+        elif name == "SPEED_REF":
+            done = self.assembler.feed(v)
+            if done is not None:
+                self._on_speed_ref(done, self._k)
+        elif name == "CTRL_COMMAND":
+            if int(v["target"]) not in (0, 1):
+                return
+            if not self.cfg.security.accept_remote_commands:
+                self.counters.refused_commands += 1
+                self.throttle.warn("refused", "CTRL_COMMAND refused: accept_remote_commands is false")
+                return
+            cmd = self._commands.get(int(v["command"]))
+            if cmd == "ESTOP":
+                self._enter(SAFE_STOP, R_ESTOP)
+            elif cmd == "CLEAR":
+                self._clear_requested = True
+
+    def _on_speed_ref(self, done, k: int) -> None:
+        header, params = done
+        if not self.cfg.security.accept_remote_reference:
+            self.counters.refused_commands += 1
+            self.throttle.warn("refused", "SPEED_REF refused: accept_remote_reference is false")
+            return
+        profile = self._profiles.get(int(header["profile"]), "?")
+        names = PROFILE_PARAMS.get(profile, ())
+        try:
+            if len(params) > len(names):
+                raise ValueError(f"{len(params)} parameters for {profile}, at most {len(names)}")
+            t_now = (k - self._k_start) * self.cfg.core.period if self.state == RUNNING else 0.0
+            rc = reference_from_params(profile, dict(zip(names, params)), start_s=t_now)
+        except ValueError as exc:
+            self.throttle.warn("badref", "SPEED_REF ignored: %s", exc)
+            return
+        # kept for a restart of the core (it starts at t = 0); the running one starts now
+        self._pending_ref = Reference(dataclasses.replace(rc, start_s=0.0))
+        if self.state == RUNNING:
+            self.core.set_reference(Reference(rc))
+        log.info("reference: %s %s", profile, dict(zip(names, params)))
+
+    # ------------------------------------------------------------------ tick
+    def end(self, k: int, now_ns: int) -> Frame:
+        """The window of tick k is over at ``now_ns``: supervision and the core step; the
+        VOLTAGE_CMD to send at once (0 V, enable 0 unless RUNNING)."""
+        self._now_ns = now_ns
+        if self._t_first_ns is None:
+            self._t_first_ns = now_ns
+        c, lp = self.counters, self.cfg.loop
+        enc, cur = self._enc, self._cur
+        have = enc is not None and cur is not None
+        implausible = False
+        if have and (abs(enc["speed_meas"]) > lp.max_speed_rpm or abs(cur["current"]) > lp.max_current_a):
+            # beyond what this motor or the ADC can produce: a broken frame source, not a
+            # speed; not used, counted, and like a missing sample it leads to SAFE_STOP
+            c.implausible_samples += 1
+            implausible = True
+            have = False
+        self.w_meas_rpm = enc["speed_meas"] if have else NAN
+        self.i_meas = cur["current"] if have else NAN
+        # supervision of the drive
+        hb_age = None if self.drive_hb_ns is None else (now_ns - self.drive_hb_ns) / 1e9
+        if have:
+            self._missing_in_row = 0
+            self._implausible_in_row = 0
+        else:
+            self._missing_in_row += 1
+            self._implausible_in_row += implausible
+            c.missed_samples += 1
+        if self.state == RUNNING:
+            if self._missing_in_row >= lp.missing_limit:
+                # The reason names the run of bad ticks, not its last tick: on a loaded
+                # host some ticks of a run of implausible samples are merely late, and
+                # "samples_missing" would hide the broken frame source.
+                self._enter(SAFE_STOP, R_IMPLAUSIBLE if self._implausible_in_row else R_MISSING)
+            elif hb_age is not None and hb_age > lp.drive_heartbeat_timeout:
+                self._enter(SAFE_STOP, R_HB_LOST)
+            elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
+                self._enter(SAFE_STOP, R_DRIVE_LATCHED)
+        cause_gone = (have and self._good_in_row >= lp.start_ticks and hb_age is not None
+                      and hb_age <= lp.drive_heartbeat_timeout)
+        self._good_in_row = self._good_in_row + 1 if have else 0
+        if self.state in (INIT, WAIT_DRIVE):
+            if self.state == INIT:
+                self._enter(WAIT_DRIVE)
+            if cause_gone and self.drive_state in DRIVE_OK_STATES:
+                self._start_core(k)
+                self._enter(RUNNING)
+        elif self.state == SAFE_STOP and (self._clear_requested or lp.auto_recover):
+            if cause_gone and self.drive_state in DRIVE_OK_STATES + (2,):
+                # WATCHDOG (2) is acknowledged by our enable = 0 commands; ESTOP/FAULT need their own clear
+                self._start_core(k)
+                self._enter(RUNNING)
+                log.info("cleared: RUNNING again")
+            elif self._clear_requested:
+                self.throttle.warn("clear", "clear refused: cause still present (%s)", REASONS[self.reason])
+        self._clear_requested = False
+
+        # update
+        out = None
+        if self.state == RUNNING and have:
+            t = (k - self._k_start) * self.cfg.core.period
+            # the last command reached the drive this long after its sample: that is how
+            # long the previous voltage held into the step the new sample closes
+            out = self.core.step(t, self.w_meas_rpm * RAD_S_PER_RPM, self.i_meas, command_delay=self._last_cmd_delay,
+                                 periods=k - self._k_last_sample if self._k_last_sample is not None else 1)
+            self._k_last_sample = k
+            if not out.finite:
+                self._enter(SAFE_STOP, R_NONFINITE)
+                out = None
+            elif out.event is not None:
+                e = out.event
+                if e.kind == "detection":
+                    c.detections += 1
+                self.event = EV_DETECTION if e.kind == "detection" else EV_READMISSION
+                log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
+        self.out = out
+        enable = self.state == RUNNING
+        v = 0.0 if not enable else (out.voltage if out is not None else self._last_v)
+        self.voltage = v
+        self._last_v = v
+        c.commands += 1
+        # the DBC's range (+-100 V) clips; v is finite here (a non-finite output stopped above)
+        return self._id_cmd, self._pack_cmd(voltage=v, counter=self.last_counter, enable=int(enable))
+
+    def after(self, k: int, command_delay: float) -> list[Frame]:
+        """The command has left, ``command_delay`` s after the tick's sample instant (its
+        deadline): status frames and the core's bookkeeping."""
+        self._last_cmd_delay = command_delay
+        out = self.out
+        frames: list[Frame] = []
+        dec = self.cfg.loop.status_decimation
+        if out is not None:
+            self._last_out = out
+            if (k - self._k_start) % dec == 0:
+                frames = self._status(out)
+            self.core.update()
+        elif k % dec == 0:
+            frames = self._status(None)
+        return frames
+
+    def _status(self, out: CoreOutput | None) -> list[Frame]:
+        r = RPM_PER_RAD_S
+        counter = self.last_counter
+        if out is None:
+            # no sample this tick: repeat the last estimate with the mode in force
+            lo = self._last_out if self.state == RUNNING else None
+            return [(self._id_status, self._pack_status(
+                mode=self.mode, omega_hat=lo.w_hat * r if lo else 0.0, residual=lo.residual_rpm if lo else 0.0,
+                threshold=lo.threshold_rpm if lo else 0.0, counter=counter))]
+        # values beyond a signal's range saturate there (the DBC's [min|max])
+        rls = self.core.rls
+        return [(self._id_status, self._pack_status(mode=out.mode, omega_hat=out.w_hat * r, residual=out.residual_rpm,
+                                                    threshold=out.threshold_rpm, counter=counter)),
+                (self._id_signals, self._pack_signals(w_ref=out.w_ref * r, i_ref=out.i_ref, voltage=out.voltage,
+                                                      rls_r=rls.R if rls is not None else 0.0))]
+
+    # ------------------------------------------------------------ periodic
+    def periodic(self, now_ns: int, timing) -> list[Frame]:
+        """CTRL_HEARTBEAT, CTRL_TIMING, CTRL_DIAG every 100 ms (``timing``: the shell's
+        smofc_common.timing.LoopTiming)."""
+        if now_ns < self._next_hb_ns:
+            return []
+        self._next_hb_ns = now_ns + 100_000_000
+        c, codec, m16 = self.counters, self.codec, 0xFFFF
+        e = codec.errors
+        tm = timing
+        return [
+            (codec.ids["CTRL_HEARTBEAT"], codec.pack("CTRL_HEARTBEAT", state=self.state, mode=self.mode,
+                                                     overruns=tm.overruns & 0xFFFFFF,
+                                                     missed_samples=c.missed_samples & m16, reason=self.reason)),
+            (codec.ids["CTRL_TIMING"], codec.pack("CTRL_TIMING", wake_p99=tm.wake.percentile(0.99),
+                                                  exec_p99=tm.exec.percentile(0.99), wake_max=tm.wake.max_us,
+                                                  missed_cycles=tm.missed_cycles & m16)),
+            (codec.ids["CTRL_DIAG"], codec.pack("CTRL_DIAG", bad_length=e["bad_length"] & m16,
+                                                bad_value=(e["bad_value"] + e["bad_mux"] + e["unknown_kind"]
+                                                           + c.implausible_samples + self.assembler.orphans) & m16,
+                                                stale_frames=(c.stale_frames + c.implausible_heartbeats) & m16,
+                                                refused=c.refused_commands & m16)),
+        ]
+
+    def shutdown_frames(self, overruns: int = 0) -> list[Frame]:
+        """0 V with enable off (twice: a frame may be lost), then a last heartbeat. The
+        counter is the last SYNC's: the drive applies only the current cycle's command."""
+        self.reason = R_SHUTDOWN if self.reason == R_NONE or self.state != SAFE_STOP else self.reason
+        self.state = SAFE_STOP
+        codec = self.codec
+        cmd = (self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0))
+        return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
+            "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFFFF,
+            missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN))]
+
+    def stats(self, bus=None) -> dict:
+        """Everything counted (``--timing-json``): counters, frames by kind, supervision."""
+        wait = self.wait_drive_max_s
+        if self.state == WAIT_DRIVE and self._wait_since_ns is not None:
+            wait = max(wait, (self._now_ns - self._wait_since_ns) / 1e9)
+        return {"counters": dataclasses.asdict(self.counters), **self.codec.counts(),
+                "assembler_orphans": self.assembler.orphans, **({"bus": bus_counters(bus)} if bus is not None else {}),
+                "supervision": {"safe_stops": self.safe_stops, "wait_drive_max_s": round(wait, 3),
+                                "transitions": [dict(zip(("k", "t_s", "from", "to", "reason"), tr))
+                                                for tr in self.transitions]}}
+
+
+__all__ = ["ControllerNode", "STATE_NAMES", "REASONS", "CONSUMED"]
