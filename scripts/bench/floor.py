@@ -1,0 +1,326 @@
+"""The floor of the controller's exchange next to the stack, in one run (JSON).
+
+"The exchange" is one tick of the loop stripped bare: two processes on one AF_UNIX
+SOCK_SEQPACKET socketpair; the master wakes at absolute deadlines, sends SYNC(k), waits
+up to the collect window for two answer records carrying k, then sends a command; the
+other process blocks in recv and answers each SYNC at once. Measured three ways in one
+run, in this order: bare Python (socket, struct, select; no python-can, no cantools, no
+model), C (``floor_exchange.c``, compiled here with gcc, installed from Debian if
+missing), the stack with its default configs (``smofc drive`` + ``smofc run`` with no
+--config, a private bus directory), then bare Python and C again. The floor runs at the
+stack's default nice value (realtime.nice, drive.nice), so the two see the same scheduler.
+
+Reported for each: ticks, missed windows (the stack: missed samples), overruns, wake-up
+and SYNC -> answers p50/p99/p99.9 (a missing answer counts as the whole window); for the
+stack also SAFE_STOPs, the longest WAIT_DRIVE and the state transitions; then the ratios
+stack / bare-Python floor (the floor of the two bare-Python runs that is worse, so that a
+quiet moment of the floor does not pass for the machine's) and the targets of issue 11.
+
+``--neighbour bursty|busy --procs N`` runs ``noisy_neighbour.py`` for the whole run, so
+the floor and the stack see the same neighbour.
+
+Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 20]
+           [--period-us 2000] [--neighbour bursty --procs 1] [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import select
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+sys.path.insert(0, str(ROOT))
+
+#: localbus record layout (time, arbitration id, flags, length) + data: the same bytes the
+#: stack moves, so the floor is not flattered by smaller records
+WIRE = struct.Struct("<dIBB")
+SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x180, 0x181, 0x100, 0x7FF
+
+
+def _pct(xs: list[float], q: float) -> float | None:
+    if not xs:
+        return None
+    s = sorted(xs)
+    return round(s[min(len(s) - 1, int(q * len(s)))], 1)
+
+
+def _dist(xs: list[float]) -> dict:
+    return {"n": len(xs), "p50_us": _pct(xs, 0.5), "p99_us": _pct(xs, 0.99), "p999_us": _pct(xs, 0.999),
+            "max_us": round(max(xs), 1) if xs else None}
+
+
+def _summary(rows: list[tuple[int, float, float, int, int]], kind: str) -> dict:
+    """rows: (k, wake_us, answers_us, got, overrun) per tick run."""
+    n = len(rows)
+    missed = sum(1 for r in rows if r[3] < 2)
+    over = sum(r[4] for r in rows)
+    return {"kind": kind, "ticks": n, "missed": missed, "missed_rate": round(missed / n, 5) if n else None,
+            "overruns": over, "overrun_rate": round(over / n, 5) if n else None,
+            "wake": _dist([r[1] for r in rows]), "sync_to_answers": _dist([r[2] for r in rows])}
+
+
+# ------------------------------------------------------------------ bare Python
+def _py_drive(s: socket.socket) -> None:
+    """Block in recv, answer each SYNC with two records carrying its counter."""
+    hdr = WIRE
+    while True:
+        b = s.recv(80)
+        if not b:
+            os._exit(0)
+        _ts, arb, _fl, _n = hdr.unpack_from(b)
+        if arb == SYNC_ID:
+            c = b[14:16]
+            s.send(hdr.pack(time.time(), ENC_ID, 0, 8) + bytes(6) + c)
+            s.send(hdr.pack(time.time(), CUR_ID, 0, 8) + bytes(6) + c)
+        elif arb == STOP_ID:
+            os._exit(0)
+
+
+def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> dict:
+    ticks = int(seconds * 1e6 / period_us)
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    pid = os.fork()
+    if pid == 0:
+        a.close()
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except OSError:
+            pass
+        _py_drive(b)
+    b.close()
+    old = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError:
+        pass
+    import gc
+
+    gc.disable()
+    period, window = period_us * 1000, window_us * 1000
+    mono, hdr, sel = time.monotonic_ns, WIRE, select.select
+    rows = []
+    time.sleep(0.2)
+    deadline = mono() + period
+    k = 0
+    try:
+        while k < ticks:
+            d = deadline - mono()
+            if d > 0:
+                time.sleep(d / 1e9)
+            t_wake = mono()
+            counter = k & 0xFFFF
+            a.send(hdr.pack(time.time(), SYNC_ID, 0, 2) + struct.pack("<H", counter))
+            t_sync = mono()
+            end = t_sync + window
+            got = 0
+            while got < 2:
+                left = end - mono()
+                if left <= 0:
+                    break
+                if not sel((a,), (), (), left / 1e9)[0]:
+                    continue
+                while got < 2:
+                    try:
+                        r = a.recv(80, socket.MSG_DONTWAIT)
+                    except BlockingIOError:
+                        break
+                    if struct.unpack_from("<H", r, 20)[0] == counter:
+                        got += 1
+            t_ans = mono()
+            a.send(hdr.pack(time.time(), CMD_ID, 0, 6) + bytes(4) + struct.pack("<H", counter))
+            t_end = mono()
+            over = t_end > deadline + period
+            rows.append((k, (t_wake - deadline) / 1e3, (t_ans - t_sync) / 1e3, got, int(over)))
+            if over:
+                missed = (t_end - deadline) // period
+                k += missed + 1
+                deadline += (missed + 1) * period
+            else:
+                k += 1
+                deadline += period
+    finally:
+        a.send(hdr.pack(time.time(), STOP_ID, 0, 0))
+        os.waitpid(pid, 0)
+        a.close()
+        gc.enable()
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, old)
+        except OSError:
+            pass
+    return _summary(rows, "bare_python")
+
+
+# ------------------------------------------------------------------------- C
+def build_c(tmp: Path) -> Path:
+    if shutil.which("gcc") is None:
+        subprocess.run(["apt-get", "install", "-y", "-qq", "gcc"], check=False, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+    exe = tmp / "floor_exchange"
+    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "floor_exchange.c")], check=True)
+    return exe
+
+
+def bare_c(exe: Path, seconds: float, period_us: int, window_us: int, nice: int) -> dict:
+    ticks = int(seconds * 1e6 / period_us)
+    out = subprocess.run([str(exe), str(ticks), str(period_us), str(window_us), str(nice)], capture_output=True,
+                         text=True, check=True).stdout
+    rows = []
+    for line in out.splitlines():
+        k, w, ans, got, over = line.split()
+        rows.append((int(k), int(w) / 1e3, int(ans) / 1e3, int(got), int(over)))
+    return _summary(rows, "c")
+
+
+# --------------------------------------------------------------------- stack
+def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict | None = None,
+          drive_config: dict | None = None) -> dict:
+    """``smofc drive`` + ``smofc run`` with their built-in defaults (a config only where given)."""
+    import yaml
+
+    env = {**os.environ, "SMOFC_BUS_DIR": str(tmp / f"bus-{tag}")}
+    tj, sj = tmp / f"timing-{tag}.json", tmp / f"drive-{tag}.json"
+    dargs = SMOFC + ["drive", "--stats-json", str(sj)]
+    rargs = SMOFC + ["run", "--timing-json", str(tj)]
+    if period_us != 2000:
+        run_config = {**(run_config or {}), "core": {**(run_config or {}).get("core", {}), "period": period_us / 1e6},
+                      "loop": {**(run_config or {}).get("loop", {}), "collect_window": 0.6 * period_us / 1e6}}
+    if drive_config:
+        p = tmp / f"drive-{tag}.yaml"
+        p.write_text(yaml.safe_dump(drive_config))
+        dargs += ["--config", str(p)]
+    if run_config:
+        p = tmp / f"run-{tag}.yaml"
+        p.write_text(yaml.safe_dump(run_config))
+        rargs += ["--config", str(p)]
+    dlog, rlog = open(tmp / f"drive-{tag}.log", "wb"), open(tmp / f"run-{tag}.log", "wb")
+    d = subprocess.Popen(dargs, env=env, cwd=ROOT, stdout=dlog, stderr=subprocess.STDOUT)
+    r = None
+    try:
+        time.sleep(1.5)
+        r = subprocess.Popen(rargs, env=env, cwd=ROOT, stdout=rlog, stderr=subprocess.STDOUT)
+        time.sleep(seconds)
+    finally:
+        for p in (r, d):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    data = json.loads(tj.read_text())
+    tm, c = data["timing"], data["counters"]
+    n = data["ticks"]
+    sv = data.get("supervision", {})
+    return {"kind": "stack", "ticks": n, "missed": c["missed_samples"],
+            "missed_rate": round(c["missed_samples"] / n, 5) if n else None,
+            "overruns": tm["overruns"], "overrun_rate": round(tm["overruns"] / n, 5) if n else None,
+            "overruns_exec": tm["overruns_exec"], "missed_cycles": tm["missed_cycles"],
+            "wake": tm["wake"], "sync_to_answers": tm["read"], "exec": tm["exec"], "update": tm["update"],
+            "write": tm["write"], "sync_to_cmd": tm["sync_to_cmd"],
+            "safe_stops": sv.get("safe_stops"), "wait_drive_max_s": sv.get("wait_drive_max_s"),
+            "transitions": sv.get("transitions"),
+            "drive": _drive_summary(sj)}
+
+
+def _drive_summary(path: Path) -> dict | None:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return {k: d.get(k) for k in ("timing", "watchdog_trips", "counters") if k in d}
+
+
+def _ratio(a, b):
+    return round(a / b, 2) if a is not None and b else None
+
+
+def compare(st: dict, floors: list[dict]) -> dict:
+    """Stack against the worse of the bare-Python floor runs (issue 11's targets)."""
+    fl = {"missed_rate": max(f["missed_rate"] for f in floors),
+          "p50_us": max(f["sync_to_answers"]["p50_us"] for f in floors),
+          "p99_us": max(f["sync_to_answers"]["p99_us"] for f in floors)}
+    miss_limit = max(0.005, 3 * fl["missed_rate"])
+    r = {"floor_bare_python": fl,
+         "ratio_sync_to_answers_p50": _ratio(st["sync_to_answers"]["p50_us"], fl["p50_us"]),
+         "ratio_sync_to_answers_p99": _ratio(st["sync_to_answers"]["p99_us"], fl["p99_us"]),
+         "ratio_missed": _ratio(st["missed_rate"], fl["missed_rate"]),
+         "missed_limit": round(miss_limit, 5)}
+    r["met"] = {
+        "missed": st["missed_rate"] <= miss_limit,
+        "no_safe_stop": st["safe_stops"] == 0,
+        "wait_drive_le_1s": st["wait_drive_max_s"] is not None and st["wait_drive_max_s"] <= 1.0,
+        "sync_to_answers_p50_le_2x": r["ratio_sync_to_answers_p50"] is not None and r["ratio_sync_to_answers_p50"] <= 2.0,
+        "sync_to_answers_p99_le_2x": r["ratio_sync_to_answers_p99"] is not None and r["ratio_sync_to_answers_p99"] <= 2.0,
+        "overruns_le_0.5pct": st["overrun_rate"] <= 0.005,
+    }
+    return r
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stack-seconds", type=float, default=60.0)
+    ap.add_argument("--floor-seconds", type=float, default=20.0)
+    ap.add_argument("--period-us", type=int, default=2000)
+    ap.add_argument("--window-us", type=int, default=None, help="collect window (default: the stack's, 0.6 period)")
+    ap.add_argument("--neighbour", choices=["none", "bursty", "busy"], default="none")
+    ap.add_argument("--procs", type=int, default=1)
+    ap.add_argument("--no-c", action="store_true", help="skip the C floor")
+    ap.add_argument("--stack-only", action="store_true", help="only the stack (a quick look; no ratios)")
+    ap.add_argument("--out", help="also write the JSON here")
+    a = ap.parse_args()
+
+    from smofc_daemon.daemon.config import DaemonConfig, LoopConfig, RealtimeConfig
+
+    nice = RealtimeConfig().nice
+    window_us = a.window_us or (int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us))
+    tmp = Path(tempfile.mkdtemp(prefix="smofc-floor-"))
+    nb = None
+    if a.neighbour != "none":
+        total = 2 * a.floor_seconds * 2 + a.stack_seconds + 60
+        nb = subprocess.Popen([sys.executable, str(HERE / "noisy_neighbour.py"), "--procs", str(a.procs), "--mode",
+                               a.neighbour, "--seconds", str(total)])
+        time.sleep(0.5)
+    out: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "period_us": a.period_us, "window_us": window_us,
+                 "nice": nice, "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
+                 "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} us"}
+    if a.stack_only:
+        st = stack(a.stack_seconds, a.period_us, tmp, "default")
+        print(json.dumps({**out, "stack": st}, indent=2))
+        return 0
+    try:
+        exe = None if a.no_c else build_c(tmp)
+        floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
+        cs = [] if exe is None else [bare_c(exe, a.floor_seconds, a.period_us, window_us, nice)]
+        st = stack(a.stack_seconds, a.period_us, tmp, "default")
+        floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice))
+        if exe is not None:
+            cs.append(bare_c(exe, a.floor_seconds, a.period_us, window_us, nice))
+    finally:
+        if nb is not None:
+            nb.send_signal(signal.SIGTERM)
+            nb.wait(10)
+    out.update({"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors)})
+    del DaemonConfig
+    text = json.dumps(out, indent=2)
+    print(text)
+    if a.out:
+        Path(a.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
