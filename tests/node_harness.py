@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from hw.config import DriveConfig
+from hw.drive_io import DriveIO
 from hw.protocol import Codec
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import ControllerNode
@@ -14,10 +16,14 @@ class NodeHarness:
 
     Each tick: SYNC; the drive's heartbeat (10 Hz, uptime following the clock) and its
     two answers carrying the tick's counter unless told otherwise; any extra frames;
-    then the window closes 1 ms after the SYNC and the command leaves 0.6 ms after it."""
+    then the window closes 1 ms after the SYNC and the command leaves 0.6 ms after it.
+    The answers are the drive's own plant and sensors (hw.drive_io.DriveIO) sampled on
+    the grid, the command applied 0.6 ms into the period, as over the bus."""
 
-    def __init__(self, cfg: DaemonConfig | None = None):
+    def __init__(self, cfg: DaemonConfig | None = None, drive: DriveConfig | None = None):
         self.cfg = cfg or DaemonConfig()
+        self.io = DriveIO(drive or DriveConfig())
+        self.v_applied = 0.0
         self.node = ControllerNode(self.cfg)
         self.period_ns = self.node.period_ns
         self.t_ns = 1_000_000_000
@@ -35,9 +41,16 @@ class NodeHarness:
             n, v = C.decode_frame(a, d)
             self.sent.append((n, v))
 
-    def tick(self, speed: float | None = 100.0, current: float = 0.1, heartbeat: bool | None = None, extra=()) -> dict:
-        """One tick; ``speed`` None: the answers are missing. Returns the VOLTAGE_CMD."""
+    def tick(self, speed: float | None | str = "plant", current: float | None = None, heartbeat: bool | None = None,
+             extra=()) -> dict:
+        """One tick; ``speed``: "plant" (the sample), a value in rpm (replacing the
+        sample's), or None (the answers are missing). Returns the VOLTAGE_CMD."""
         node, k = self.node, self.k
+        sm = self.io.sample()
+        if speed == "plant":
+            speed = sm.speed_meas
+        if current is None:
+            current = sm.current
         self._out([node.begin(k)])
         if heartbeat or (heartbeat is None and k % 50 == 0):
             self.feed("DRIVE_HEARTBEAT", state=self.drive_state, error_flags=0, watchdog_trips=0, fault_kind=0,
@@ -52,9 +65,14 @@ class NodeHarness:
         self._out([cmd])
         self._out(node.after(k, 0.0006))
         self._out(node.periodic(self.t_ns + 1_100_000, _NoTiming()))
+        v = C.decode_frame(*cmd)[1]
+        h = self.period_ns / 1e9
+        self.io.plant.advance(self.v_applied, 0.0006)
+        self.v_applied = v["voltage"] if v["enable"] else 0.0
+        self.io.plant.advance(self.v_applied, h - 0.0006)
         self.t_ns += self.period_ns
         self.k += 1
-        return C.decode_frame(*cmd)[1]
+        return v
 
     def run_until(self, pred, limit: int, **kw) -> int:
         """Tick until ``pred(node)`` (at most ``limit`` ticks); the ticks taken."""
