@@ -7,7 +7,8 @@ receiver's counters can be checked against it frame for frame: every frame eithe
 decoded or counted as an error of one kind, none lost, none counted twice.
 
 Usage: python scripts/fuzz_bus.py --channel CH [--frames 100000] [--rate 10000]
-       [--ids all|used|unused|NAME,NAME] [--seed 1] [--send-timeout 2] [--report FILE.json]
+       [--ids all|used|unused|NAME,NAME] [--wrong-length] [--seed 1] [--send-timeout 2]
+       [--report FILE.json]
 
 A receiver whose queue is full (a process descheduled for a while on a loaded machine)
 makes the fuzzer wait up to --send-timeout s for room rather than lose the frame, so the
@@ -78,6 +79,8 @@ def main() -> int:
     ap.add_argument("--valid-fraction", type=float, default=0.0,
                     help="share of frames that are well formed (right length, every signal in range, random "
                          "values): these get past the decoder and test what the nodes do with them")
+    ap.add_argument("--wrong-length", action="store_true",
+                    help="malformed frames only: random payloads of any length 0-8 but the DBC's for the ID")
     ap.add_argument("--send-timeout", type=float, default=2.0,
                     help="s to wait for room in a full receiver's queue (0: drop at once)")
     ap.add_argument("--report", help="write the JSON report here (else stdout)")
@@ -101,7 +104,10 @@ def main() -> int:
             if arb in ref.by_id and rng.random() < a.valid_fraction:
                 data = well_formed(ref.by_id[arb], rng)
             if data is None:
-                data = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 8)))
+                n_bytes = rng.randint(0, 8)
+                if a.wrong_length and arb in ref.by_id:
+                    n_bytes = rng.choice([b for b in range(9) if b != ref.by_id[arb].length])
+                data = bytes(rng.getrandbits(8) for _ in range(n_bytes))
             msg = can.Message(arbitration_id=arb, data=data, is_extended_id=False)
             bus.send(msg, timeout=a.send_timeout)
             for o in oracles.values():

@@ -13,8 +13,8 @@ stack's default nice value (realtime.nice, drive.nice), so the two see the same 
 Reported for each: ticks, missed windows (the stack: missed samples), overruns, wake-up
 and SYNC -> answers p50/p99/p99.9 (a missing answer counts as the whole window); for the
 stack also SAFE_STOPs, the longest WAIT_DRIVE and the state transitions; then the ratios
-stack / bare-Python floor (the floor of the two bare-Python runs that is worse, so that a
-quiet moment of the floor does not pass for the machine's) and the targets of issue 11.
+stack / bare-Python floor (the mean of its two runs, which bracket the stack's in time;
+each run's ratio and C's are listed too) and the targets of issue 11.
 
 ``--neighbour bursty|busy --procs N`` runs ``noisy_neighbour.py`` for the whole run, so
 the floor and the stack see the same neighbour.
@@ -232,7 +232,7 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
             "wake": tm["wake"], "sync_to_answers": tm["read"], "exec": tm["exec"], "update": tm["update"],
             "write": tm["write"], "sync_to_cmd": tm["sync_to_cmd"],
             "safe_stops": sv.get("safe_stops"), "wait_drive_max_s": sv.get("wait_drive_max_s"),
-            "transitions": sv.get("transitions"),
+            "transitions": sv.get("transitions"), "codec_errors": data.get("codec_errors"),
             "drive": _drive_summary(sj)}
 
 
@@ -241,24 +241,33 @@ def _drive_summary(path: Path) -> dict | None:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return {k: d.get(k) for k in ("timing", "watchdog_trips", "counters") if k in d}
+    return {k: d.get(k) for k in ("timing", "watchdog_trips", "counters", "codec_errors") if k in d}
 
 
 def _ratio(a, b):
     return round(a / b, 2) if a is not None and b else None
 
 
-def compare(st: dict, floors: list[dict]) -> dict:
-    """Stack against the worse of the bare-Python floor runs (issue 11's targets)."""
-    fl = {"missed_rate": max(f["missed_rate"] for f in floors),
-          "p50_us": max(f["sync_to_answers"]["p50_us"] for f in floors),
-          "p99_us": max(f["sync_to_answers"]["p99_us"] for f in floors)}
+def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
+    """Stack against the bare-Python floor, the mean of its runs before and after the
+    stack's (issue 11's targets); against each run and against C for reference."""
+    def mean(xs):
+        return round(sum(xs) / len(xs), 5)
+
+    fl = {"missed_rate": mean([f["missed_rate"] for f in floors]),
+          "p50_us": mean([f["sync_to_answers"]["p50_us"] for f in floors]),
+          "p99_us": mean([f["sync_to_answers"]["p99_us"] for f in floors])}
     miss_limit = max(0.005, 3 * fl["missed_rate"])
     r = {"floor_bare_python": fl,
          "ratio_sync_to_answers_p50": _ratio(st["sync_to_answers"]["p50_us"], fl["p50_us"]),
          "ratio_sync_to_answers_p99": _ratio(st["sync_to_answers"]["p99_us"], fl["p99_us"]),
          "ratio_missed": _ratio(st["missed_rate"], fl["missed_rate"]),
-         "missed_limit": round(miss_limit, 5)}
+         "missed_limit": round(miss_limit, 5),
+         "per_floor_run": [{"p50": _ratio(st["sync_to_answers"]["p50_us"], f["sync_to_answers"]["p50_us"]),
+                            "p99": _ratio(st["sync_to_answers"]["p99_us"], f["sync_to_answers"]["p99_us"])}
+                           for f in floors],
+         "vs_c": [{"p50": _ratio(st["sync_to_answers"]["p50_us"], c["sync_to_answers"]["p50_us"]),
+                   "p99": _ratio(st["sync_to_answers"]["p99_us"], c["sync_to_answers"]["p99_us"])} for c in cs]}
     r["met"] = {
         "missed": st["missed_rate"] <= miss_limit,
         "no_safe_stop": st["safe_stops"] == 0,
@@ -313,7 +322,7 @@ def main() -> int:
         if nb is not None:
             nb.send_signal(signal.SIGTERM)
             nb.wait(10)
-    out.update({"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors)})
+    out.update({"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors, cs)})
     del DaemonConfig
     text = json.dumps(out, indent=2)
     print(text)
