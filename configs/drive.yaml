@@ -54,4 +54,4 @@ drive:
   nice: -10               # CFS nice value under normal scheduling
   cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
   spin_us: 0              # busy-poll from this long before each expected SYNC until its command (0: sleep)
-  presync_us: 300         # from this long before each expected SYNC, integrate the plant up to it (SYNC answered at once)
+  presync_us: 2000        # latch the next sample once the command is in and the SYNC is due within this long (us)

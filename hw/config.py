@@ -29,9 +29,11 @@ class DriveSection:
     cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")
     nice: int = param(-10, "", "CFS nice value with normal scheduling (a start-up burst of another process must not starve the drive)", min=-20, max=19)
     spin_us: float = param(0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)", min=0, max=2000)
-    presync_us: float = param(300.0, "us", "integrate the plant up to the next SYNC from this long before it is due (once "
-                              "the cycle's command is in), so that a SYNC is answered from a state already at its time; "
-                              "a frame of another kind arriving then acts at most this late", min=0, max=2000)
+    presync_us: float = param(2000.0, "us", "latch the next sample (integrate the plant up to the next SYNC's instant) "
+                              "once the cycle's command is in and the SYNC is due within this long: 2000 at 500 Hz = in "
+                              "the command's own wake-up; a frame of another kind arriving in between acts at most this "
+                              "late. Smaller: one more wake-up a period (measured: 10x the overruns beside a bursty "
+                              "neighbour, README Performance)", min=0, max=100000)
 
 
 @dataclass

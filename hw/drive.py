@@ -9,14 +9,16 @@ Sampling is phase-locked to the SYNC grid, as a DS1104's I/O latched by its own 
 timer (or a CANopen drive that locks its cycle to SYNC): :class:`hw.sync_clock.SyncClock`
 learns from the SYNCs seen when the next one is due (the master's deadline, the earliest
 it ever comes), and the drive latches its sensors at that instant. Once the cycle's
-command is in, the voltage is known until the next SYNC's command, so ``presync_us``
-before the instant the drive integrates the plant up to it, samples and encodes the
-answers; the SYNC itself only puts its counter in and sends them. Until the clock is
+command is in, the voltage is known until the next SYNC's command, so the drive then
+integrates the plant up to the instant, samples and encodes the answers (in the
+command's own wake-up: ``presync_us`` 2000 at 500 Hz; a smaller value defers it to a
+timer wake-up of its own, which costs more than it buys, README Performance); the SYNC
+itself only puts its counter in and sends them. Until the clock is
 locked (the first SYNCs, a new master), after an overrun of the master (a SYNC more than
 a period after the latch) and whenever the latch could not be taken, the drive samples
 at the SYNC's bus time instead. Frames of other kinds (ESTOP, CLEAR, FAULT_INJECT) act at
 their bus time, or at the plant's present if that is later: at most ``presync_us`` late,
-in the stretch before a latch (a real drive acts at its next interrupt).
+between a command and the next latch (a real drive acts at its next interrupt).
 
 Safety: no valid VOLTAGE_CMD for ``cmd_timeout`` -> 0 V at once and state WATCHDOG,
 latched. The latch is released by a CTRL_COMMAND CLEAR, or by the controller sending
@@ -75,7 +77,7 @@ class DriveCounters:
     stale_cmd: int = 0  #: VOLTAGE_CMDs whose counter was not the latest SYNC's
     refused_ctrl: int = 0  #: CTRL_COMMANDs refused (accept_remote_commands false)
     latched: int = 0  #: SYNCs answered with the sample latched on the SYNC grid
-    early_syncs: int = 0  #: of those, SYNCs that came before the latch instant (the clock was late)
+    early_syncs: int = 0  #: of those, SYNCs that came more than a sub-step before the latch instant
     stale_latches: int = 0  #: latches not used: the SYNC came more than a period after (master overran)
 
 
@@ -267,7 +269,7 @@ class DriveNode:
         self.poll_watchdog(now)
         c = self.counters
         c.latched += 1
-        if now < latch[0]:
+        if now < latch[0] - self.plant.h:  # more than a sub-step: the sample lies after the SYNC
             c.early_syncs += 1
         self._sync_done(counter, now, latch[2])
 
@@ -480,6 +482,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                 fr = recv(0.0) if drained < 256 else None
             now = mono() - t0
             node.advance_idle(now)
+            io.maintain()  # who joined the bus: between frames, never inside an answer
             hb_due = now >= node.next_heartbeat
             out = node.poll(now)
             if hb_due:

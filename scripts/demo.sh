@@ -39,5 +39,5 @@ sleep 1  # the telemetry process writes its last batch
 cleanup
 pids=()
 echo
-python scripts/demo_report.py "$OUT/run.log"
+python scripts/demo_report.py "$OUT/run.log" --json "$OUT/report.json"
 echo "recordings: $OUT/run.log (CAN) and $OUT/demo.rrd (smofc view $OUT/demo.rrd)   logs: $OUT/drive.log $OUT/daemon.log"

@@ -35,6 +35,10 @@ def message_flags(msg: can.Message) -> int:
             | (F_BRS if msg.bitrate_switch else 0) | (F_ESI if msg.error_state_indicator else 0))
 
 
+def _nothing() -> None:
+    pass
+
+
 class FrameIO:
     """``send(arbitration_id, data)`` and ``recv(timeout) -> Frame | None`` on ``bus``.
 
@@ -53,6 +57,11 @@ class FrameIO:
         else:
             self.send = self._send_message
             self.recv = self._recv_message
+        #: the transport's own upkeep at a moment the loop chooses (localbus: membership);
+        #: nothing for a bus without it
+        self.maintain = getattr(bus, "maintain", None) if self.native else None
+        if self.maintain is None:
+            self.maintain = _nothing
 
     def _send_message(self, arbitration_id: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))

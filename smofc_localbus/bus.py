@@ -201,6 +201,7 @@ class LocalBus(BusABC):
         self._followup = 0.0  #: a re-read due after a change (0: none)
         self._next_stat = 0.0
         self._rescan_now = True
+        self._owner_maintains = False  #: see maintain()
 
         #: frames not delivered to some receiver because its queue was full
         self.tx_dropped = 0
@@ -327,13 +328,28 @@ class LocalBus(BusABC):
         self._send_wire(WIRE_HEADER.pack(time.time(), arbitration_id, 0, len(data)) + data, arbitration_id, False,
                         timeout)
 
+    def maintain(self) -> None:
+        """Membership work (who joined or left, their filters) now, at a moment the caller
+        chooses. A node that calls it (the real-time loops, after each tick's writes)
+        never has that work done inside a send: a join then costs no tick its timing; the
+        newcomer gets frames from the next maintain() on. Nodes that never call it (tools)
+        have it done in their sends, as before."""
+        self._owner_maintains = True
+        now = time.monotonic()
+        if (self._rescan_now or (self._followup and now >= self._followup) or now >= self._next_scan
+                or self._dir_changed(now)):
+            self._scan_peers()
+
+    def _dir_changed(self, now: float) -> bool:
+        if now < self._next_stat:
+            return False
+        self._next_stat = now + _STAT_S
+        return os.fstat(self._dir_fd).st_mtime_ns != self._dir_mtime
+
     def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None) -> None:
         now = time.monotonic()
-        if self._rescan_now or (self._followup and now >= self._followup):
-            self._scan_peers()
-        elif now >= self._next_stat:
-            self._next_stat = now + _STAT_S
-            if os.fstat(self._dir_fd).st_mtime_ns != self._dir_mtime:
+        if not self._owner_maintains:
+            if self._rescan_now or (self._followup and now >= self._followup) or self._dir_changed(now):
                 self._scan_peers()
         route = self._routes.get((arb, ext))
         if route is None:
@@ -361,7 +377,7 @@ class LocalBus(BusABC):
             fr = self._parse(wire)
             if fr is not None:
                 self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
-        if now >= self._next_scan:
+        if now >= self._next_scan and not self._owner_maintains:
             self._scan_peers()  # the safety net, after the frame is out
 
     def _route(self, arb: int, ext: bool) -> tuple[list[tuple[str, socket.socket]], int]:

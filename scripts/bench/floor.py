@@ -48,6 +48,8 @@ sys.path.insert(0, str(ROOT))
 #: stack moves, so the floor is not flattered by smaller records
 WIRE = struct.Struct("<dIBB")
 SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x180, 0x181, 0x100, 0x7FF
+#: the stack's loop.missing_limit, read from its defaults in main()
+MISSING_LIMIT = [3]
 
 
 def _pct(xs: list[float], q: float) -> float | None:
@@ -67,7 +69,16 @@ def _summary(rows: list[tuple[int, float, float, int, int]], kind: str) -> dict:
     n = len(rows)
     missed = sum(1 for r in rows if r[3] < 2)
     over = sum(r[4] for r in rows)
+    # runs of consecutive missed windows: with the stack's missing_limit (3) each run of
+    # 3 or more would have been a SAFE_STOP, so the floor says how often the machine alone
+    # would have stopped the motor
+    longest = run = stops = 0
+    for r in rows:
+        run = run + 1 if r[3] < 2 else 0
+        longest = max(longest, run)
+        stops += run == MISSING_LIMIT[0]
     return {"kind": kind, "ticks": n, "missed": missed, "missed_rate": round(missed / n, 5) if n else None,
+            "longest_missed_run": longest, "would_safe_stop": stops,
             "overruns": over, "overrun_rate": round(over / n, 5) if n else None,
             "wake": _dist([r[1] for r in rows]), "sync_to_answers": _dist([r[2] for r in rows])}
 
@@ -279,6 +290,21 @@ def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
     return r
 
 
+def _sets(items: list[str]) -> dict | None:
+    """KEY=VALUE (dotted key, YAML value) as a nested config dict."""
+    import yaml
+
+    out: dict = {}
+    for it in items:
+        key, _, value = it.partition("=")
+        d = out
+        *path, last = key.split(".")
+        for p in path:
+            d = d.setdefault(p, {})
+        d[last] = yaml.safe_load(value)
+    return out or None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stack-seconds", type=float, default=60.0)
@@ -289,12 +315,18 @@ def main() -> int:
     ap.add_argument("--procs", type=int, default=1)
     ap.add_argument("--no-c", action="store_true", help="skip the C floor")
     ap.add_argument("--stack-only", action="store_true", help="only the stack (a quick look; no ratios)")
+    ap.add_argument("--drive-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a drive config key for the stack (e.g. drive.presync_us=300), repeatable")
+    ap.add_argument("--run-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a daemon config key for the stack (e.g. loop.spin_wait=true), repeatable")
+    ap.add_argument("--reps", type=int, default=1, help="with --stack-only: runs of the stack, one after the other")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
 
     from smofc_daemon.daemon.config import DaemonConfig, LoopConfig, RealtimeConfig
 
     nice = RealtimeConfig().nice
+    MISSING_LIMIT[0] = LoopConfig().missing_limit
     window_us = a.window_us or (int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us))
     tmp = Path(tempfile.mkdtemp(prefix="smofc-floor-"))
     nb = None
@@ -306,15 +338,18 @@ def main() -> int:
     out: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "period_us": a.period_us, "window_us": window_us,
                  "nice": nice, "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
                  "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} us"}
+    drive_cfg, run_cfg = _sets(a.drive_set), _sets(a.run_set)
+    out["overrides"] = {"drive": a.drive_set, "run": a.run_set}
     if a.stack_only:
-        st = stack(a.stack_seconds, a.period_us, tmp, "default")
-        print(json.dumps({**out, "stack": st}, indent=2))
+        runs = [stack(a.stack_seconds, a.period_us, tmp, f"default-{i}", run_config=run_cfg, drive_config=drive_cfg)
+                for i in range(a.reps)]
+        print(json.dumps({**out, "stack": runs[0] if a.reps == 1 else runs}, indent=2))
         return 0
     try:
         exe = None if a.no_c else build_c(tmp)
         floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
         cs = [] if exe is None else [bare_c(exe, a.floor_seconds, a.period_us, window_us, nice)]
-        st = stack(a.stack_seconds, a.period_us, tmp, "default")
+        st = stack(a.stack_seconds, a.period_us, tmp, "default", run_config=run_cfg, drive_config=drive_cfg)
         floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice))
         if exe is not None:
             cs.append(bare_c(exe, a.floor_seconds, a.period_us, window_us, nice))

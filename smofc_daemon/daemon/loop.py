@@ -212,7 +212,9 @@ class Daemon:
                                 NAN, NAN, NAN, NAN, self.timing.overruns, EV_NONE)
 
     def housekeeping(self, now_ns: int) -> None:
-        """Heartbeat, timing report, systemd watchdog and status: after the tick's write."""
+        """Heartbeat, timing report, systemd watchdog and status, the transport's upkeep
+        (who joined the bus): after the tick's write, never inside it."""
+        self.io.maintain()
         frames = self.node.periodic(now_ns, self.timing)
         if frames:
             for a, d in frames:
