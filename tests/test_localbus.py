@@ -302,3 +302,29 @@ def test_raw_frames_and_messages_are_the_same_frames(bus_env, channel):
     finally:
         for bus in (a, own, *rx.values()):
             bus.shutdown()
+
+
+def test_a_node_that_maintains_takes_joins_at_maintain_never_inside_a_send(bus_env, channel):
+    """The real-time loops call maintain() after each tick's writes: membership work (a
+    directory read, connects, filter files) never lands inside one of their sends. A tool
+    that never calls it has joins seen in its sends, as python-can users expect."""
+    a = can.Bus(interface="localbus", channel=channel)
+    tool = can.Bus(interface="localbus", channel=channel)
+    b = c = None
+    try:
+        a.maintain()
+        b = can.Bus(interface="localbus", channel=channel)
+        time.sleep(0.05)  # past the stat interval: a would have seen the join in a send
+        a.send_frame(0x100, b"1")
+        assert b.recv_frame(0.2) is None  # not yet a peer of a: no scan inside the send
+        a.maintain()
+        a.send_frame(0x100, b"2")
+        assert b.recv_frame(1.0)[3] == b"2"
+        c = can.Bus(interface="localbus", channel=channel)
+        time.sleep(0.05)
+        tool.send_frame(0x101, b"t")  # the tool never maintains: it finds c in its send
+        assert c.recv_frame(1.0)[3] == b"t"
+    finally:
+        for bus in (a, tool, b, c):
+            if bus is not None:
+                bus.shutdown()
