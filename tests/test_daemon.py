@@ -100,12 +100,10 @@ def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, 
     t_switch = switched[0][1]
     truth = [v["speed_true"] for t, v in node.seen["DRIVE_TRUTH"] if t > t_switch]
     modes = [v["mode"] for _, v in node.seen["CTRL_STATUS"]]
-    # The issue asks for 5 %. The lockstep simulator meets it (tests/test_sim.py: dip
-    # 2.4 %); over the real bus on this VM the estimate is noisier (late and missed
-    # samples) and the worst excursions seen were 4-6 % (6-12 % before the drive kept
-    # its idle integration 1 ms behind now), so here the bound is 15 %
-    # and the 5 % criterion stays open in issue 4 (see the closing note).
-    assert len(truth) > 500 and all(abs(w - 100.0) < 15.0 for w in truth), (min(truth), max(truth), sorted(set(modes)))
+    # Issue 4's 5 % of the reference, from the switch on: the lockstep simulator's dip is
+    # 2.4 % (tests/test_sim.py); over the bus the samples lie on the SYNC grid too (the
+    # drive latches them there), so the same bound holds.
+    assert len(truth) > 500 and all(abs(w - 100.0) < 5.0 for w in truth), (min(truth), max(truth), sorted(set(modes)))
     assert 2 not in modes  # never fell back to SAFE_STOP
 
 
