@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -428,7 +429,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
     node = DriveNode(cfg)
     bus = bus or open_bus({"can_filters": node.codec.can_filters(), **cfg.can})
     io = FrameIO(bus)
-    send, recv = io.send, io.recv
+    send, recv, send_many = io.send, io.recv, io.send_many
     apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None, nice=cfg.drive.nice)
     freeze_gc()
     mono, wall = time.monotonic, time.time
@@ -436,6 +437,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
 
     latency = LoopTiming()
     sync_id = node.codec.ids["SYNC"]
+    yield_cpu = os.sched_yield
     spin = cfg.drive.spin_us * 1e-6
     log.info("drive up on %s (injection %s)", bus.channel_info,
              "allowed" if cfg.drive.allow_fault_injection else "refused")
@@ -471,12 +473,18 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                 now = mono() - t0
                 t_bus = now - age if 0.0 <= age < 1.0 else now
                 out = node.handle_frame(arb, data, flags, t_bus)
-                for a, d in out:  # the SYNC's answers first
-                    send(a, d)
+                if out:
+                    # the SYNC's answers, handed over at once: the controller is woken
+                    # once for both (on a shared CPU it would run between two sends)
+                    send_many(out)
+                    t_sent = wall()
+                    # The answers woke the controller; if it shares this CPU, let it run
+                    # now rather than after our bookkeeping (on its own CPU: a no-op call)
+                    yield_cpu()
+                    if arb == sync_id:
+                        latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
+                        latency.exec.add((t_sent - ts) * 1e6)  # -> answers sent
                 node.finish_sync()
-                if arb == sync_id and out:
-                    latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
-                    latency.exec.add((wall() - ts) * 1e6)  # -> answers sent
                 drained += 1
                 # bounded, so that a flood cannot starve the heartbeat and the watchdog
                 fr = recv(0.0) if drained < 256 else None

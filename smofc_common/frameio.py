@@ -40,7 +40,10 @@ def _nothing() -> None:
 
 
 class FrameIO:
-    """``send(arbitration_id, data)`` and ``recv(timeout) -> Frame | None`` on ``bus``.
+    """``send(arbitration_id, data)``, ``send_many([(id, data), ...])`` and
+    ``recv(timeout) -> Frame | None`` on ``bus``. ``send_many`` hands frames that belong
+    together (a SYNC's answers) to the transport at once: the local bus wakes each
+    receiver once for all of them; on other buses they go one by one.
 
     ``native=False`` forces python-can's generic path even on a bus that has a native
     one (the tests run both over the same local bus)."""
@@ -54,14 +57,20 @@ class FrameIO:
         if self.native:
             self.send = bus.send_frame  # type: ignore[attr-defined]
             self.recv = bus.recv_frame  # type: ignore[attr-defined]
+            self.send_many = getattr(bus, "send_frames", self._send_each)
         else:
             self.send = self._send_message
             self.recv = self._recv_message
+            self.send_many = self._send_each
         #: the transport's own upkeep at a moment the loop chooses (localbus: membership);
         #: nothing for a bus without it
         self.maintain = getattr(bus, "maintain", None) if self.native else None
         if self.maintain is None:
             self.maintain = _nothing
+
+    def _send_each(self, frames: list[tuple[int, bytes]]) -> None:
+        for a, d in frames:
+            self.send(a, d)
 
     def _send_message(self, arbitration_id: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))

@@ -67,7 +67,9 @@ from smofc_common.procs import pid_alive
 WIRE_HEADER = struct.Struct("<dIBB")
 _HDR = WIRE_HEADER.size
 _MAX_DATA = 64
-_RECV_SIZE = WIRE_HEADER.size + _MAX_DATA + 1
+#: frames a sender may put in one record (send_frames)
+_MAX_BATCH = 8
+_RECV_SIZE = _MAX_BATCH * (WIRE_HEADER.size + _MAX_DATA) + 1
 _SNDBUF = 1 << 20
 #: Membership (who is on the channel, their filters) is the channel directory. A sender
 #: looks at the directory's mtime (fstat of an open descriptor: no path walk) at most every
@@ -78,7 +80,11 @@ _SNDBUF = 1 << 20
 _STAT_S = 0.01
 _FOLLOWUP_S = 0.02
 _RESCAN_S = 2.0
+#: the link read last is tried first for at most _HOT_READS records within _HOT_S of
+#: that read: a frame's partner sent right after it (the second answer of a pair), not
+#: the next tick's first frame, which an idle link makes an EAGAIN and an exception
 _HOT_READS = 16
+_HOT_S = 0.0003
 _SEND_FLAGS = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
@@ -194,6 +200,7 @@ class LocalBus(BusABC):
         self._rx: collections.deque[Frame] = collections.deque()
         self._hot: socket.socket | None = None  #: the link read last, when it was the only one ready
         self._hot_left = 0
+        self._hot_until = 0.0
         self._rx_filter = compile_filters(can_filters)
         self._dir_mtime = -1
         self._dir_fd = os.open(self._dir, os.O_RDONLY | os.O_DIRECTORY)
@@ -328,6 +335,61 @@ class LocalBus(BusABC):
         self._send_wire(WIRE_HEADER.pack(time.time(), arbitration_id, 0, len(data)) + data, arbitration_id, False,
                         timeout)
 
+    def send_frames(self, frames: list[tuple[int, bytes]], timeout: float | None = None) -> None:
+        """Standard data frames sent as one record per receiver (at most 8): in order,
+        each with the same bus time, and a receiver is woken once for all of them (a
+        drive's two answers to a SYNC). A receiver's filters pick its frames as for
+        single ones."""
+        if len(frames) > _MAX_BATCH:
+            for i in range(0, len(frames), _MAX_BATCH):
+                self.send_frames(frames[i:i + _MAX_BATCH], timeout)
+            return
+        ts = time.time()
+        wires = []
+        for arb, data in frames:
+            if not 0 <= arb <= 0x7FF or len(data) > 8:
+                raise can.CanOperationError(f"localbus: not a standard frame: id {arb:#x}, {len(data)} bytes")
+            wires.append((arb, WIRE_HEADER.pack(ts, arb, 0, len(data)) + data))
+        now = time.monotonic()
+        if not self._owner_maintains:
+            if self._rescan_now or (self._followup and now >= self._followup) or self._dir_changed(now):
+                self._scan_peers()
+        per_peer: dict[str, tuple[socket.socket, list[bytes]]] = {}
+        for arb, wire in wires:
+            route = self._routes.get((arb, False))
+            if route is None:
+                route = self._route(arb, False)
+            socks, skipped = route
+            if skipped:
+                self.tx_filtered += skipped
+            for name, s in socks:
+                entry = per_peer.get(name)
+                if entry is None:
+                    per_peer[name] = (s, [wire])
+                else:
+                    entry[1].append(wire)
+        dead = None
+        for name, (s, ws) in per_peer.items():
+            rec = ws[0] if len(ws) == 1 else b"".join(ws)
+            try:
+                try:  # nested: see _send_wire
+                    s.send(rec, _SEND_FLAGS)
+                except BlockingIOError:
+                    if not (timeout and timeout > 0 and self._send_waiting(s, rec, timeout)):
+                        self.tx_dropped += len(ws)
+            except OSError:
+                dead = dead or []
+                dead.append(name)
+        if dead:
+            for name in dead:
+                self._drop_peer(name)
+        if self._receive_own:
+            for _arb, wire in wires:
+                for fr in self._parse(wire) or ():
+                    self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
+        if now >= self._next_scan and not self._owner_maintains:
+            self._scan_peers()
+
     def maintain(self) -> None:
         """Membership work (who joined or left, their filters) now, at a moment the caller
         chooses. A node that calls it (the real-time loops, after each tick's writes)
@@ -374,8 +436,7 @@ class LocalBus(BusABC):
             for name in dead:
                 self._drop_peer(name)
         if self._receive_own:
-            fr = self._parse(wire)
-            if fr is not None:
+            for fr in self._parse(wire) or ():
                 self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
         if now >= self._next_scan and not self._owner_maintains:
             self._scan_peers()  # the safety net, after the frame is out
@@ -412,18 +473,44 @@ class LocalBus(BusABC):
 
     # ---------------------------------------------------------------- receive
     @staticmethod
-    def _parse(wire: bytes) -> Frame | None:
-        """A wire record as (time, id, flags, data), or None if it is not a frame."""
-        if len(wire) < _HDR:
+    def _parse(wire: bytes) -> list[Frame] | None:
+        """The frames of a wire record as (time, id, flags, data): one, or the several a
+        sender batched (send_frames); None if the record is not made of whole frames."""
+        n = len(wire)
+        if n < _HDR:
             return None
         ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
-        data = wire[_HDR:]
-        if flags & _F_RTR:
-            # a remote frame carries no data, only the length it asks for (in flags >> 8)
-            return (ts, arb, flags | (dlc << 8), data) if not data else None
-        if len(data) != dlc or len(data) > _MAX_DATA:
-            return None
-        return ts, arb, flags, data
+        if not flags & _F_RTR and n == _HDR + dlc and dlc <= _MAX_DATA:
+            return [(ts, arb, flags, wire[_HDR:])]  # one frame: the usual record
+        out = []
+        off = 0
+        while off < n:
+            if n - off < _HDR:
+                return None
+            ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire, off)
+            if flags & _F_RTR:
+                # a remote frame carries no data, only the length it asks for (in flags >> 8)
+                out.append((ts, arb, flags | (dlc << 8), b""))
+                off += _HDR
+                continue
+            end = off + _HDR + dlc
+            if dlc > _MAX_DATA or end > n:
+                return None
+            out.append((ts, arb, flags, wire[off + _HDR:end]))
+            off = end
+        return out
+
+    def _take(self, wire: bytes) -> bool:
+        """A record's frames into ``self._rx``; a malformed record is counted, dropped."""
+        frs = self._parse(wire)
+        if frs is None:
+            self.rx_malformed += 1
+            return False
+        if len(frs) == 1:
+            self._rx.append(frs[0])
+        else:
+            self._rx.extend(frs)
+        return True
 
     def _to_message(self, frame: Frame) -> Message:
         ts, arb, flags, data = frame
@@ -493,7 +580,7 @@ class LocalBus(BusABC):
         lfd = self._listener.fileno()
         rx = self._rx
         hot = self._hot
-        if hot is not None and self._hot_left > 0:
+        if hot is not None and self._hot_left > 0 and time.monotonic() < self._hot_until:
             self._hot_left -= 1
             # The link we read last, alone: its next record is likely there already (the
             # second answer of a pair); one recv, no wait, no epoll call.
@@ -503,13 +590,8 @@ class LocalBus(BusABC):
                 wire = None
             except OSError:
                 wire = b""
-            if wire:
-                fr = self._parse(wire)
-                if fr is None:
-                    self.rx_malformed += 1
-                else:
-                    rx.append(fr)
-                    return True
+            if wire and self._take(wire):
+                return True
             self._hot = None  # empty (or closed: epoll reports that below)
         if deadline == 0.0:
             try:
@@ -531,14 +613,11 @@ class LocalBus(BusABC):
                 except OSError:
                     wire = b""
                 if wire:
-                    fr = self._parse(wire)
-                    if fr is None:
-                        self.rx_malformed += 1
-                    else:
-                        rx.append(fr)
+                    if self._take(wire):
                         # at most _HOT_READS in a row from one link: a flood on it must
                         # not keep the others waiting
                         self._hot, self._hot_left = conn, _HOT_READS
+                        self._hot_until = time.monotonic() + _HOT_S
                 elif wire is not None or ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
                     self._close_incoming(fd)
         elif events:
@@ -577,13 +656,8 @@ class LocalBus(BusABC):
             if not got and ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
                 self._close_incoming(fd)
         batch.sort()
-        rx = self._rx
         for _ts, _n, wire in batch:
-            fr = self._parse(wire)
-            if fr is None:
-                self.rx_malformed += 1
-            else:
-                rx.append(fr)
+            self._take(wire)
 
     def recv_frame(self, timeout: float | None = None) -> Frame | None:
         """The next frame that passes our filters, as (time, id, flags, data), waiting at

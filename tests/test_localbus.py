@@ -328,3 +328,36 @@ def test_a_node_that_maintains_takes_joins_at_maintain_never_inside_a_send(bus_e
         for bus in (a, tool, b, c):
             if bus is not None:
                 bus.shutdown()
+
+
+def test_frames_sent_together_arrive_in_one_record_in_order_each_filtered(bus_env, channel):
+    """send_frames: one record per receiver holding the frames its filters take, in
+    order, one bus time; the receiver gets them as separate frames, python-can's API too.
+    A record that is not made of whole frames is counted malformed and dropped whole."""
+    import socket as _s
+
+    from smofc_common.frameio import FrameIO
+
+    tx = can.Bus(interface="localbus", channel=channel)
+    a = can.Bus(interface="localbus", channel=channel,
+                can_filters=[{"can_id": 0x180, "can_mask": 0x7FE, "extended": False}])
+    b = can.Bus(interface="localbus", channel=channel)
+    try:
+        time.sleep(0.2)
+        FrameIO(tx).send_many([(0x180, b"enc"), (0x181, b"cur"), (0x190, b"truth")])
+        got_a = [FrameIO(a).recv(0.5) for _ in range(2)]
+        assert [(f[1], f[3]) for f in got_a] == [(0x180, b"enc"), (0x181, b"cur")]
+        assert got_a[0][0] == got_a[1][0]  # one bus time
+        assert FrameIO(a).recv(0.1) is None
+        msgs = [b.recv(0.5) for _ in range(3)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [(0x180, b"enc"), (0x181, b"cur"), (0x190, b"truth")]
+        assert tx.tx_filtered == 1  # 0x190 not sent to a
+        # a record with a frame and half of another: malformed, nothing of it delivered
+        link = next(s for n, s in tx._peers.items() if n == b._name)
+        from smofc_localbus.bus import WIRE_HEADER
+        rec = WIRE_HEADER.pack(time.time(), 0x100, 0, 2) + b"ok" + WIRE_HEADER.pack(time.time(), 0x101, 0, 8) + b"short"
+        link.send(rec, _s.MSG_DONTWAIT)
+        assert b.recv(0.3) is None and b.rx_malformed == 1
+    finally:
+        for bus in (tx, a, b):
+            bus.shutdown()

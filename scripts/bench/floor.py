@@ -19,7 +19,7 @@ each run's ratio and C's are listed too) and the targets of issue 11.
 ``--neighbour bursty|busy --procs N`` runs ``noisy_neighbour.py`` for the whole run, so
 the floor and the stack see the same neighbour.
 
-Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 20]
+Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 60] [--c-seconds 20]
            [--period-us 2000] [--neighbour bursty --procs 1] [--out FILE.json]
 """
 
@@ -48,8 +48,40 @@ sys.path.insert(0, str(ROOT))
 #: stack moves, so the floor is not flattered by smaller records
 WIRE = struct.Struct("<dIBB")
 SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x180, 0x181, 0x100, 0x7FF
-#: the stack's loop.missing_limit, read from its defaults in main()
+#: the stack's loop.missing_limit and the drive's cmd_timeout (us), the period (us): read
+#: from their defaults and the arguments in main()
 MISSING_LIMIT = [3]
+CMD_TIMEOUT_US = [20000.0]
+PERIOD_US = [2000]
+
+
+def _ctxt(pid: int) -> tuple[int, int, float]:
+    """(voluntary, involuntary) context switches of ``pid`` so far (each voluntary one is
+    a sleep, i.e. a wake-up to come) and its CPU time, s."""
+    v = n = 0
+    cpu = 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        cpu = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+    except (OSError, IndexError, ValueError):
+        pass
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("voluntary_ctxt_switches"):
+                    v = int(line.split()[1])
+                elif line.startswith("nonvoluntary_ctxt_switches"):
+                    n = int(line.split()[1])
+    except OSError:
+        pass
+    return v, n, cpu
+
+
+def _per_tick(before: tuple, after: tuple, ticks: int) -> dict:
+    return {"wakeups_per_tick": round((after[0] - before[0]) / ticks, 3) if ticks else None,
+            "preempted_per_tick": round((after[1] - before[1]) / ticks, 4) if ticks else None,
+            "cpu_us_per_tick": round((after[2] - before[2]) / ticks * 1e6, 1) if ticks else None}
 
 
 def _pct(xs: list[float], q: float) -> float | None:
@@ -64,23 +96,31 @@ def _dist(xs: list[float]) -> dict:
             "max_us": round(max(xs), 1) if xs else None}
 
 
-def _summary(rows: list[tuple[int, float, float, int, int]], kind: str) -> dict:
-    """rows: (k, wake_us, answers_us, got, overrun) per tick run."""
+def _summary(rows: list[tuple], kind: str) -> dict:
+    """rows: (k, wake_us, answers_us, got, overrun, cmd_us, exec_us) per tick run."""
     n = len(rows)
     missed = sum(1 for r in rows if r[3] < 2)
     over = sum(r[4] for r in rows)
-    # runs of consecutive missed windows: with the stack's missing_limit (3) each run of
-    # 3 or more would have been a SAFE_STOP, so the floor says how often the machine alone
-    # would have stopped the motor
-    longest = run = stops = 0
+    # What would have stopped the stack's motor, so that the floor says how often the
+    # machine alone would have: a run of missing_limit (3) missed windows (the daemon's
+    # samples_missing), or commands further apart than the drive's watchdog (cmd_timeout,
+    # 20 ms: the drive latches, the daemon sees drive_latched)
+    longest = run = stops = watchdog = 0
+    t_prev = None
     for r in rows:
         run = run + 1 if r[3] < 2 else 0
         longest = max(longest, run)
         stops += run == MISSING_LIMIT[0]
+        t_cmd = r[0] * PERIOD_US[0] + r[1] + r[5]  # the command's time from the start, us
+        if t_prev is not None and t_cmd - t_prev > CMD_TIMEOUT_US[0]:
+            watchdog += 1
+        t_prev = t_cmd
     return {"kind": kind, "ticks": n, "missed": missed, "missed_rate": round(missed / n, 5) if n else None,
-            "longest_missed_run": longest, "would_safe_stop": stops,
+            "longest_missed_run": longest, "would_safe_stop": stops + watchdog,
+            "would_safe_stop_by": {"samples_missing": stops, "drive_watchdog": watchdog},
             "overruns": over, "overrun_rate": round(over / n, 5) if n else None,
-            "wake": _dist([r[1] for r in rows]), "sync_to_answers": _dist([r[2] for r in rows])}
+            "wake": _dist([r[1] for r in rows]), "sync_to_answers": _dist([r[2] for r in rows]),
+            "sync_to_cmd": _dist([r[5] for r in rows]), "exec": _dist([r[6] for r in rows])}
 
 
 # ------------------------------------------------------------------ bare Python
@@ -124,6 +164,7 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
     mono, hdr, sel = time.monotonic_ns, WIRE, select.select
     rows = []
     time.sleep(0.2)
+    c0 = (_ctxt(os.getpid()), _ctxt(pid))
     deadline = mono() + period
     k = 0
     try:
@@ -151,10 +192,12 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
                     if struct.unpack_from("<H", r, 20)[0] == counter:
                         got += 1
             t_ans = mono()
+            t_cmd = mono()
             a.send(hdr.pack(time.time(), CMD_ID, 0, 6) + bytes(4) + struct.pack("<H", counter))
             t_end = mono()
             over = t_end > deadline + period
-            rows.append((k, (t_wake - deadline) / 1e3, (t_ans - t_sync) / 1e3, got, int(over)))
+            rows.append((k, (t_wake - deadline) / 1e3, (t_ans - t_sync) / 1e3, got, int(over), (t_cmd - t_sync) / 1e3,
+                         ((t_sync - t_wake) + (t_end - t_ans)) / 1e3))
             if over:
                 missed = (t_end - deadline) // period
                 k += missed + 1
@@ -163,6 +206,7 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
                 k += 1
                 deadline += period
     finally:
+        c1 = (_ctxt(os.getpid()), _ctxt(pid))
         a.send(hdr.pack(time.time(), STOP_ID, 0, 0))
         os.waitpid(pid, 0)
         a.close()
@@ -171,7 +215,9 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
             os.setpriority(os.PRIO_PROCESS, 0, old)
         except OSError:
             pass
-    return _summary(rows, "bare_python")
+    out = _summary(rows, "bare_python")
+    out["master"], out["drive_proc"] = _per_tick(c0[0], c1[0], len(rows)), _per_tick(c0[1], c1[1], len(rows))
+    return out
 
 
 # ------------------------------------------------------------------------- C
@@ -190,8 +236,8 @@ def bare_c(exe: Path, seconds: float, period_us: int, window_us: int, nice: int)
                          text=True, check=True).stdout
     rows = []
     for line in out.splitlines():
-        k, w, ans, got, over = line.split()
-        rows.append((int(k), int(w) / 1e3, int(ans) / 1e3, int(got), int(over)))
+        k, w, ans, got, over, cmd, ex = line.split()
+        rows.append((int(k), int(w) / 1e3, int(ans) / 1e3, int(got), int(over), int(cmd) / 1e3, int(ex) / 1e3))
     return _summary(rows, "c")
 
 
@@ -222,7 +268,10 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
     try:
         time.sleep(1.5)
         r = subprocess.Popen(rargs, env=env, cwd=ROOT, stdout=rlog, stderr=subprocess.STDOUT)
-        time.sleep(seconds)
+        time.sleep(2.0)  # past start-up
+        c0 = (_ctxt(r.pid), _ctxt(d.pid), time.monotonic())
+        time.sleep(max(seconds - 2.0, 0.0))
+        c1 = (_ctxt(r.pid), _ctxt(d.pid), time.monotonic())
     finally:
         for p in (r, d):
             if p is not None and p.poll() is None:
@@ -236,7 +285,9 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
     tm, c = data["timing"], data["counters"]
     n = data["ticks"]
     sv = data.get("supervision", {})
+    ticks_between = round((c1[2] - c0[2]) / (period_us * 1e-6))  # periods between the two readings
     return {"kind": "stack", "ticks": n, "missed": c["missed_samples"],
+            "master": _per_tick(c0[0], c1[0], ticks_between), "drive_proc": _per_tick(c0[1], c1[1], ticks_between),
             "missed_rate": round(c["missed_samples"] / n, 5) if n else None,
             "overruns": tm["overruns"], "overrun_rate": round(tm["overruns"] / n, 5) if n else None,
             "overruns_exec": tm["overruns_exec"], "missed_cycles": tm["missed_cycles"],
@@ -279,6 +330,21 @@ def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
                            for f in floors],
          "vs_c": [{"p50": _ratio(st["sync_to_answers"]["p50_us"], c["sync_to_answers"]["p50_us"]),
                    "p99": _ratio(st["sync_to_answers"]["p99_us"], c["sync_to_answers"]["p99_us"])} for c in cs]}
+    flw = {"wake_p99_us": mean([f["wake"]["p99_us"] for f in floors]),
+           "sync_to_cmd_p99_us": mean([f["sync_to_cmd"]["p99_us"] for f in floors]),
+           "exec_p99_us": mean([f["exec"]["p99_us"] for f in floors])}
+    r["floor_bare_python"].update(flw)
+    r["ratio_wake_p99"] = _ratio(st["wake"]["p99_us"], flw["wake_p99_us"])
+    r["ratio_sync_to_cmd_p99"] = _ratio(st["sync_to_cmd"]["p99_us"], flw["sync_to_cmd_p99_us"])
+    r["ratio_exec_p99"] = _ratio(st["exec"]["p99_us"], flw["exec_p99_us"])
+    #: issue 4's targets against the floor (issue 11): wake-up p99 and SYNC -> command
+    #: p99 within 2x the floor's, our own execution (the tick without its waits) within
+    #: 2x plus the control core's own p99 (the floor computes nothing), no overrun of our
+    #: own (execution alone beyond a period)
+    r["issue4"] = {"wake_p99_le_2x": r["ratio_wake_p99"] is not None and r["ratio_wake_p99"] <= 2.0,
+                   "sync_to_cmd_p99_le_2x": r["ratio_sync_to_cmd_p99"] is not None and r["ratio_sync_to_cmd_p99"] <= 2.0,
+                   "exec_p99_le_2x_plus_core": st["exec"]["p99_us"] <= 2 * flw["exec_p99_us"] + st["update"]["p99_us"],
+                   "no_own_overrun": st["overruns_exec"] == 0}
     r["met"] = {
         "missed": st["missed_rate"] <= miss_limit,
         "no_safe_stop": st["safe_stops"] == 0,
@@ -308,7 +374,10 @@ def _sets(items: list[str]) -> dict | None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stack-seconds", type=float, default=60.0)
-    ap.add_argument("--floor-seconds", type=float, default=20.0)
+    ap.add_argument("--floor-seconds", type=float, default=None,
+                    help="each bare-Python run (default: as long as the stack's, so that the machine's stalls "
+                         "have the same chance to hit either)")
+    ap.add_argument("--c-seconds", type=float, default=20.0, help="each C run (a reference)")
     ap.add_argument("--period-us", type=int, default=2000)
     ap.add_argument("--window-us", type=int, default=None, help="collect window (default: the stack's, 0.6 period)")
     ap.add_argument("--neighbour", choices=["none", "bursty", "busy"], default="none")
@@ -322,16 +391,22 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=1, help="with --stack-only: runs of the stack, one after the other")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
+    if a.floor_seconds is None:
+        a.floor_seconds = a.stack_seconds
 
     from smofc_daemon.daemon.config import DaemonConfig, LoopConfig, RealtimeConfig
 
     nice = RealtimeConfig().nice
+    from hw.config import DriveSection
+
     MISSING_LIMIT[0] = LoopConfig().missing_limit
+    CMD_TIMEOUT_US[0] = DriveSection().cmd_timeout * 1e6
+    PERIOD_US[0] = a.period_us
     window_us = a.window_us or (int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us))
     tmp = Path(tempfile.mkdtemp(prefix="smofc-floor-"))
     nb = None
     if a.neighbour != "none":
-        total = 2 * a.floor_seconds * 2 + a.stack_seconds + 60
+        total = 2 * (a.floor_seconds + a.c_seconds) + a.stack_seconds + 60
         nb = subprocess.Popen([sys.executable, str(HERE / "noisy_neighbour.py"), "--procs", str(a.procs), "--mode",
                                a.neighbour, "--seconds", str(total)])
         time.sleep(0.5)
@@ -348,11 +423,11 @@ def main() -> int:
     try:
         exe = None if a.no_c else build_c(tmp)
         floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
-        cs = [] if exe is None else [bare_c(exe, a.floor_seconds, a.period_us, window_us, nice)]
+        cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
         st = stack(a.stack_seconds, a.period_us, tmp, "default", run_config=run_cfg, drive_config=drive_cfg)
         floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice))
         if exe is not None:
-            cs.append(bare_c(exe, a.floor_seconds, a.period_us, window_us, nice))
+            cs.append(bare_c(exe, a.c_seconds, a.period_us, window_us, nice))
     finally:
         if nb is not None:
             nb.send_signal(signal.SIGTERM)

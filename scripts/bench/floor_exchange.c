@@ -6,7 +6,10 @@
  * records carrying k (ppoll), then sends a command; the other process blocks in recv and
  * answers each SYNC at once. One line per tick on stdout:
  *   k wake_ns answers_ns got overrun
- * answers_ns: SYNC sent -> second answer read (or the window's end when one is missing).
+ *   k wake_ns answers_ns got overrun cmd_ns exec_ns
+ * answers_ns: SYNC sent -> second answer read (or the window's end when one is missing);
+ * cmd_ns: SYNC sent -> command sent; exec_ns: the master's own work (wake -> SYNC sent,
+ * answers -> command sent), without the wait.
  *
  * usage: floor_exchange TICKS PERIOD_US WINDOW_US NICE
  */
@@ -106,10 +109,12 @@ int main(int argc, char **argv) {
         int64_t t_ans = now_ns();
         cmd[8] = 0x00; cmd[9] = 0x01; cmd[13] = 6; /* 0x100 */
         memcpy(cmd + 17, &counter, 2);
+        int64_t t_cmd = now_ns();
         send(s, cmd, sizeof cmd, 0);
         int64_t t_end = now_ns();
         int overrun = t_end > deadline + period;
-        printf("%ld %lld %lld %d %d\n", k, (long long)(t_wake - deadline), (long long)(t_ans - t_sync), got, overrun);
+        printf("%ld %lld %lld %d %d %lld %lld\n", k, (long long)(t_wake - deadline), (long long)(t_ans - t_sync), got,
+               overrun, (long long)(t_cmd - t_sync), (long long)((t_sync - t_wake) + (t_end - t_ans)));
         if (overrun) { /* skip the missed deadlines: no burst */
             int64_t missed = (t_end - deadline) / period;
             k += missed + 1;
