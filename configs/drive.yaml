@@ -55,3 +55,4 @@ drive:
   cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
   spin_us: 0              # busy-poll from this long before each expected SYNC until its command (0: sleep)
   presync_us: 2000        # latch the next sample once the command is in and the SYNC is due within this long (us)
+  yield_after_answers: true  # sched_yield() after the SYNC's answers (a controller on this CPU reads them first)

@@ -34,6 +34,8 @@ class DriveSection:
                               "the command's own wake-up; a frame of another kind arriving in between acts at most this "
                               "late. Smaller: one more wake-up a period (measured: 10x the overruns beside a bursty "
                               "neighbour, README Performance)", min=0, max=100000)
+    yield_after_answers: bool = param(True, doc="sched_yield() right after the SYNC's answers, so that a controller "
+                                      "sharing this CPU reads them before our bookkeeping runs (README Performance)")
 
 
 @dataclass

@@ -437,7 +437,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
 
     latency = LoopTiming()
     sync_id = node.codec.ids["SYNC"]
-    yield_cpu = os.sched_yield
+    yield_cpu = os.sched_yield if cfg.drive.yield_after_answers else None
     spin = cfg.drive.spin_us * 1e-6
     log.info("drive up on %s (injection %s)", bus.channel_info,
              "allowed" if cfg.drive.allow_fault_injection else "refused")
@@ -480,7 +480,8 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                     t_sent = wall()
                     # The answers woke the controller; if it shares this CPU, let it run
                     # now rather than after our bookkeeping (on its own CPU: a no-op call)
-                    yield_cpu()
+                    if yield_cpu is not None:
+                        yield_cpu()
                     if arb == sync_id:
                         latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
                         latency.exec.add((t_sent - ts) * 1e6)  # -> answers sent

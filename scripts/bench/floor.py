@@ -415,12 +415,12 @@ def main() -> int:
                  "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} us"}
     drive_cfg, run_cfg = _sets(a.drive_set), _sets(a.run_set)
     out["overrides"] = {"drive": a.drive_set, "run": a.run_set}
-    if a.stack_only:
-        runs = [stack(a.stack_seconds, a.period_us, tmp, f"default-{i}", run_config=run_cfg, drive_config=drive_cfg)
-                for i in range(a.reps)]
-        print(json.dumps({**out, "stack": runs[0] if a.reps == 1 else runs}, indent=2))
-        return 0
     try:
+        if a.stack_only:
+            runs = [stack(a.stack_seconds, a.period_us, tmp, f"default-{i}", run_config=run_cfg,
+                          drive_config=drive_cfg) for i in range(a.reps)]
+            out["stack"] = runs[0] if a.reps == 1 else runs
+            return _emit(out, a.out)
         exe = None if a.no_c else build_c(tmp)
         floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
         cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
@@ -434,10 +434,15 @@ def main() -> int:
             nb.wait(10)
     out.update({"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors, cs)})
     del DaemonConfig
+    return _emit(out, a.out)
+
+
+def _emit(out: dict, path: str | None) -> int:
+    """Print the JSON, and write it to ``path`` too if given."""
     text = json.dumps(out, indent=2)
     print(text)
-    if a.out:
-        Path(a.out).write_text(text)
+    if path:
+        Path(path).write_text(text)
     return 0
 
 
