@@ -28,6 +28,9 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+sys.path.insert(0, str(ROOT))
+
+from smofc_common.procs import terminate  # noqa: E402
 
 
 def rss_kb(pid: int) -> int | None:
@@ -113,13 +116,7 @@ def main() -> int:
         alive = {name: p.poll() is None for name, p in procs.items()}
     finally:
         for p in (daemon, drive):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            terminate(p, 20)
         dlog.close()
         rlog.close()
     time.sleep(1.0)  # the telemetry process finishes its last batch

@@ -14,3 +14,19 @@ def pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def terminate(p, timeout: float) -> None:
+    """SIGTERM a child (a ``subprocess.Popen``) still running, give it ``timeout`` s to stop
+    cleanly (the stack's nodes end at 0 V and write their stats on SIGTERM), then SIGKILL."""
+    import signal
+    import subprocess
+
+    if p is None or p.poll() is not None:
+        return
+    p.send_signal(signal.SIGTERM)
+    try:
+        p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()

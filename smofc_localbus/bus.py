@@ -147,6 +147,16 @@ def _make_private_dir(path: Path, gid: int | None) -> None:
             os.chmod(path, 0o770)
 
 
+def _recv_record(conn: socket.socket) -> bytes | None:
+    """One record from a link: None if there is none now, b"" if the link is closed."""
+    try:
+        return conn.recv(_RECV_SIZE)
+    except (BlockingIOError, InterruptedError):
+        return None
+    except OSError:
+        return b""
+
+
 class LocalBus(BusABC):
     """A node on a host-local CAN channel (see the module docstring)."""
 
@@ -351,18 +361,10 @@ class LocalBus(BusABC):
                 raise can.CanOperationError(f"localbus: not a standard frame: id {arb:#x}, {len(data)} bytes")
             wires.append((arb, WIRE_HEADER.pack(ts, arb, 0, len(data)) + data))
         now = time.monotonic()
-        if not self._owner_maintains:
-            if self._rescan_now or (self._followup and now >= self._followup) or self._dir_changed(now):
-                self._scan_peers()
+        self._membership_in_send(now)
         per_peer: dict[str, tuple[socket.socket, list[bytes]]] = {}
         for arb, wire in wires:
-            route = self._routes.get((arb, False))
-            if route is None:
-                route = self._route(arb, False)
-            socks, skipped = route
-            if skipped:
-                self.tx_filtered += skipped
-            for name, s in socks:
+            for name, s in self._receivers(arb, False):
                 entry = per_peer.get(name)
                 if entry is None:
                     per_peer[name] = (s, [wire])
@@ -370,21 +372,40 @@ class LocalBus(BusABC):
                     entry[1].append(wire)
         dead = None
         for name, (s, ws) in per_peer.items():
-            rec = ws[0] if len(ws) == 1 else b"".join(ws)
-            try:
-                try:  # nested: see _send_wire
-                    s.send(rec, _SEND_FLAGS)
-                except BlockingIOError:
-                    if not (timeout and timeout > 0 and self._send_waiting(s, rec, timeout)):
-                        self.tx_dropped += len(ws)
-            except OSError:
+            if not self._put(s, ws[0] if len(ws) == 1 else b"".join(ws), len(ws), timeout):
                 dead = dead or []
                 dead.append(name)
+        self._after_send(dead, [w for _arb, w in wires], now)
+
+    def _membership_in_send(self, now: float) -> None:
+        """A node that does not maintain() has joins and leaves taken in its sends."""
+        if not self._owner_maintains:
+            if self._rescan_now or (self._followup and now >= self._followup) or self._dir_changed(now):
+                self._scan_peers()
+
+    def _put(self, s: socket.socket, rec: bytes, frames: int, timeout: float | None) -> bool:
+        """One record to one peer; a full peer loses it (counted) unless ``timeout`` > 0
+        lets us wait for room. False if the peer is gone."""
+        try:
+            # nested: an OSError of the waiting retry (the peer went away meanwhile)
+            # must reach the dead-peer handler below, which a sibling except would not
+            try:
+                s.send(rec, _SEND_FLAGS)
+            except BlockingIOError:
+                if not (timeout and timeout > 0 and self._send_waiting(s, rec, timeout)):
+                    self.tx_dropped += frames
+        except OSError:
+            return False
+        return True
+
+    def _after_send(self, dead: list[str] | None, wires, now: float) -> None:
+        """Drop the peers found gone, loop our own frames back if asked, and (a node that
+        does not maintain()) the periodic membership scan."""
         if dead:
             for name in dead:
                 self._drop_peer(name)
         if self._receive_own:
-            for _arb, wire in wires:
+            for wire in wires:
                 for fr in self._parse(wire) or ():
                     self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
         if now >= self._next_scan and not self._owner_maintains:
@@ -410,36 +431,24 @@ class LocalBus(BusABC):
 
     def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None) -> None:
         now = time.monotonic()
-        if not self._owner_maintains:
-            if self._rescan_now or (self._followup and now >= self._followup) or self._dir_changed(now):
-                self._scan_peers()
+        self._membership_in_send(now)
+        dead = None
+        for name, s in self._receivers(arb, ext):
+            if not self._put(s, wire, 1, timeout):
+                dead = dead or []
+                dead.append(name)
+        # then the safety-net scan, after the frame is out
+        self._after_send(dead, (wire,), now)
+
+    def _receivers(self, arb: int, ext: bool) -> list[tuple[str, socket.socket]]:
+        """The peers whose filters take this ID (cached); the others are counted as spared."""
         route = self._routes.get((arb, ext))
         if route is None:
             route = self._route(arb, ext)
         socks, skipped = route
         if skipped:
             self.tx_filtered += skipped
-        dead = None
-        for name, s in socks:
-            try:
-                # nested: an OSError of the waiting retry (the peer went away meanwhile)
-                # must reach the dead-peer handler below, which a sibling except would not
-                try:
-                    s.send(wire, _SEND_FLAGS)
-                except BlockingIOError:
-                    if not (timeout and timeout > 0 and self._send_waiting(s, wire, timeout)):
-                        self.tx_dropped += 1
-            except OSError:
-                dead = dead or []
-                dead.append(name)
-        if dead:
-            for name in dead:
-                self._drop_peer(name)
-        if self._receive_own:
-            for fr in self._parse(wire) or ():
-                self._rx.append((fr[0], fr[1], fr[2] | _F_OWN, fr[3]))
-        if now >= self._next_scan and not self._owner_maintains:
-            self._scan_peers()  # the safety net, after the frame is out
+        return socks
 
     def _route(self, arb: int, ext: bool) -> tuple[list[tuple[str, socket.socket]], int]:
         """The peers whose published filters take frame id ``arb`` (and how many do not),
@@ -584,12 +593,7 @@ class LocalBus(BusABC):
             self._hot_left -= 1
             # The link we read last, alone: its next record is likely there already (the
             # second answer of a pair); one recv, no wait, no epoll call.
-            try:
-                wire = hot.recv(_RECV_SIZE)
-            except (BlockingIOError, InterruptedError):
-                wire = None
-            except OSError:
-                wire = b""
+            wire = _recv_record(hot)
             if wire and self._take(wire):
                 return True
             self._hot = None  # empty (or closed: epoll reports that below)
@@ -606,12 +610,7 @@ class LocalBus(BusABC):
             fd, ev = events[0]
             conn = self._incoming.get(fd)
             if conn is not None:
-                try:
-                    wire = conn.recv(_RECV_SIZE)
-                except (BlockingIOError, InterruptedError):
-                    wire = None
-                except OSError:
-                    wire = b""
+                wire = _recv_record(conn)
                 if wire:
                     if self._take(wire):
                         # at most _HOT_READS in a row from one link: a flood on it must

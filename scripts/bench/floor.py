@@ -44,6 +44,8 @@ HERE = Path(__file__).resolve().parent
 SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
 sys.path.insert(0, str(ROOT))
 
+from smofc_common.procs import terminate  # noqa: E402
+
 #: localbus record layout (time, arbitration id, flags, length) + data: the same bytes the
 #: stack moves, so the floor is not flattered by smaller records
 WIRE = struct.Struct("<dIBB")
@@ -274,13 +276,7 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
         c1 = (_ctxt(r.pid), _ctxt(d.pid), time.monotonic())
     finally:
         for p in (r, d):
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            terminate(p, 30)
     data = json.loads(tj.read_text())
     tm, c = data["timing"], data["counters"]
     n = data["ticks"]
