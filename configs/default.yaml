@@ -9,7 +9,9 @@ loop:
   drive_heartbeat_timeout: 0.35   # s
   status_decimation: 1     # CTRL_STATUS / CTRL_SIGNALS every N ticks
   start_ticks: 50          # good samples in a row before RUNNING (at start and on clear)
-  auto_recover: false      # leave SAFE_STOP by itself when the cause is gone (else: smofc clear)
+  auto_recover: false      # leave SAFE_STOP by itself when a transient cause is gone (else: smofc clear)
+  recover_holdoff: 5.0     # s: a stop within this long of an automatic recovery waits for smofc clear
+  restart_ramp_s: 0.5      # s: after SAFE_STOP the reference rejoins from the measured speed (bumpless)
   max_speed_rpm: 6000.0    # a sample beyond this is not physical: dropped, counted (implausible)
   max_current_a: 10.0      # A, the ADC's full scale
 realtime:

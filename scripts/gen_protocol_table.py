@@ -9,9 +9,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hw.protocol import load_dbc
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this tree's DBC, whatever is installed
+
+from hw.protocol import load_dbc  # noqa: E402
 BEGIN, END = "<!-- protocol-table:begin (generated from hw/imdu.dbc) -->", "<!-- protocol-table:end -->"
 
 

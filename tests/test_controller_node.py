@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.node import (INIT, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_MISSING, RUNNING, SAFE_STOP,
-                                      WAIT_DRIVE)
-from tests.node_harness import C, NodeHarness
+from smofc_daemon.daemon.node import (INIT, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
+                                      R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
+from tests.node_harness import C, NodeHarness, _NoTiming
 
 
 def _running(h: NodeHarness) -> None:
@@ -69,27 +71,221 @@ def test_a_silent_drive_heartbeat_stops_after_the_timeout_to_the_tick():
 
 
 def test_a_latched_drive_is_not_fought_and_its_watchdog_is_acknowledged_on_clear():
-    h = NodeHarness()
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
     _running(h)
     h.drive_state = 2  # WATCHDOG
     cmd = h.tick(heartbeat=True)
     assert h.node.state == SAFE_STOP and h.node.reason == R_DRIVE_LATCHED and cmd["enable"] == 0
-    h.feed("CTRL_COMMAND", command=1, target=1)  # CLEAR: the cause (the latch) is ours to acknowledge
-    h.tick(heartbeat=True)
-    assert h.node.state == RUNNING
+    h.drive_state = 0  # our enable = 0 commands acknowledged it: DISABLED
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=1))])  # CLEAR (CTRL)
+    # as at start-up: RUNNING on the (start_ticks + 1)th good tick counted from the stop
+    # (the tick of the CLEAR is the first of them), not from before it
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    assert h.node.state == RUNNING and 1 + n == cfg.loop.start_ticks + 1
 
 
-def test_estop_latches_and_clear_restarts_once_the_samples_are_good():
+def _last(h: NodeHarness, name: str) -> dict:
+    return [v for n, v in h.sent if n == name][-1]
+
+
+def test_an_estop_holds_under_auto_recover_until_a_clear_and_restarts_start_ticks_after_it(caplog):
+    """The log of issue 12: with auto_recover an ESTOP lasted one tick. It holds now, and
+    the restart takes start_ticks good samples counted from the CLEAR."""
+    cfg = DaemonConfig()
+    cfg.loop.auto_recover = True
+    h = NodeHarness(cfg)
+    _running(h)
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=1))])  # ESTOP (CTRL)
+    for _ in range(1000):  # 2 s of good samples and a live drive
+        assert h.tick()["enable"] == 0
+    assert h.node.state == SAFE_STOP and h.node.reason == R_ESTOP and h.node.latched
+    hb = _last(h, "CTRL_HEARTBEAT")
+    assert hb["state"] == SAFE_STOP and hb["reason"] == R_ESTOP and hb["latched"] == 1
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])  # CLEAR (ALL)
+    # the cause is gone at the end of the CLEAR's tick: start_ticks + 1 good ticks after it
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    assert n == cfg.loop.start_ticks + 1 and not h.node.latched
+
+
+def test_a_second_estop_after_the_clear_latches_again():
     cfg = DaemonConfig()
     h = NodeHarness(cfg)
     _running(h)
-    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=1))])  # ESTOP for CTRL
-    assert h.node.state == SAFE_STOP and h.node.reason == R_ESTOP
-    for _ in range(200):
-        assert h.tick()["enable"] == 0  # auto_recover is off by default: stays stopped
-    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])  # CLEAR (ALL)
-    assert h.node.state == RUNNING
-    assert [tr[3] for tr in h.node.transitions][-2:] == ["SAFE_STOP", "RUNNING"]
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=1))])
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=1))])  # accepted: RUNNING in start_ticks
+    for _ in range(10):
+        h.tick()
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=1))])  # again, before the restart
+    for _ in range(500):
+        h.tick()
+    assert h.node.state == SAFE_STOP and h.node.latched
+
+
+@pytest.mark.parametrize("reason", [R_NONFINITE, R_IMPLAUSIBLE])
+def test_non_finite_output_and_implausible_samples_latch_whatever_auto_recover_says(reason):
+    cfg = DaemonConfig()
+    cfg.loop.auto_recover = True
+    h = NodeHarness(cfg)
+    _running(h)
+    if reason == R_NONFINITE:
+        h.node.core.observer.z = math.nan  # a corrupted state: the guard is what is tested
+        h.tick()
+    else:
+        for _ in range(cfg.loop.missing_limit):
+            h.tick(speed=9000.0)  # in the DBC's range, beyond max_speed_rpm
+    assert h.node.state == SAFE_STOP and h.node.reason == reason
+    for _ in range(500):
+        h.tick()
+    assert h.node.state == SAFE_STOP and h.node.latched
+
+
+def test_a_transient_stop_recovers_by_itself_start_ticks_after_it_and_a_second_one_within_the_holdoff_latches(
+        caplog):
+    cfg = DaemonConfig()
+    cfg.loop.auto_recover = True
+    h = NodeHarness(cfg)
+    _running(h)
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert h.node.state == SAFE_STOP and h.node.reason == R_MISSING and not h.node.latched
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    assert n == cfg.loop.start_ticks + 1  # the first good tick after the stop is tick 1 of them
+    t_recovered = h.t_ns
+    # a second stop 1 s later (< recover_holdoff): latched, said once
+    for _ in range(500):
+        h.tick()
+    caplog.clear()
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert (h.t_ns - t_recovered) / 1e9 < cfg.loop.recover_holdoff
+    for _ in range(2000):
+        h.tick()
+    assert h.node.state == SAFE_STOP and h.node.latched and _last(h, "CTRL_HEARTBEAT")["latched"] == 1
+    said = [r for r in caplog.records if "automatic recovery" in r.getMessage()]
+    assert len(said) == 1, [r.getMessage() for r in caplog.records]
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+    assert h.run_until(lambda node: node.state == RUNNING, 500) < 500
+    # after an operator's restart a stop is transient again once the hold-off is over
+    for _ in range(int(cfg.loop.recover_holdoff / cfg.core.period) + 10):
+        h.tick()
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert h.node.state == SAFE_STOP and not h.node.latched
+    assert h.run_until(lambda node: node.state == RUNNING, 500) < 500
+
+
+def test_a_clear_while_the_cause_persists_is_refused_and_not_kept(caplog):
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
+    _running(h)
+    while h.node.state == RUNNING:
+        h.tick(heartbeat=False)  # the drive falls silent
+    assert h.node.reason == R_HB_LOST
+    caplog.clear()
+    h.tick(heartbeat=False, extra=[("CTRL_COMMAND", dict(command=1, target=0))])  # one CLEAR, still silent
+    assert any("clear refused" in r.getMessage() for r in caplog.records)
+    for _ in range(500):  # the drive is back: the refused clear must not act now
+        h.tick(heartbeat=True)
+    assert h.node.state == SAFE_STOP
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+    assert h.node.state == SAFE_STOP or h.node.state == RUNNING
+    assert h.run_until(lambda node: node.state == RUNNING, 10) <= 1  # cause gone long ago: at once
+
+
+def test_a_restarted_drive_is_taken_after_the_heartbeat_timeout_not_before():
+    """E2E check of DRIVE_HEARTBEAT: an uptime that jumps back is a forgery while the drive
+    is heard, and a restarted drive once it has been silent for longer than the timeout."""
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
+    _running(h)
+    for _ in range(500):  # 1 s of uptime: a restarted drive's 0.1 s is far behind it
+        h.tick()
+    h.tick(heartbeat=True)
+    restarted = [("DRIVE_HEARTBEAT", dict(state=0, error_flags=0, watchdog_trips=0, fault_kind=0, uptime=0.1))]
+    h.tick(heartbeat=False, extra=restarted)  # within the timeout: rejected
+    assert h.node.counters.implausible_heartbeats == 1
+    while h.node.state == RUNNING:
+        h.tick(heartbeat=False)
+    assert h.node.reason == R_HB_LOST
+    h.tick(heartbeat=False, extra=restarted)  # after the silence: a new drive, taken
+    assert h.node.counters.implausible_heartbeats == 1 and h.node.drive_state == 0
+
+
+def test_the_restart_is_bumpless_no_speed_step_and_no_detection_from_it():
+    """At 100 rpm, three samples lost, an automatic restart 0.1 s later while the motor
+    coasted down: the observer starts at the measured speed and the reference rejoins
+    from it, so the residual does not jump (a fresh observer at 0 rpm gives ~100 rpm of
+    residual, a detection), and the speed does not dip (a reference restarted at 0 rpm
+    would brake the motor)."""
+    cfg = DaemonConfig()
+    cfg.loop.auto_recover = True
+    cfg.core.fdi.policy = "paper"  # follows single samples: any restart transient shows
+    h = NodeHarness(cfg)
+    _running(h)
+    for _ in range(int(4.0 / cfg.core.period)):  # the 2 s ramp and 2 s at 100 rpm
+        h.tick()
+    assert h.node.counters.detections == 0
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert h.node.state == SAFE_STOP
+    stopped = []
+    while h.node.state != RUNNING:
+        h.tick()
+        stopped.append(h.io.plant.state.w * 60 / (2 * math.pi))
+    w_restart = stopped[-1]
+    assert w_restart < 90.0  # 0 V brakes it (back-EMF into R): there is something to rejoin
+    # what 0 V took off the speed over the armature's L/R (10 ms, 5 ticks): the dip the
+    # restart may still see while the current builds up
+    dip = stopped[-6] - stopped[-1]
+    speeds = []
+    for _ in range(int(2.0 / cfg.core.period)):
+        h.tick()
+        speeds.append(h.io.plant.state.w * 60 / (2 * math.pi))
+    assert h.node.counters.detections == 0
+    # no dip beyond that: rejoined from the speed it had, not restarted from 0 rpm
+    assert min(speeds) > w_restart - dip, (w_restart, dip, min(speeds))
+    assert abs(speeds[-1] - 100.0) < 2.0  # back on the profile
+
+
+@pytest.mark.parametrize("reason", [r for r in REASONS if r != "none"])
+def test_every_safe_stop_reason_of_the_dbc_is_reachable_and_reported(reason):
+    from smofc_daemon.daemon.tools_cli import format_status
+
+    assert list(C.choices("CTRL_HEARTBEAT", "reason").values()) == list(REASONS)
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
+    _running(h)
+    code = REASONS.index(reason)
+    if reason == "drive_heartbeat_lost":
+        while h.node.state == RUNNING:
+            h.tick(heartbeat=False)
+    elif reason == "samples_missing":
+        for _ in range(cfg.loop.missing_limit):
+            h.tick(speed=None)
+    elif reason == "non_finite":
+        h.node.core.observer.z = math.nan
+        h.tick()
+    elif reason == "estop":
+        h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=0))])
+    elif reason == "drive_latched":
+        h.drive_state = 3  # the drive's own ESTOP
+        h.tick(heartbeat=True)
+    elif reason == "implausible_samples":
+        for _ in range(cfg.loop.missing_limit):
+            h.tick(current=30.0)  # beyond max_current_a (the ADC's range)
+    if reason == "shutdown":
+        frames = h.node.shutdown_frames()
+        h._out(frames)
+    else:
+        assert h.node.state == SAFE_STOP and h.node.reason == code
+        h.tick(heartbeat=reason != "drive_heartbeat_lost")
+        h.node._next_hb_ns = 0
+        h._out(h.node.periodic(h.t_ns, _NoTiming()))
+    hb = _last(h, "CTRL_HEARTBEAT")
+    assert hb["state"] == SAFE_STOP and hb["reason"] == code and hb["latched"] == 1
+    text = format_status({"CTRL_HEARTBEAT": hb}, C)
+    assert f"SAFE_STOP ({reason}" in text and "latched" in text
 
 
 def test_a_forged_heartbeat_whose_uptime_does_not_follow_the_clock_is_ignored():

@@ -66,6 +66,25 @@ class Reference:
         raise ValueError(f"unknown profile {p!r}")
 
 
+class Rejoin:
+    """``ref`` taken up again from the measured speed ``w0`` (rad/s) at ``t0`` (s): a straight
+    blend into it over ``duration`` s, so that a restart after a SAFE_STOP asks for no speed
+    step (bumpless); the profile's own time runs on throughout."""
+
+    def __init__(self, ref, w0: float, t0: float, duration: float):
+        self.ref, self.w0, self.t0, self.duration = ref, w0, t0, duration
+        self.cfg = ref.cfg
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        w, dw = self.ref(t)
+        T = self.duration
+        x = (t - self.t0) / T if T > 0 else 1.0
+        if x >= 1.0:
+            return w, dw
+        x = max(x, 0.0)
+        return self.w0 + (w - self.w0) * x, dw * x + (w - self.w0) / T
+
+
 #: SPEED_REF parameter order per profile (the frame carries floats in this order).
 PROFILE_PARAMS: dict[str, tuple[str, ...]] = {
     "stop": (),

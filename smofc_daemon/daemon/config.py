@@ -20,7 +20,13 @@ class LoopConfig:
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
     start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
-    auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once the cause is gone (else: smofc clear)")
+    auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once a transient cause is gone (samples missing, "
+                               "drive heartbeat lost, the drive's watchdog after our own stall); ESTOP, non-finite output, "
+                               "implausible samples and a drive in ESTOP/FAULT always wait for an operator CLEAR")
+    recover_holdoff: float = param(5.0, "s", "a SAFE_STOP within this long of an automatic recovery latches until an "
+                                   "operator CLEAR (no flapping)", min=0, max=3600)
+    restart_ramp_s: float = param(0.5, "s", "after a SAFE_STOP the reference is taken up again from the measured speed "
+                                  "over this long (bumpless restart; 0: at once)", min=0, max=60)
     max_speed_rpm: float = param(6000.0, "rpm", "a measured speed beyond this is not physical (the motor's no-load "
                                  "speed is ~3,700 rpm at 24 V): the sample is dropped as implausible", gt=0, max=80000)
     max_current_a: float = param(10.0, "A", "a current beyond this is not physical (the ADC's full scale): the sample "

@@ -17,8 +17,16 @@ States INIT -> WAIT_DRIVE -> RUNNING, and SAFE_STOP (0 V, enable 0, reason repor
 lost drive heartbeat, ``missing_limit`` consecutive missing or stale samples (the reason
 names the run: implausible if any tick of it refused an implausible sample), a
 non-finite value, an ESTOP, or a latched drive (its watchdog or ESTOP: not fought).
-CLEAR (or ``auto_recover``) leaves SAFE_STOP when the cause is gone; the core starts
-afresh.
+
+Leaving SAFE_STOP takes ``start_ticks`` good ticks (both samples, a live drive heartbeat)
+counted from the stop and, for an operator's cause, from the CLEAR that removed it; and
+either an operator CLEAR, or ``auto_recover`` for a transient cause (samples missing,
+heartbeat lost, the drive's watchdog). ESTOP, non-finite output, implausible samples and
+a drive in ESTOP/FAULT latch (``latched``) until a CLEAR whatever ``auto_recover`` says,
+and so does any stop within ``recover_holdoff`` of an automatic recovery (no flapping).
+A CLEAR while the cause is present is refused, not kept for later. The core restarts
+from the measured speed and current (observer state) and its reference rejoins from the
+measured speed over ``restart_ramp_s``: no speed step, no detection from the restart.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ from typing import Callable
 from hw.protocol import Assembler, Codec, bus_counters
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore, CoreOutput
 from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
-from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, reference_from_params
+from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
 
 log = logging.getLogger("smofc.daemon")
@@ -43,9 +51,13 @@ R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN,
 REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop", "drive_latched", "shutdown",
            "implausible_samples")
 DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
+DRIVE_WATCHDOG = 2  #: acknowledged by our enable = 0 commands: a transient cause
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
 NAN = float("nan")
+#: SAFE_STOP causes only an operator removes: they latch whatever auto_recover says (a
+#: latched drive too, unless it is only its watchdog: see _latch_cause)
+OPERATOR_REASONS = (R_NONFINITE, R_ESTOP, R_SHUTDOWN, R_IMPLAUSIBLE)
 EV_NONE, EV_DETECTION, EV_READMISSION, EV_SAFE_STOP, EV_RUNNING = range(5)  # = telemetry.ring.EVENT_CODES
 #: state transitions kept for --timing-json
 MAX_TRANSITIONS = 1000
@@ -102,8 +114,12 @@ class ControllerNode:
         self.drive_state: int | None = None
         self.drive_hb_ns: int | None = None
         self._drive_uptime: float | None = None
-        self._clear_requested = False
-        self._good_in_row = 0
+        self._clear_target: int | None = None  #: a CLEAR of this tick (its CTRL_COMMAND target)
+        self._good_in_row = 0  #: good ticks in a row (samples and a live heartbeat), this one included
+        #: the SAFE_STOP waits for an operator CLEAR (CTRL_HEARTBEAT latched)
+        self.latched = False
+        self._operator_cleared = False  #: a CLEAR was accepted since the stop (the restart is not automatic)
+        self._t_auto_recovered_ns: int | None = None
         self._missing_in_row = 0
         self._implausible_in_row = 0  #: of those, ticks whose samples were refused as implausible
         self._k_start = 0
@@ -152,16 +168,56 @@ class ControllerNode:
             self._wait_since_ns = None
         if state == WAIT_DRIVE:
             self._wait_since_ns = now
-        if state == SAFE_STOP and old != SAFE_STOP:
-            self.safe_stops += 1
+        if state == SAFE_STOP:
+            if old != SAFE_STOP:
+                self.safe_stops += 1
+                self._operator_cleared = False
+            # the good ticks that may end it are counted from here (the sample of this
+            # tick came before the stop)
+            self._good_in_row = 0
+            self._latch(reason, now)
         if len(self.transitions) < MAX_TRANSITIONS:
             t = (now - self._t_first_ns) / 1e9 if self._t_first_ns is not None else 0.0
             self.transitions.append((self._k, round(t, 4), STATE_NAMES[old], STATE_NAMES[state], REASONS[reason]))
         self.state, self.reason = state, reason
+        if state == RUNNING:
+            self.latched = False
         if state in (SAFE_STOP, RUNNING):
             self.event = EV_SAFE_STOP if state == SAFE_STOP else EV_RUNNING
         if self.on_transition is not None:
             self.on_transition(old, state, reason)
+
+    def _stop(self, reason: int) -> None:
+        """SAFE_STOP for ``reason``; already stopped for it: it happened again (its latch
+        and the count of good ticks start again)."""
+        if self.state == SAFE_STOP and self.reason == reason:
+            self._good_in_row = 0
+            self._latch(reason, self._now_ns)
+        else:
+            self._enter(SAFE_STOP, reason)
+
+    def _latch(self, reason: int, now_ns: int) -> None:
+        why = self._latch_cause(reason, now_ns)
+        if why and not self.latched:
+            self.latched = True
+            self._operator_cleared = False
+            if why != "auto_recover off":
+                log.warning("SAFE_STOP (%s) holds until an operator CLEAR: %s", REASONS[reason], why)
+
+    def _latch_cause(self, reason: int, now_ns: int) -> str:
+        """Why a SAFE_STOP for ``reason`` must wait for an operator CLEAR ("" if it need not)."""
+        if reason in OPERATOR_REASONS:
+            return f"{REASONS[reason]} is an operator's cause"
+        if reason == R_DRIVE_LATCHED and self.drive_state != DRIVE_WATCHDOG:
+            return f"the drive is latched in state {self.drive_state} (its own CLEAR)"
+        if not self.cfg.loop.auto_recover:
+            return "auto_recover off"
+        t = self._t_auto_recovered_ns
+        holdoff = self.cfg.loop.recover_holdoff
+        if t is not None and (now_ns - t) / 1e9 < holdoff:
+            return (f"a second stop {(now_ns - t) / 1e9:.2f} s after an automatic recovery "
+                    f"(loop.recover_holdoff {holdoff:g} s)")
+        return ""
 
     @property
     def mode(self) -> int:
@@ -170,15 +226,26 @@ class ControllerNode:
 
     def status_text(self, overruns: int = 0) -> str:
         mode = MODE_NAMES[self.mode] if self.state in (RUNNING, SAFE_STOP) else "-"
-        reason = f" ({REASONS[self.reason]})" if self.state == SAFE_STOP else ""
+        reason = (f" ({REASONS[self.reason]}{', latched' if self.latched else ''})" if self.state == SAFE_STOP
+                  else "")
         return f"{STATE_NAMES[self.state]}{reason} mode={mode} overruns={overruns}"
 
-    def _start_core(self, k: int) -> None:
+    def _start_core(self, k: int, restart: bool) -> None:
+        """A fresh core whose observer starts at the measured current and speed. At the
+        first start the reference's time starts now; on a restart after SAFE_STOP it runs
+        on (the operator's profile did not stop) and is rejoined from the measured speed."""
+        old = self.core
         self.core = ControlCore(self.cfg.core)
+        w = self.w_meas_rpm * RAD_S_PER_RPM
+        self.core.observer.reset(self.i_meas, w)
         self._k_last_sample = None
-        if self._pending_ref is not None:
-            self.core.set_reference(self._pending_ref)
-        self._k_start = k
+        if restart:
+            t = (k - self._k_start) * self.cfg.core.period
+            self.core.set_reference(Rejoin(old.reference, w, t, self.cfg.loop.restart_ramp_s))
+        else:
+            if self._pending_ref is not None:
+                self.core.set_reference(self._pending_ref)
+            self._k_start = k
 
     # ---------------------------------------------------------------- frames
     def begin(self, k: int) -> Frame:
@@ -249,9 +316,30 @@ class ControllerNode:
                 return
             cmd = self._commands.get(int(v["command"]))
             if cmd == "ESTOP":
-                self._enter(SAFE_STOP, R_ESTOP)
+                self._now_ns = now_ns
+                self._stop(R_ESTOP)
             elif cmd == "CLEAR":
-                self._clear_requested = True
+                self._clear_target = int(v["target"])  # judged at the end of the window
+
+    def _on_clear(self, target: int, good: bool) -> None:
+        """An operator CLEAR (``target`` ALL or CTRL) at the end of this tick's window:
+        accepted if the cause of the SAFE_STOP is gone, else refused (and not kept)."""
+        if self.state != SAFE_STOP:
+            return
+        present = ""
+        if not good:
+            present = "no good samples with a live drive heartbeat"
+        elif self.drive_state not in DRIVE_OK_STATES + (DRIVE_WATCHDOG,) and target != 0:
+            present = f"the drive is latched (state {self.drive_state}): clear it too (--target all)"
+        if present:
+            self.throttle.warn("clear", "clear refused: cause still present (%s: %s)", REASONS[self.reason], present)
+            return
+        if self.reason in OPERATOR_REASONS:
+            # the cause was removed only now: the good ticks count from here
+            self._good_in_row = 0
+        self.latched = False
+        self._operator_cleared = True
+        log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.loop.start_ticks)
 
     def _on_speed_ref(self, done, k: int) -> None:
         header, params = done
@@ -303,6 +391,9 @@ class ControllerNode:
             self._missing_in_row += 1
             self._implausible_in_row += implausible
             c.missed_samples += 1
+        hb_live = hb_age is not None and hb_age <= lp.drive_heartbeat_timeout
+        good = have and hb_live
+        self._good_in_row = self._good_in_row + 1 if good else 0
         if self.state == RUNNING:
             if self._missing_in_row >= lp.missing_limit:
                 # The reason names the run of bad ticks, not its last tick: on a loaded
@@ -313,24 +404,32 @@ class ControllerNode:
                 self._enter(SAFE_STOP, R_HB_LOST)
             elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
                 self._enter(SAFE_STOP, R_DRIVE_LATCHED)
-        cause_gone = (have and self._good_in_row >= lp.start_ticks and hb_age is not None
-                      and hb_age <= lp.drive_heartbeat_timeout)
-        self._good_in_row = self._good_in_row + 1 if have else 0
+        elif (self.state == SAFE_STOP and self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES
+              and self.drive_state != DRIVE_WATCHDOG and not (self.reason == R_DRIVE_LATCHED and self.latched)):
+            # the drive latched itself (ESTOP, FAULT) while we were stopped: that needs an
+            # operator whatever stopped us first
+            self._stop(R_DRIVE_LATCHED)
+        if self._clear_target is not None:
+            self._on_clear(self._clear_target, good)
+            self._clear_target = None
+        ready = self._good_in_row > lp.start_ticks
         if self.state in (INIT, WAIT_DRIVE):
             if self.state == INIT:
                 self._enter(WAIT_DRIVE)
-            if cause_gone and self.drive_state in DRIVE_OK_STATES:
-                self._start_core(k)
+            if ready and self.drive_state in DRIVE_OK_STATES:
+                self._start_core(k, restart=False)
                 self._enter(RUNNING)
-        elif self.state == SAFE_STOP and (self._clear_requested or lp.auto_recover):
-            if cause_gone and self.drive_state in DRIVE_OK_STATES + (2,):
-                # WATCHDOG (2) is acknowledged by our enable = 0 commands; ESTOP/FAULT need their own clear
-                self._start_core(k)
-                self._enter(RUNNING)
-                log.info("cleared: RUNNING again")
-            elif self._clear_requested:
-                self.throttle.warn("clear", "clear refused: cause still present (%s)", REASONS[self.reason])
-        self._clear_requested = False
+        elif self.state == SAFE_STOP and not self.latched and ready and (
+                self.drive_state in DRIVE_OK_STATES or self.drive_state == DRIVE_WATCHDOG):
+            # WATCHDOG is acknowledged by our enable = 0 commands (the drive is off)
+            automatic = not self._operator_cleared
+            reason = self.reason
+            self._start_core(k, restart=True)
+            self._enter(RUNNING)
+            if automatic:
+                self._t_auto_recovered_ns = now_ns
+            log.info("%s: RUNNING again after SAFE_STOP (%s)", "recovered by itself" if automatic else "cleared",
+                     REASONS[reason])
 
         # update
         out = None
@@ -404,7 +503,8 @@ class ControllerNode:
         return [
             (codec.ids["CTRL_HEARTBEAT"], codec.pack("CTRL_HEARTBEAT", state=self.state, mode=self.mode,
                                                      overruns=tm.overruns & 0xFFFFFF,
-                                                     missed_samples=c.missed_samples & m16, reason=self.reason)),
+                                                     missed_samples=c.missed_samples & m16, reason=self.reason,
+                                                     latched=int(self.state == SAFE_STOP and self.latched))),
             (codec.ids["CTRL_TIMING"], codec.pack("CTRL_TIMING", wake_p99=tm.wake.percentile(0.99),
                                                   exec_p99=tm.exec.percentile(0.99), wake_max=tm.wake.max_us,
                                                   missed_cycles=tm.missed_cycles & m16)),
@@ -424,7 +524,7 @@ class ControllerNode:
         cmd = (self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0))
         return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
             "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFFFF,
-            missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN))]
+            missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN, latched=1))]
 
     def stats(self, bus=None) -> dict:
         """Everything counted (``--timing-json``): counters, frames by kind, supervision."""

@@ -121,7 +121,8 @@ def format_status(last: dict, codec) -> str:
     if ch_hb:
         reason = ch('CTRL_HEARTBEAT', 'reason', ch_hb['reason'])
         lines.append(f"controller: {ch('CTRL_HEARTBEAT', 'state', ch_hb['state'])}"
-                     + (f" ({reason})" if reason != "none" else "")
+                     + (f" ({reason}{', latched: needs smofc clear' if ch_hb.get('latched') else ''})"
+                        if reason != "none" else "")
                      + f", mode {ch('CTRL_HEARTBEAT', 'mode', ch_hb['mode'])}, overruns {ch_hb['overruns']}, missed samples {ch_hb['missed_samples']}")
     else:
         lines.append("controller: not heard")
