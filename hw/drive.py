@@ -447,6 +447,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
     notifier.ready("drive up")
     wd_every = notifier.watchdog_usec / 2e6 if notifier.watchdog_usec else 0.0
     next_wd = 0.0
+    pending = None  #: a frame read by the last look before judging the watchdog
     try:
         while not stop:
             now = mono() - t0
@@ -461,7 +462,8 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                     wait = 0.0
                 elif t_sync is not None:
                     wait = 0.0 if now >= t_sync - spin else min(wait, t_sync - spin - now)
-            fr = recv(wait if wait > 0.0 else 0.0)
+            fr = pending if pending is not None else recv(wait if wait > 0.0 else 0.0)
+            pending = None
             # Drain what is queued before judging the watchdog: a stall of this process
             # must not look like a silent controller.
             drained = 0
@@ -490,6 +492,14 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                 # bounded, so that a flood cannot starve the heartbeat and the watchdog
                 fr = recv(0.0) if drained < 256 else None
             now = mono() - t0
+            if drained < 256:
+                # The clock first, then one more look: a wait that timed out while this
+                # process was stopped returns nothing with the stall's frames queued, and
+                # the watchdog must not be judged at `now` before they are read at their
+                # bus times (tests/test_supervision_process.py stops the drive to check).
+                pending = recv(0.0)
+                if pending is not None:
+                    continue
             node.advance_idle(now)
             io.maintain()  # who joined the bus: between frames, never inside an answer
             hb_due = now >= node.next_heartbeat

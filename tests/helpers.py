@@ -23,9 +23,16 @@ class BusNode:
         self.bus = can.Bus(interface="localbus", channel=channel, **kw)
         self.codec = Codec()
         self.seen: dict[str, list] = defaultdict(list)
+        #: the bus time of each frame in ``seen`` (its sender's stamp, CLOCK_REALTIME s)
+        self.stamps: dict[str, list[float]] = defaultdict(list)
 
     def close(self) -> None:
         self.bus.shutdown()
+
+    def clear(self) -> None:
+        """Forget what was seen (frames and their stamps)."""
+        self.seen.clear()
+        self.stamps.clear()
 
     def __enter__(self):
         return self
@@ -48,6 +55,7 @@ class BusNode:
         d = self.codec.decode(msg)
         if d is not None:
             self.seen[d[0]].append((time.monotonic(), d[1]))
+            self.stamps[d[0]].append(msg.timestamp)
         return d
 
     def wait_for(self, name: str, timeout: float, pred=lambda v: True):
