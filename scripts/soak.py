@@ -77,7 +77,10 @@ def main() -> int:
     can = {"interface": "localbus", "channel": ch}
     (out / "drive.yaml").write_text(yaml.safe_dump({"can": can, "drive": {"cmd_timeout": 0.1}}))
     (out / "daemon.yaml").write_text(yaml.safe_dump({
-        "can": can, "loop": {"missing_limit": 10, "auto_recover": True}, "core": {"fdi": {"policy": a.policy}},
+        # recover_holdoff 0: the soak measures the loop across this VM's stalls, so each
+        # stop recovers; the hold-off latch is tested in exact time (test_controller_node)
+        "can": can, "loop": {"missing_limit": 10, "auto_recover": True, "recover_holdoff": 0.0},
+        "core": {"fdi": {"policy": a.policy}},
         "telemetry": {"rerun": f"save={out / 'soak.rrd'}"}}))
     dlog, rlog = open(out / "drive.log", "wb"), open(out / "daemon.log", "wb")
     drive = subprocess.Popen(SMOFC + ["drive", "--config", str(out / "drive.yaml"), "--stats-json",

@@ -181,7 +181,8 @@ def test_sigterm_ends_with_0_v_enable_off_and_exit_0(stack, procs):
     assert took < 1.0  # the issue's 200 ms is a timing figure: see README; here only "not hung"
 
 
-def test_clear_brings_the_loop_back_after_the_drive_returns(bus_env, channel, procs, tmp_path):
+def test_clear_is_refused_while_the_drive_is_gone_and_one_clear_brings_the_loop_back(bus_env, channel, procs,
+                                                                                      tmp_path):
     drive, node = start_drive(procs, tmp_path, channel)
     daemon = start_daemon(procs, tmp_path, channel, ROOMY)
     with node:
@@ -189,21 +190,23 @@ def test_clear_brings_the_loop_back_after_the_drive_returns(bus_env, channel, pr
         os.kill(drive.pid, signal.SIGKILL)
         drive.wait()
         assert node.wait_for("CTRL_HEARTBEAT", 2.0, pred=lambda v: v["state"] == SAFE_STOP) is not None
+        # one clear while the cause is present: refused, and not kept for later
+        assert run_cli(["clear", "--can-channel", channel]).returncode == 0
         drive2 = procs.start(SMOFC + ["drive", "--config", str(tmp_path / "drive.yaml")], name="drive2")
         time.sleep(2.0)
         hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
-        assert hb["state"] == SAFE_STOP  # no clear yet: stays stopped
-        # a clear is refused while the cause is present (the new drive needs 0.5 s of
-        # good samples first): repeat it as an operator would
-        for _ in range(20):
-            assert run_cli(["clear", "--can-channel", channel]).returncode == 0
-            if node.wait_for("CTRL_HEARTBEAT", 0.5, pred=lambda v: v["state"] == RUNNING):
-                break
+        assert hb["state"] == SAFE_STOP and hb["latched"] == 1  # the refused clear did not act later
+        assert "clear refused" in open(daemon.log_path).read()
+        # the cause is gone: one clear
+        assert run_cli(["clear", "--can-channel", channel]).returncode == 0
         wait_running(node, daemon, timeout=2.0)
         assert daemon.poll() is None and drive2.poll() is None
 
 
 def test_notify_protocol_on_a_test_socket(bus_env, channel, procs, tmp_path):
+    """READY=1 after the first good cycles, STATUS=, and WATCHDOG=1 every WatchdogSec/2
+    (WATCHDOG_USEC 200 ms: 20 in 2 s). Counted over 2 s after READY: at least 15 (a
+    stall of this VM may swallow a few; a daemon pinging every WatchdogSec sends 10)."""
     path = str(tmp_path / "notify.sock")
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(path)
@@ -211,18 +214,26 @@ def test_notify_protocol_on_a_test_socket(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel)
     start_daemon(procs, tmp_path, channel, env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
     got = []
+    t_ready = None
     try:
         deadline = time.monotonic() + 15.0
-        while time.monotonic() < deadline and not (any("READY=1" in g for g in got) and sum("WATCHDOG=1" in g for g in got) >= 3):
-            got.append(sock.recv(4096).decode())
+        while time.monotonic() < deadline:
+            got.append((time.monotonic(), sock.recv(4096).decode()))
+            if t_ready is None and "READY=1" in got[-1][1]:
+                t_ready = got[-1][0]
+                deadline = t_ready + 2.0
+                sock.settimeout(0.5)
+    except TimeoutError:
+        pass
     finally:
         sock.close()
         node.close()
-    text = "\n".join(got)
-    assert "READY=1" in text and "STATUS=RUNNING" in text
-    assert sum("WATCHDOG=1" in g for g in got) >= 3
-    ready_at = next(i for i, g in enumerate(got) if "READY=1" in g)
-    assert any("WAIT_DRIVE" in g for g in got[:ready_at])
+    text = "\n".join(g for _, g in got)
+    assert t_ready is not None and "STATUS=RUNNING" in text, text[-2000:]
+    pings = [t for t, g in got if "WATCHDOG=1" in g and t_ready < t <= t_ready + 2.0]
+    assert len(pings) >= 15, len(pings)
+    ready_at = next(i for i, (_, g) in enumerate(got) if "READY=1" in g)
+    assert any("WAIT_DRIVE" in g for _, g in got[:ready_at])
 
 
 def test_bad_daemon_config_is_one_line_exit_2(tmp_path):

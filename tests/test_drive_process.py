@@ -81,7 +81,8 @@ def test_watchdog_zeroes_the_voltage_and_latches(bus_env, channel, procs, tmp_pa
 
         # Commands with enable = 1 alone do not release the latch ...
         s2 = node.run_sync(0.3, voltage=lambda k, s: 3.0, counter0=1000)
-        assert all(s.frames["DRIVE_CURRENT"]["voltage_applied"] == 0.0 for s in s2 if "DRIVE_CURRENT" in s.frames)
+        v2 = [s.frames["DRIVE_CURRENT"]["voltage_applied"] for s in s2 if "DRIVE_CURRENT" in s.frames]
+        assert len(v2) > 50 and all(v == 0.0 for v in v2)
         assert node.wait_for("DRIVE_HEARTBEAT", 1.0)["state"] == 2
         # ... an acknowledgement (enable = 0) does, and then enable = 1 drives again.
         node.run_sync(0.05, enable=0, counter0=2000)
@@ -211,11 +212,13 @@ def test_clear_restores_the_reading(bus_env, channel, procs, tmp_path):
         rc, text, _ = _inject_while_commanding(procs, node, channel, ["abrupt"], counter0=500)
         assert rc == 0, text
         s1 = node.run_sync(0.3, voltage=lambda k, s: 3.0, counter0=2000)
-        assert all(s.frames["DRIVE_ENCODER"]["speed_meas"] == 0.0 for s in s1 if "DRIVE_ENCODER" in s.frames)
+        m1 = [s.frames["DRIVE_ENCODER"]["speed_meas"] for s in s1 if "DRIVE_ENCODER" in s.frames]
+        assert len(m1) > 50 and all(m == 0.0 for m in m1)
         rc, text, _ = _inject_while_commanding(procs, node, channel, ["clear"], counter0=3000)
         assert rc == 0, text
         s2 = node.run_sync(0.3, voltage=lambda k, s: 3.0, counter0=5000)
-        assert all(s.frames["DRIVE_ENCODER"]["speed_meas"] > 100 for s in s2 if "DRIVE_ENCODER" in s.frames)
+        m2 = [s.frames["DRIVE_ENCODER"]["speed_meas"] for s in s2 if "DRIVE_ENCODER" in s.frames]
+        assert len(m2) > 50 and all(m > 100 for m in m2)
         assert node.wait_for("DRIVE_HEARTBEAT", 1.0)["fault_kind"] == 0
 
 
@@ -271,7 +274,8 @@ def test_estop_and_clear(bus_env, channel, procs, tmp_path):
         node.run_sync(0.2, voltage=lambda k, s: 3.0)
         node.send("CTRL_COMMAND", command=2, target=2)  # ESTOP the drive
         s = node.run_sync(0.2, voltage=lambda k, s: 3.0, counter0=200)
-        assert all(x.frames["DRIVE_CURRENT"]["voltage_applied"] == 0.0 for x in s[3:] if "DRIVE_CURRENT" in x.frames)
+        va = [x.frames["DRIVE_CURRENT"]["voltage_applied"] for x in s[3:] if "DRIVE_CURRENT" in x.frames]
+        assert len(va) > 30 and all(v == 0.0 for v in va)
         assert node.wait_for("DRIVE_HEARTBEAT", 1.0)["state"] == 3
         node.send("CTRL_COMMAND", command=1, target=0)  # CLEAR
         s = node.run_sync(0.2, voltage=lambda k, s: 3.0, counter0=400)

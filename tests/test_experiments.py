@@ -69,6 +69,13 @@ def test_the_reduced_experiment_writes_report_figures_and_results(tmp_path):
     assert all(x["n"] == 2 for x in res["delay_vs_slope"])
     assert set(res["fit"]["paper"]) == {"a", "b", "c"} and set(res["fit"]["cusum"]) == {"a", "b", "c"}
     assert set(res["false_alarm_rate_per_hour"]) == {"paper", "cusum"}
+    # what the report claims of the full run holds for the reduced one: no false alarm in
+    # the fault-free runs with either detector, and CUSUM earlier than the threshold at
+    # every slope (the full run: 3.22 s against 4.19 s at Sf 0.3)
+    assert res["false_alarm_rate_per_hour"] == {"paper": 0.0, "cusum": 0.0}, res["false_alarms"]
+    dd = {(x["slope"], x["detector"]): x["mean_s"] for x in res["delay_vs_slope"]}
+    for slope in (0.3, 0.8, 1.3):
+        assert dd[(slope, "cusum")] < dd[(slope, "paper")], dd
     # the criteria that hold even for the reduced run
     assert res["experiments"]["abrupt"]["detection_delay_samples"] <= 2
     assert abs(res["calibration"]["mean_dd_s"] - 4.2) <= 0.15 * 4.2  # U calibrated once, within 15 %

@@ -158,3 +158,60 @@ def test_reference_profiles_and_their_derivatives():
     assert rev(6.0)[1] * rpm == pytest.approx(1000.0)
     st = Reference(ReferenceConfig(profile="staircase", speed_rpm=100.0, steps=4, hold_s=1.0))
     assert [round(st(t)[0] * rpm) for t in (0.5, 1.5, 3.5, 4.5, 7.5)] == [25, 50, 100, 75, 0]
+
+
+def _saturate_then_release(kind: str, w_first_rpm: float, seconds: float):
+    """The cascade on eq. (1)-(2) (hw.plant, friction and ripple off): ``seconds`` at
+    ``w_first_rpm``, then a step to 1,000 rpm for 2 s. Returns (cascade, integrals after
+    1.5 s, integrals at the release, speeds after the release in rpm)."""
+    from hw.plant import FrictionParams, Plant, PlantParams
+
+    plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[]))
+    m = ModelParams(command_delay=0.0)
+    c = {"itsm": ItsmCascade, "pi": PiCascade}[kind](m, ControllerConfig(kind=kind), H)
+    names = ("I_ew", "I_sw", "I_ei", "I_si") if kind == "itsm" else ("I_w", "I_i")
+    rad = 2 * math.pi / 60
+    early = after = None
+    speeds = []
+    for k in range(int((seconds + 2.0) / H)):
+        t = k * H
+        w_ref = (w_first_rpm if t < seconds else 1000.0) * rad
+        st = plant.state
+        v = c.output(w_ref, 0.0, st.w, st.i)
+        c.update()
+        plant.advance(v, H)
+        if k == int(1.5 / H):
+            early = {n: getattr(c, n) for n in names}
+        if k == int(seconds / H) - 1:
+            after = {n: getattr(c, n) for n in names}
+        if t >= seconds:
+            speeds.append(plant.state.w / rad)
+    return c, early, after, speeds
+
+
+@pytest.mark.parametrize("kind", ["itsm", "pi"])
+def test_anti_windup_every_integral_holds_through_a_long_saturation_and_the_release_does_not_overshoot(kind):
+    """5 s asking for 5,000 rpm, beyond the ~3,700 rpm the motor reaches at 24 V: the speed
+    loop sits at i_max and, once the back-EMF has risen (3,100 rpm, ~0.9 s; within 1 %
+    of the 3,650 rpm top speed 5 mechanical time constants of 0.17 s later), the current
+    loop at v_max. Conditional integration holds each integral that would push its
+    saturated output further, so each ends the 5 s where it stood at 1.5 s (to 1 % of
+    its own size), and the step down to 1,000 rpm then undershoots no more than twice
+    the same step taken from a steady 3,000 rpm with no saturation before it, plus 10 rpm
+    (two encoder counts' worth of noise), and is within 5 % of 1,000 rpm 2 s later.
+    Without anti-windup every integral grows through the 5 s and the motor is still at
+    its top speed 2 s after the release (measured: 3,646 rpm, for both cascades).
+    The bound is loose for ITSM on purpose: its current-limited 2,000 rpm step itself
+    undershoots by ~430 rpm from a clean start (the terminal attractor meets the
+    current limit), 750 after the saturation, where the current loop's STA integral,
+    held through the saturation, releases with the value it had when the back-EMF
+    took the voltage to its limit; PI undershoots by ~10 rpm either way."""
+    c, early, after, speeds = _saturate_then_release(kind, 5000.0, 5.0)
+    assert max(speeds[: int(0.1 / H)]) > 3000.0  # it was saturated up there
+    for name, v in after.items():
+        assert abs(v - early[name]) <= 0.01 * max(abs(early[name]), 1e-3) + H, (name, early[name], v)
+    _c, _e, _a, clean = _saturate_then_release(kind, 3000.0, 5.0)
+    undershoot = 1000.0 - min(speeds)
+    undershoot_clean = 1000.0 - min(clean)
+    assert undershoot <= 2.0 * max(undershoot_clean, 0.0) + 10.0, (undershoot, undershoot_clean)
+    assert abs(speeds[-1] - 1000.0) < 50.0

@@ -268,7 +268,8 @@ def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_
         assert diag is not None
         node.seen.clear()
         node.pump(time.monotonic() + 0.3)
-        assert all(v["enable"] == 0 and v["voltage"] == 0.0 for _, v in node.seen["VOLTAGE_CMD"])
+        cmds = [v for _, v in node.seen["VOLTAGE_CMD"]]
+        assert len(cmds) > 50 and all(v["enable"] == 0 and v["voltage"] == 0.0 for v in cmds)
 
 
 @pytest.mark.parametrize("late_every", [0, 2])
@@ -313,29 +314,46 @@ def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs
     assert r["counters"]["missed_samples"] < 0.05 * r["counters"]["syncs"]
 
 
-def test_stale_samples_flooding_a_used_id_are_counted_and_safe(bus_env, channel, procs, tmp_path):
-    """Bus saturation on an ID the daemon uses: duplicated, stale DRIVE_ENCODER frames at
-    5,000/s. Each is counted stale; the loop stays safe (RUNNING on the real samples, or
-    SAFE_STOP with its reason, never a wrong sample used)."""
-    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, ROOMY)
-    bus = can.Bus(interface="localbus", channel=channel)
-    time.sleep(0.3)
-    stale = C.encode("DRIVE_ENCODER", position=0, speed_meas=5000.0, counter=60000)  # never current: ticks < 60,000
+def test_stale_samples_flooding_a_used_id_are_counted_and_never_used(bus_env, channel, procs, tmp_path):
+    """Bus saturation on the IDs the daemon samples: after each SYNC the flooder sends 5
+    DRIVE_ENCODER and 5 DRIVE_CURRENT frames carrying the previous SYNC's counter (the
+    newest a broken or replaying node could have) with values the loop would act on: 0 rpm
+    (a residual of ~100 rpm: a detection if one were taken, with the paper's policy that
+    follows single samples) and 3 A. Every one counted stale; the loop stays RUNNING on the
+    sensor with no detection, and the true speed stays on the reference (5 %, issue 4's
+    tracking bound). ``auto_recover`` rides out a stall of this VM under the load (a
+    SAFE_STOP for samples_missing is not what is tested here, and comes back)."""
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}},
+                                                 {"loop": {**ROOMY["loop"], "auto_recover": True}})
+    node.pump(time.monotonic() + 2.5)  # the 2 s ramp to 100 rpm
+    node.clear()
     n = 0
     t_end = time.monotonic() + 3.0
-    while time.monotonic() < t_end:
+    while time.monotonic() < t_end:  # the test node floods and records what it hears
+        msg = node.bus.recv(0.01)
+        d = None if msg is None else node._record(msg)
+        if d is None or d[0] != "SYNC":
+            continue
+        k_old = (d[1]["counter"] - 1) & 0xFFFF
+        enc = C.encode("DRIVE_ENCODER", position=0, speed_meas=0.0, counter=k_old)
+        cur = C.encode("DRIVE_CURRENT", current=3.0, voltage_applied=0.0, counter=k_old, current_limited=0,
+                       voltage_saturated=0)
         for _ in range(5):
-            bus.send(stale)
-            n += 1
-        time.sleep(0.001)
-    bus.shutdown()
-    with node:
-        hb = node.wait_for("CTRL_HEARTBEAT", 2.0)
-    assert hb["state"] in (RUNNING, SAFE_STOP) and (hb["state"] == RUNNING or hb["reason"] != 0)
+            node.bus.send(enc)
+            node.bus.send(cur)
+            n += 2
+    node.pump(time.monotonic() + 0.5)
+    hb = node.seen["CTRL_HEARTBEAT"][-1][1]
+    assert hb["state"] == RUNNING and hb["mode"] == 0, hb  # on the sensor
+    # a 0 rpm sample taken would drive the motor above its reference; a stop (a stall of
+    # this VM under the flood) can only slow it: no true speed above 105 rpm (5 %)
+    truth = [v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]]
+    assert len(truth) > 1000 and max(truth) < 105.0, max(truth)
+    node.close()
     assert procs.stop(daemon) == 0
     r = json.loads(tj.read_text())
-    assert r["counters"]["stale_frames"] >= n  # every flood frame counted (plus any late real ones)
-    assert r["counters"]["implausible_samples"] == 0  # 5,000 rpm stale samples were never taken as this tick's
+    assert n > 3000 and r["counters"]["stale_frames"] >= n  # every flood frame counted (plus any late real ones)
+    assert r["counters"]["detections"] == 0
 
 
 @pytest.mark.parametrize("cmd", ["clear", "estop"])
@@ -362,20 +380,37 @@ def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, pro
 
 def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
     """CI's soak (issue 7; the 30-minute figures are in the README): the full stack with an
-    abrupt fault every 15 s, each cleared after 4 s. Every injection detected within 2 s;
-    descriptors constant; RSS within 16 MB of its start (Python's allocator keeps arenas it
-    grew once; the 30-minute run shows the trend), nothing dropped from the recording."""
+    abrupt fault every 15 s, each cleared after 4 s. What it measures it asserts: every
+    injection detected within 2 s or explained (the feedback already on the estimate, or
+    the loop in SAFE_STOP at 0 V), and the explained ones at most one (each is a stall of
+    this VM coinciding with an injection); SAFE_STOPs at most 3 and detections without an
+    injection at most 2 in the minute (the 30-minute run under full load had 14 and 16 in
+    30 minutes); descriptors constant; RSS within 3 MB of its start (the ring-creep defect
+    it once found grew the RSS by 4.8 MB a minute: the 10.5 MB ring touched over its
+    131 s lap); and its minute of recording complete (issue 5, read back: every sample
+    of every stream, one row per period, 0 dropped)."""
+    from tests.test_telemetry import STREAMS, TRUE_SPEED, read_rrd
+
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), "--minutes", "1", "--every", "15",
                         "--out", str(tmp_path / "soak")], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout)
     assert res["alive_at_end"] == {"daemon": True, "drive": True}
     assert res["injections"] >= 3 and res["missed_detections"] == 0
+    assert res["detected"] + res["already_on_estimate"] + res["in_safe_stop"] == res["injections"]
+    assert res["already_on_estimate"] + res["in_safe_stop"] <= 1, res
+    assert res["safe_stops"] <= 3 and res["detections_without_injection"] <= 2, res
     for name in ("daemon", "drive"):
         assert res["growth"][name]["fds"] == 0, res["growth"]
-        assert res["growth"][name]["rss_kb"] < 16 * 1024, res["growth"]
+        assert res["growth"][name]["rss_kb"] < 3 * 1024, res["growth"]
     assert res["telemetry"]["dropped"] == 0
     assert res["cycles"] > 0.8 * 60 / 0.002
+    rows, _t_max = read_rrd(tmp_path / "soak" / "soak.rrd")
+    pushed = res["telemetry"]["pushed"]
+    assert pushed >= 30000
+    for e in STREAMS:
+        assert rows["/" + e] == pushed, (e, rows["/" + e], pushed)
+    assert rows["/" + TRUE_SPEED] > 0.9 * pushed  # DRIVE_TRUTH matched by counter
 
 
 @pytest.mark.parametrize("yaml_text,needle", [

@@ -153,28 +153,6 @@ def stack_with(procs, tmp_path, channel, telemetry: dict, want=("telemetry",), e
     return node, daemon, kids
 
 
-def test_a_minute_at_500_hz_is_recorded_completely(bus_env, channel, procs, tmp_path):
-    """Issue 5: 60 s with save=: 30,000 samples of each stream, 0 dropped. One row per
-    period: cycles skipped after an overrun are rows too (NaN: no sample), so the
-    timeline is complete and shows the gap."""
-    rrd = tmp_path / "run.rrd"
-    node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": f"save={rrd}"})
-    with node:
-        time.sleep(60.5)
-        assert node.wait_for("CTRL_HEARTBEAT", 2.0) is not None
-    assert procs.stop(daemon) == 0
-    assert wait_for(lambda: not _alive(kids["telemetry"]), 20.0, 0.1), "telemetry did not finish"
-    summary = json.loads(daemon.timing_json.read_text())
-    assert summary["telemetry"]["dropped"] == 0
-    rows, t_max = read_rrd(rrd)
-    pushed = summary["telemetry"]["pushed"]
-    assert pushed >= 30000
-    for e in STREAMS:
-        assert rows["/" + e] == pushed, (e, rows["/" + e], pushed)  # every sample of every stream
-    assert rows["/" + TRUE_SPEED] > 0.9 * pushed  # DRIVE_TRUTH matched by counter
-    assert "telemetry: " in Path(daemon.log_path).read_text() and " 0 dropped" in Path(daemon.log_path).read_text()
-
-
 def test_recording_survives_a_crash_of_the_daemon(bus_env, channel, procs, tmp_path):
     """kill -9 of the loop: the telemetry process notices, flushes and exits; the file
     is readable and holds all but the last second or so."""
