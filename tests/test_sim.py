@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -11,7 +13,7 @@ from smofc_common.config import override
 from smofc_daemon.core.fdi import ESTIMATED
 from smofc_daemon.sim.lockstep import simulate
 from smofc_daemon.sim.scenario import load_scenario
-from tests.conftest import run_cli
+from tests.conftest import ROOT, run_cli
 
 LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"
 
@@ -172,3 +174,17 @@ def test_scenario_file_with_a_base(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["sim_seconds"] == pytest.approx(8.0) and s["fault_kind"] == "incipient"
+
+
+def test_the_readme_s_lockstep_figures_are_what_a_run_gives_now(tmp_path):
+    """scripts/readme_figures.py --check re-runs every lockstep figure the README quotes;
+    and it can fail: a README with one figure changed is refused, naming it."""
+    script = [sys.executable, str(ROOT / "scripts" / "readme_figures.py"), "--check"]
+    r = subprocess.run(script, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    text = (ROOT / "README.md").read_text()
+    row = next(ln for ln in text.splitlines() if ln.startswith("| fault-free 100 rpm |"))
+    bad = tmp_path / "README.md"
+    bad.write_text(text.replace(row, row.replace("tracking RMS 0.", "tracking RMS 9.")))
+    r = subprocess.run(script + ["--readme", str(bad)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 1 and "fault-free 100 rpm" in r.stderr, r.stderr
