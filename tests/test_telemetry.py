@@ -41,6 +41,26 @@ def test_ring_delivers_in_order_and_counts_nothing_lost(tmp_path):
     assert len(r.read()) == 0  # nothing twice
 
 
+def test_a_head_read_behind_the_tail_delivers_nothing_twice(tmp_path):
+    """A soak once recorded 25,000 samples twice: a read saw the head behind the reader's
+    tail, took it as the new tail, and the next read started over. Written here as the
+    header would look to such a read."""
+    import struct
+
+    w = RingWriter(tmp_path / "r", capacity=1024)
+    r = RingReader(tmp_path / "r")
+    for k in range(500):
+        w.push(*row(k))
+    assert len(r.read()) == 500
+    struct.pack_into("<Q", w._mm, 24, 3)  # head, as the bad read saw it
+    assert len(r.read()) == 0
+    for k in range(500, 600):
+        w.push(*row(k))  # the producer's next push writes its true head again
+    got = r.read()
+    assert list(got["k"]) == list(range(500, 600))  # not 3..599 again
+    assert r.head_regressions == 1
+
+
 def test_ring_drops_oldest_first_when_the_reader_is_slow_and_says_how_many(tmp_path):
     w = RingWriter(tmp_path / "r", capacity=1024)
     r = RingReader(tmp_path / "r")

@@ -133,6 +133,7 @@ class RingReader:
         self.capacity = cap
         self.tail = _Q.unpack_from(self._mm, OFF_TAIL)[0]
         self.dropped = _Q.unpack_from(self._mm, OFF_DROPPED)[0]
+        self.head_regressions = 0  #: reads of a head behind our tail, ignored (see read)
         self._records = np.frombuffer(self._mm, dtype=self.dtype, count=cap, offset=HEADER.size)
 
     @property
@@ -153,6 +154,13 @@ class RingReader:
         _D.pack_into(self._mm, OFF_BEAT, time.monotonic())
         head = self.head
         tail = self.tail
+        if head <= tail:
+            if head < tail:
+                # The producer's head never goes back. Seen once in a soak (a read of
+                # head behind our tail, cause not found): taking it as the new tail made
+                # the next read deliver 25,000 samples a second time. Ignore it, count it.
+                self.head_regressions += 1
+            return self._records[:0].copy()
         if head - tail > cap:  # overwritten before we came: lost, oldest first
             self.dropped += head - tail - cap
             tail = head - cap

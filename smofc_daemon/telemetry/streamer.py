@@ -137,6 +137,8 @@ def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kw
         except OSError:
             pass
         log.info("telemetry: %d samples sent, %d dropped", sent, ring.dropped)
+        if ring.head_regressions:
+            log.warning("telemetry: the ring's head read behind our tail %d times (ignored)", ring.head_regressions)
     return 0
 
 
