@@ -3,20 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 from hw.plant import PlantParams
 from hw.sensors import SensorParams
-from smofc_common.config import ConfigError, param
-
-DEFAULT_CAN: dict[str, Any] = {"interface": "localbus", "channel": "imdu"}
-
-
-def check_can_section(can: dict[str, Any], key: str = "can") -> None:
-    iface = can.get("interface")
-    if not isinstance(iface, str) or not iface:
-        raise ConfigError(f"{key}.interface: {iface!r} is not allowed (allowed: a python-can interface name, e.g. localbus or socketcan)")
-
+from smofc_common.config import DEFAULT_CAN, check_can_section, param
 
 @dataclass
 class DriveSection:

@@ -46,7 +46,7 @@ from hw.config import DriveConfig
 from hw.faults import KIND_BY_CODE, FaultError, make_fault
 from hw.drive_io import DriveIO
 from hw.plant import PlantState
-from hw.protocol import Assembler, Codec, bus_counters
+from smofc_protocol.protocol import Assembler, Codec, bus_counters
 from hw.sensors import wrap_signed
 from hw.sync_clock import SyncClock
 from smofc_common.frameio import FrameIO, message_flags

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 from hw.config import DriveConfig
 from hw.faults import SensorFaultChannel
-from hw.plant import RPM_PER_RAD_S, Plant
+from hw.plant import Plant
+from smofc_common.units import RPM_PER_RAD_S
 from hw.sensors import CurrentSensor, Encoder
 
 

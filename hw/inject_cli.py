@@ -19,7 +19,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "inject",
         help="inject a speed-sensor fault into the drive",
-        description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see hw/imdu.dbc). "
+        description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see smofc_protocol/imdu.dbc). "
         "The fault acts on speed_meas only.",
     )
     kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=OneLineParser)
@@ -52,7 +52,7 @@ def _number(text: str) -> float:
 
 
 def _can_section(path: str | None) -> dict:
-    from hw.config import DEFAULT_CAN, check_can_section
+    from smofc_common.config import DEFAULT_CAN, check_can_section
 
     if path is None:
         return dict(DEFAULT_CAN)
@@ -67,7 +67,7 @@ def _can_section(path: str | None) -> dict:
 def _run(args) -> int:
     import can
 
-    from hw.protocol import Codec, multiframe
+    from smofc_protocol.protocol import Codec, multiframe
 
     prog = f"smofc inject {args.kind}"
     spec = FAULT_KINDS[args.kind]
@@ -108,6 +108,6 @@ def _run(args) -> int:
 
 
 def _next_diag(bus, codec, timeout: float) -> dict | None:
-    from hw.protocol import frames_for
+    from smofc_protocol.protocol import frames_for
 
     return next((v for name, v in frames_for(bus, codec, timeout) if name == "DRIVE_DIAG"), None)

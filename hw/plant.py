@@ -19,7 +19,7 @@ Table I of the paper (its motor parameters) is lost in our copy. The defaults ar
 friction), total J and B for a belt-coupled disc (mechanical time constant ~0.2 s),
 and an *effective* armature inductance of 10 mH (the motor's own 1.6 mH plus the
 series choke a linear-amplifier rig uses), so that L/R = 10 ms is well above the
-2 ms sample; see ``../shared/notes/algorithm.md``. Units are SI throughout: V, A,
+2 ms sample (the reasoning is in the parameters below). Units are SI throughout: V, A,
 ohm, H, N m, rad, rad/s, kg m^2, s.
 """
 
@@ -33,7 +33,6 @@ import numpy as np
 
 from smofc_common.config import ConfigError, param
 
-RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 
 @dataclass
@@ -251,67 +250,21 @@ class Plant:
 
     # ------------------------------------------------------------ stepping
     def substep(self, v_cmd: float) -> None:
-        st = self.state
-        amp = self.p.amplifier
-        i, w = st.i, st.w
-        va = v_cmd
-        sat = False
-        if va > amp.v_max:
-            va, sat = amp.v_max, True
-        elif va < -amp.v_max:
-            va, sat = -amp.v_max, True
-        # The current limit acts like a fast inner loop of the amplifier: it takes away
-        # whatever voltage would push |i| past i_max within tau_current_limit.
-        back = self.R * i + self.Kb * w
-        gain = self.L / amp.tau_current_limit
-        hi = back + gain * (amp.i_max - i)
-        lo = back + gain * (-amp.i_max - i)
-        limited = False
-        if va > hi:
-            va, limited = hi, True
-        elif va < lo:
-            va, limited = lo, True
-        if va > amp.v_max:
-            va, sat = amp.v_max, True
-        elif va < -amp.v_max:
-            va, sat = -amp.v_max, True
-
-        self.load_torque = self.load(st.t) if self.p.loads else 0.0
-        delta = self.load_torque + self.friction_torque(w) + self.ripple_torque(st.theta)
-        th = st.theta
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
-        (g00, g01), (g10, g11), (g20, g21) = self._gam
-        st.i = p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta
-        st.w = p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta
-        st.theta = p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta
-        st.t += self.h
-        self.theta_history.append(st.theta)
-        self.voltage_applied = va
-        self.current_limited = limited
-        self.voltage_saturated = sat
-        self.delta = delta
-
-        thp = self.p.thermal
-        if thp.enabled:
-            heat = i * i * self.R - (st.temp - thp.T_amb) / thp.R_th
-            st.temp += self.h * heat / thp.C_th
-            self.R = self._resistance()
-            if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
-                self._discretise()
+        """One sub-step of ``h`` with ``v_cmd`` (V) commanded."""
+        self._run(v_cmd, 1)
 
     def advance(self, v_cmd: float, duration: float) -> int:
         """Hold ``v_cmd`` (V) for ``duration`` (s), rounded to whole sub-steps."""
         n = int(round(duration / self.h))
-        if self.p.thermal.enabled or self.p.loads:
-            for _ in range(n):
-                self.substep(v_cmd)
-        elif n > 0:
-            self._run_fast(v_cmd, n)
+        if n > 0:
+            self._run(v_cmd, n)
         return n
 
-    def _run_fast(self, v_cmd: float, n: int) -> None:
-        """:meth:`substep` ``n`` times with the state in locals (no thermal model, no
-        load events): the same arithmetic, a third of the cost. Tests compare the two."""
+    def _run(self, v_cmd: float, n: int) -> None:
+        """``n`` sub-steps: the amplifier (saturation, current limit), the torques of Delta
+        (load events, friction, ripple), the exact ZOH transition, the thermal model.
+        The one implementation of a sub-step; the state lives in locals while it runs
+        (a third of the cost of attribute access per sub-step)."""
         st, amp, f = self.state, self.p.amplifier, self.p.friction
         i, w, th, t = st.i, st.w, st.theta, st.t
         R, Kb, h = self.R, self.Kb, self.h
@@ -320,13 +273,15 @@ class Plant:
         Tc, dT, ws, eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
         has_fric = bool(f.Tc or f.Ts)
         ripple = self._ripple
+        loads = self.load if self.p.loads else None
+        thermal = self.p.thermal if self.p.thermal.enabled else None
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
         (g00, g01), (g10, g11), (g20, g21) = self._gam
         hist = self.theta_history
         exp, tanh, sin = math.exp, math.tanh, math.sin
         va = v_cmd
         sat = limited = False
-        delta = 0.0
+        delta = load = 0.0
         for _ in range(n):
             va = v_cmd
             sat = False
@@ -334,6 +289,8 @@ class Plant:
                 va, sat = vmax, True
             elif va < -vmax:
                 va, sat = -vmax, True
+            # The current limit acts like a fast inner loop of the amplifier: it takes
+            # away whatever voltage would push |i| past i_max within tau_current_limit.
             back = R * i + Kb * w
             hi = back + gain * (imax - i)
             lo = back + gain * (-imax - i)
@@ -346,20 +303,31 @@ class Plant:
                 va, sat = vmax, True
             elif va < -vmax:
                 va, sat = -vmax, True
-            delta = 0.0
+            load = loads(t) if loads is not None else 0.0
+            delta = load
             if has_fric:
                 x = w / ws
-                delta = (Tc + dT * exp(-x * x)) * tanh(w / eps)
+                delta += (Tc + dT * exp(-x * x)) * tanh(w / eps)
             for a, nn, ph in ripple:
                 delta += a * sin(nn * th + ph)
+            i_old = i
             i, w, th = (p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta,
                         p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta,
                         p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta)
             t += h
             hist.append(th)
+            if thermal is not None:
+                heat = i_old * i_old * self.R - (st.temp - thermal.T_amb) / thermal.R_th
+                st.temp += h * heat / thermal.C_th
+                self.R = self._resistance()
+                if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
+                    self._discretise()
+                    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
+                    (g00, g01), (g10, g11), (g20, g21) = self._gam
+                R = self.R
         st.i, st.w, st.theta, st.t = i, w, th, t
         self.voltage_applied, self.current_limited, self.voltage_saturated = va, limited, sat
-        self.delta, self.load_torque = delta, 0.0
+        self.delta, self.load_torque = delta, load
 
     def advance_to(self, t: float, v_cmd: float) -> int:
         """Hold ``v_cmd`` until plant time reaches ``t`` (s), to the nearest sub-step below."""

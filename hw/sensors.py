@@ -4,13 +4,13 @@ Defaults and their source:
 
 * Encoder 40,000 counts/rev (a 10,000-line encoder read in 4x quadrature). Speed is
   the count difference over a fixed window ending at the sample (``speed_window``,
-  default one 2 ms period), so at 2 ms one count is 0.75 rpm: finer than 1 rpm, as
-  ``algorithm.md`` asks, or quantisation alone would approach an 8 rpm threshold. A
+  default one 2 ms period), so at 2 ms one count is 0.75 rpm: finer than 1 rpm (the
+  paper's 8 rpm threshold needs it), or quantisation alone would approach an 8 rpm threshold. A
   fixed window is what the DS1104's encoder interface, latched by its own 500 Hz
   timer, delivers; it keeps the quantisation independent of SYNC jitter.
 * Current: the DS1104's 16-bit ADC over a +-10 A sensor range (0.31 mA per LSB) and
   5 mA RMS of white noise from the shunt amplifier; 5 mA is the figure the observer
-  trade-off in ``algorithm.md`` was measured with (realistic, not optimistic).
+  gains were chosen against (realistic, not optimistic).
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ import json
 import sys
 
 from smofc_common.config import override
-from smofc_daemon.sim.lockstep import simulate
-from smofc_daemon.sim.scenario import load_scenario
+from smofc.sim.lockstep import simulate
+from smofc.sim.scenario import load_scenario
 
 KEYS = ("detection_delay_s", "recovery_time_s", "post_fault_peak_deviation_rpm", "tracking_rms_after_detection_rpm",
         "tracking_rms_rpm")

@@ -2,7 +2,7 @@
 # The main job on the embedded defaults: the local bus, the simulated drive and the
 # controller daemon; the paper's ramp to 100 rpm, an incipient sensor fault (Sf 0.3 1/s,
 # U 1 rpm/s), detection and reconfiguration, then a short table. The whole bus is
-# recorded to out/demo/run.log (python-can's logger; decode it with hw/imdu.dbc), the
+# recorded to out/demo/run.log (python-can's logger; decode it with smofc_protocol/imdu.dbc), the
 # controller's signals to out/demo/demo.rrd (open it with: smofc view out/demo/demo.rrd).
 # Ctrl-C stops every process this script started.
 set -euo pipefail

@@ -15,7 +15,7 @@ import sys
 
 import can
 
-from hw.protocol import Codec
+from smofc_protocol.protocol import Codec
 
 
 def main() -> int:

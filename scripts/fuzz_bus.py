@@ -2,7 +2,7 @@
 
 A third node on the bus: frames on the given IDs with a random length (0-8) and random
 payload, at a fixed rate. For each receiver it classifies what it sent with that
-receiver's own decoder (hw.protocol.Codec with the receiver's consumed IDs), so the
+receiver's own decoder (smofc_protocol.protocol.Codec with the receiver's consumed IDs), so the
 receiver's counters can be checked against it frame for frame: every frame either
 decoded or counted as an error of one kind, none lost, none counted twice.
 
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import can  # noqa: E402
 
 from hw.drive import CONSUMED as DRIVE_CONSUMED  # noqa: E402
-from hw.protocol import Codec, bus_counters  # noqa: E402
+from smofc_protocol.protocol import Codec, bus_counters  # noqa: E402
 from smofc_common.rtclock import sleep_until_ns  # noqa: E402
 from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""Write the README's CAN protocol table from hw/imdu.dbc (the single source of truth).
+"""Write the README's CAN protocol table from smofc_protocol/imdu.dbc (the single source of truth).
 
 Usage: python scripts/gen_protocol_table.py [--check]
 With --check, exit 1 if README.md is not up to date (the test suite runs this).
@@ -12,8 +12,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this tree's DBC, whatever is installed
 
-from hw.protocol import load_dbc  # noqa: E402
-BEGIN, END = "<!-- protocol-table:begin (generated from hw/imdu.dbc) -->", "<!-- protocol-table:end -->"
+from smofc_protocol.protocol import load_dbc  # noqa: E402
+BEGIN, END = "<!-- protocol-table:begin (generated from smofc_protocol/imdu.dbc) -->", "<!-- protocol-table:end -->"
 
 
 def table() -> str:

@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.config import override  # noqa: E402
-from smofc_daemon.sim.lockstep import simulate  # noqa: E402
-from smofc_daemon.sim.scenario import load_scenario  # noqa: E402
+from smofc.sim.lockstep import simulate  # noqa: E402
+from smofc.sim.scenario import load_scenario  # noqa: E402
 MARKERS = {
     "closed-loop": ("<!-- sim-figures:begin (scripts/readme_figures.py) -->", "<!-- sim-figures:end -->"),
     "controllers": ("<!-- controller-table:begin (scripts/readme_figures.py) -->", "<!-- controller-table:end -->"),

@@ -27,7 +27,7 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+SMOFC = [sys.executable, "-m", "smofc.cli"]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.procs import terminate  # noqa: E402

@@ -231,3 +231,24 @@ def _copy(value: Any) -> Any:
     import copy
 
     return copy.deepcopy(value)
+
+
+#: the ``can:`` section both programs and every tool default to: the host-local bus
+DEFAULT_CAN: dict[str, Any] = {"interface": "localbus", "channel": "imdu"}
+
+
+def check_can_section(can: dict[str, Any], key: str = "can") -> None:
+    """The one reader of a ``can:`` section (its keyword arguments go to ``can.Bus``)."""
+    iface = can.get("interface")
+    if not isinstance(iface, str) or not iface:
+        raise ConfigError(f"{key}.interface: {iface!r} is not allowed (allowed: a python-can interface name, e.g. localbus or socketcan)")
+
+
+def deep_merge(base: dict, extra: dict) -> dict:
+    """``base`` with ``extra`` merged in, nested dicts key by key (neither is changed)."""
+    import copy
+
+    out = copy.deepcopy(base)
+    for k, v in extra.items():
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+SMOFC = [sys.executable, "-m", "smofc.cli"]
 
 
 @pytest.fixture

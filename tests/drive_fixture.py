@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import copy
-
+from smofc_common.config import deep_merge
 from tests.conftest import SMOFC, write_config
 from tests.helpers import BusNode
 
 NO_FRICTION = {"friction": {"Tc": 0.0, "Ts": 0.0}, "ripple": []}
-
-
-def deep_update(base: dict, extra: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = deep_update(out[k], v)
-        else:
-            out[k] = v
-    return out
 
 
 #: The test process plays the controller in plain Python next to the drive and the CLI
@@ -30,7 +19,7 @@ TEST_CMD_TIMEOUT = 0.5
 def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive"):
     """Start the drive and return (process, node) once its first heartbeat is heard."""
     base = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout": TEST_CMD_TIMEOUT}}
-    cfg = deep_update(base, extra or {})
+    cfg = deep_merge(base, extra or {})
     path = write_config(tmp_path, f"{name}.yaml", cfg)
     node = BusNode(channel)
     p = procs.start(SMOFC + ["drive", "--config", str(path)], name=name)

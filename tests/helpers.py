@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from hw.protocol import Codec
+from smofc_protocol.protocol import Codec
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hw.config import DriveConfig
 from hw.drive_io import DriveIO
-from hw.protocol import Codec
+from smofc_protocol.protocol import Codec
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import ControllerNode
 

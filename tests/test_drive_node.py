@@ -8,7 +8,7 @@ import pytest
 
 from hw.config import DriveConfig
 from hw.drive import DISABLED, ENABLED, ESTOP, FAULT, WATCHDOG, DriveNode
-from hw.protocol import Codec, multiframe
+from smofc_protocol.protocol import Codec, multiframe
 
 C = Codec()
 

@@ -16,7 +16,7 @@ import cantools
 import pytest
 
 from hw.faults import incipient_offset
-from hw.protocol import DBC_PATH, multiframe
+from smofc_protocol.protocol import DBC_PATH, multiframe
 from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.drive_fixture import NO_FRICTION, start_drive
 
@@ -367,7 +367,7 @@ def test_drive_over_socketcan_vcan0(procs, tmp_path):
     node.bus = can.Bus(interface="socketcan", channel="vcan0")
     from collections import defaultdict
 
-    from hw.protocol import Codec
+    from smofc_protocol.protocol import Codec
 
     node.codec, node.seen = Codec(), defaultdict(list)
     try:
@@ -381,7 +381,7 @@ def test_drive_over_socketcan_vcan0(procs, tmp_path):
 
 def test_multiframe_helper_matches_the_cli_framing():
     """What `smofc inject` sends is what any CAN tool can build from the DBC."""
-    from hw.protocol import Codec
+    from smofc_protocol.protocol import Codec
 
     c = Codec()
     frames = multiframe(c, "FAULT_INJECT", 1, {"kind": 2, "delay": 0.0}, [0.3, 1.0])

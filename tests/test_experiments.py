@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from smofc_daemon.experiments import analysis as A
-from smofc_daemon.experiments.runner import Outcome
+from smofc.experiments import analysis as A
+from smofc.experiments.runner import Outcome
 from tests.conftest import run_cli
 
 

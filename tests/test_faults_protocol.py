@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hw.faults import FAULT_KINDS, FaultError, SensorFaultChannel, incipient_offset, make_fault
-from hw.protocol import Assembler, Codec, multiframe
+from smofc_protocol.protocol import Assembler, Codec, multiframe
 
 
 def test_incipient_is_the_solution_of_eq3():

@@ -1,4 +1,4 @@
-"""The layouts compiled from the DBC agree with cantools bit for bit (hw/frame_layout.py)."""
+"""The layouts compiled from the DBC agree with cantools bit for bit (smofc_protocol/frame_layout.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hw.frame_layout import compile_message
-from hw.protocol import Codec
+from smofc_protocol.frame_layout import compile_message
+from smofc_protocol.protocol import Codec
 
 CODEC = Codec()
 COMPILED = sorted(CODEC.layouts)

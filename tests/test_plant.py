@@ -177,8 +177,9 @@ def test_deterministic():
     assert dataclasses.astuple(a.state) == dataclasses.astuple(b.state)
 
 
-def test_fast_path_is_the_same_arithmetic_as_substep():
-    """advance() without thermal model or loads runs an inlined loop: same numbers."""
+def test_a_long_advance_is_the_same_arithmetic_as_single_sub_steps():
+    """advance() runs n sub-steps in one call of the one sub-step loop; the same numbers
+    as n calls of one sub-step (state handed over through the attributes each time)."""
     a, b = Plant(PlantParams()), Plant(PlantParams())
     for k in range(400):
         v = 30.0 * math.sin(k / 25)  # through saturation and the current limit

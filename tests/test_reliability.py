@@ -19,7 +19,7 @@ from hypothesis import given, settings, strategies as st
 
 from hw.config import DriveConfig
 from hw.drive import CONSUMED as DRIVE_CONSUMED, DriveNode
-from hw.protocol import Codec
+from smofc_protocol.protocol import Codec
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
 from smofc_daemon.daemon.config import DaemonConfig

@@ -11,8 +11,8 @@ import pytest
 
 from smofc_common.config import override
 from smofc_daemon.core.fdi import ESTIMATED
-from smofc_daemon.sim.lockstep import simulate
-from smofc_daemon.sim.scenario import load_scenario
+from smofc.sim.lockstep import simulate
+from smofc.sim.scenario import load_scenario
 from tests.conftest import ROOT, run_cli
 
 LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"

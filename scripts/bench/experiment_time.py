@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def timed(args: list[str]) -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
-    subprocess.run([sys.executable, "-m", "smofc_daemon.cli", *args], cwd=ROOT, check=True,
+    subprocess.run([sys.executable, "-m", "smofc.cli", *args], cwd=ROOT, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wall = time.monotonic() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)

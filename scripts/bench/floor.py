@@ -41,7 +41,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
-SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+SMOFC = [sys.executable, "-m", "smofc.cli"]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.procs import terminate  # noqa: E402

@@ -29,7 +29,7 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
-SMOFC = [sys.executable, "-m", "smofc_daemon.cli"]
+SMOFC = [sys.executable, "-m", "smofc.cli"]
 
 
 def cyclictest(period_us: int, prio: int, seconds: float) -> dict:

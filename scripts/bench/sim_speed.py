@@ -13,8 +13,8 @@ import json
 import statistics
 
 from smofc_common.config import override
-from smofc_daemon.sim.lockstep import simulate
-from smofc_daemon.sim.scenario import load_scenario
+from smofc.sim.lockstep import simulate
+from smofc.sim.scenario import load_scenario
 
 VARIANTS = {
     "default": [],

@@ -5,7 +5,7 @@ command from the present integral states and changes nothing; :meth:`update` the
 advances the integrals (after the command has left), with anti-windup: an integral
 does not move while its loop's output is saturated in the direction it would push.
 
-ITSM (paper eq. 9-12, current loop eq. 19-21 as in algorithm.md)::
+ITSM (paper eq. 9-12; the current loop, eq. 19-21, as reconstructed from our damaged copy)::
 
     e_w = w_ref - w_c,  sigma_w = e_w + Gamma_w Int(|e_w|^alpha sign e_w)
     i_ref = (J/Kt) [dw_ref + (B/J) w_c + Gamma_w |e_w|^alpha sign e_w
@@ -13,7 +13,7 @@ ITSM (paper eq. 9-12, current loop eq. 19-21 as in algorithm.md)::
 
 With i = i_ref, eq. (2) gives dsigma_w/dt = -k21 |sigma|^1/2 sign sigma
 - k22 Int(sign sigma) + Delta/J: a super-twisting loop whose integral absorbs the load
-(tests/test_controllers.py checks the sign). Likewise for the current:
+(tests/test_fdi_controllers.py checks the sign). Likewise for the current:
 V = L [di_ref + (R/L) i + (Kb/L) w_c + Gamma_i |e_i|^beta sign e_i
 + k31 |sigma_i|^1/2 sign sigma_i + k32 Int(sign sigma_i)].
 

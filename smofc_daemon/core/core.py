@@ -25,7 +25,7 @@ from smofc_daemon.core.observer import SuperTwistingObserver
 from smofc_daemon.core.reference import Reference
 from smofc_daemon.core.rls import ResistanceIdentifier
 
-RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+from smofc_common.units import RPM_PER_RAD_S
 
 
 @dataclass

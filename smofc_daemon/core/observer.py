@@ -18,7 +18,8 @@ not the whole acceleration of a reversal. T_hat (ours) learns the persistent par
 that error (a constant load): in sliding, k2 phi2 equals (T_hat - T_load)/J on
 average, so dT_hat/dt = -lambda J k2 phi2 drives it to the load at rate lambda. Then k2
 need only exceed the *change* of the unmodelled acceleration, not a standing load.
-See ``algorithm.md`` for the measured trade-off.
+(A fixed k2 cannot be both quiet at constant speed and fast through a reversal; the
+feedforward is how the defaults in core/config.py have both.)
 
 Discretisation: implicit in the sliding terms, exact in the linear part. Over one
 step the current channel is solved exactly for V and zeta held (Ad = exp(-R h/L),
@@ -27,7 +28,7 @@ with w = Ad i_hat + Bd (V + Kb z) - i+ the new s solves
 s + c1 phi1(s) + c2 phi2(s) = w, c1 = Bd Kb k1, c2 = Bd Kb h k2, exactly, with the
 set-valued sign at 0 (Brogliato, Polyakov, Efimov, IEEE TAC 2020): no numerical
 chattering at 2 ms. With s = sign(w) r^2 the equation is a r^2 + b r + c2/2 = |w|,
-a quadratic in r. (algorithm.md's form uses forward Euler for the -(R/L) i_hat term;
+a quadratic in r. (the forward-Euler form of the reconstruction notes uses Euler for the -(R/L) i_hat term;
 at h R/L = 0.2 that leaves a 0.16 rpm error under a varying voltage, which the exact
 ZOH removes.)
 """

@@ -10,7 +10,7 @@ import math
 
 from smofc_daemon.core.config import ReferenceConfig
 
-RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+from smofc_common.units import RAD_S_PER_RPM
 
 
 class Reference:

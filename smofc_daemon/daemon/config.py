@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from hw.config import DEFAULT_CAN, check_can_section
+from smofc_common.config import DEFAULT_CAN, check_can_section
 from smofc_common.config import ConfigError, param
 from smofc_daemon.core.config import CoreConfig
 

@@ -25,12 +25,12 @@ import time
 
 import can
 
-from hw.protocol import bus_counters
+from smofc_protocol.protocol import bus_counters
 from smofc_common.frameio import FrameIO
 from smofc_common.rtclock import sleep_until_ns
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
-from smofc_daemon.core.core import RPM_PER_RAD_S
+from smofc_common.units import RPM_PER_RAD_S
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import (CONSUMED, EV_NONE, INIT, NAN, REASONS, RUNNING, SAFE_STOP, STATE_NAMES,
                                       ControllerNode)

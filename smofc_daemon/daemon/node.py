@@ -37,8 +37,9 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from hw.protocol import Assembler, Codec, bus_counters
-from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore, CoreOutput
+from smofc_protocol.protocol import Assembler, Codec, bus_counters
+from smofc_common.units import RAD_S_PER_RPM, RPM_PER_RAD_S
+from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
@@ -53,7 +54,6 @@ REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "est
 DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
 DRIVE_WATCHDOG = 2  #: acknowledged by our enable = 0 commands: a transient cause
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
-RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
 NAN = float("nan")
 #: SAFE_STOP causes only an operator removes: they latch whatever auto_recover says (a
 #: latched drive too, unless it is only its watchdog: see _latch_cause)

@@ -44,7 +44,7 @@ def _run(args) -> int:
         fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
     for pr in problems:
         sys.stderr.write(f"smofc run: warning: core.{pr}\n")
-    from hw.protocol import Codec
+    from smofc_protocol.protocol import Codec
 
     from smofc_daemon.daemon.node import CONSUMED
 

@@ -13,7 +13,7 @@ from smofc_common.config import ConfigError, load_yaml
 def _bus(args):
     import can
 
-    from hw.config import DEFAULT_CAN, check_can_section
+    from smofc_common.config import DEFAULT_CAN, check_can_section
 
     section = dict(DEFAULT_CAN)
     if getattr(args, "config", None):
@@ -61,7 +61,7 @@ def add_parser(sub) -> None:
 
 
 def _command(args) -> int:
-    from hw.protocol import Codec
+    from smofc_protocol.protocol import Codec
 
     codec = Codec()
     bus = _bus(args)
@@ -77,7 +77,7 @@ def _command(args) -> int:
 
 
 def _ref(args) -> int:
-    from hw.protocol import Codec, multiframe
+    from smofc_protocol.protocol import Codec, multiframe
     from smofc_daemon.core.reference import PROFILE_PARAMS, reference_from_params
 
     names = PROFILE_PARAMS[args.profile]
@@ -106,7 +106,7 @@ def _ref(args) -> int:
 
 
 def _collect(bus, codec, seconds: float) -> dict:
-    from hw.protocol import frames_for
+    from smofc_protocol.protocol import frames_for
 
     return {name: v for name, v in frames_for(bus, codec, seconds)}
 
@@ -153,7 +153,7 @@ def format_status(last: dict, codec) -> str:
 
 
 def _status(args) -> int:
-    from hw.protocol import Codec
+    from smofc_protocol.protocol import Codec
 
     if not 0 < args.listen <= 60:
         from smofc_common.cli import fail

@@ -37,7 +37,7 @@ class TruthTap:
             return
         import can
 
-        from hw.protocol import Codec
+        from smofc_protocol.protocol import Codec
 
         self.codec = Codec(accept={"DRIVE_TRUTH"})
         self.id = self.codec.ids["DRIVE_TRUTH"]

@@ -1,7 +1,7 @@
-"""The CAN protocol, read from ``hw/imdu.dbc``: the only place frame layouts live.
+"""The CAN protocol, read from ``smofc_protocol/imdu.dbc``: the only place frame layouts live.
 
 Both sides encode and decode by message and signal name. Every message without
-multiplexing is compiled from the DBC at start (:mod:`hw.frame_layout`: no cantools on
+multiplexing is compiled from the DBC at start (:mod:`smofc_protocol.frame_layout`: no cantools on
 the hot path, the same bits); the multiplexed ones (FAULT_INJECT, SPEED_REF) go through
 cantools. A receive path calls :meth:`Codec.decode` (a python-can Message) or
 :meth:`Codec.decode_frame` (a raw frame, :mod:`smofc_common.frameio`), which never
@@ -32,7 +32,7 @@ from typing import Any
 import can
 import cantools
 
-from hw.frame_layout import MessageLayout, compile_database
+from smofc_protocol.frame_layout import MessageLayout, compile_database
 from smofc_common.frameio import NOT_DATA, message_flags
 
 DBC_PATH = Path(__file__).with_name("imdu.dbc")
@@ -73,7 +73,7 @@ class Codec:
             m.name: {s.name: set(s.choices) for s in m.signals if s.choices} for m in self.db.messages
         }
         self.ids = {m.name: m.frame_id for m in self.db.messages}
-        #: compiled layouts of the messages without multiplexing (hw.frame_layout)
+        #: compiled layouts of the messages without multiplexing (smofc_protocol.frame_layout)
         self.layouts: dict[str, MessageLayout] = compile_database(self.db)
         #: frame id -> (name, compiled decode or None, consumed?) for the receive path
         self._rx = {m.frame_id: (m.name, self.layouts[m.name].decode if m.name in self.layouts else None,

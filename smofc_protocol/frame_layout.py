@@ -58,7 +58,7 @@ class MessageLayout:
     """A compiled message: ``encode(**values) -> bytes`` and ``decode(data) -> dict | str``.
 
     ``decode`` returns the values, or one of the error kinds of
-    :data:`hw.protocol.ERROR_KINDS` ("bad_length", "unknown_kind", "bad_value") as a
+    :data:`smofc_protocol.protocol.ERROR_KINDS` ("bad_length", "unknown_kind", "bad_value") as a
     string, so the caller counts it without an exception on the hot path."""
 
     name: str
@@ -140,7 +140,7 @@ def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[s
     enc.append(f"    return x.to_bytes({length}, 'little')")
 
     # decode: raw values out of place; choices first, then finiteness and ranges, in the
-    # order hw.protocol.Codec has always counted them (a frame wrong in two ways counts once)
+    # order smofc_protocol.protocol.Codec has always counted them (a frame wrong in two ways counts once)
     dec = ["def decode(data):", f"    if len(data) != {length}:", "        return 'bad_length'",
            "    x = int.from_bytes(data, 'little')"]
     for n, s in enumerate(sigs):
@@ -165,7 +165,7 @@ def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[s
             dec.append("        return 'bad_value'")
         if not s.integer and not (s.is_float and s.scale == 1 and s.offset == 0):
             dec.append(f"    {r} = {r} * {s.scale!r} + {s.offset!r}")
-        # Half an LSB of slack, as hw.protocol.Codec: the DBC's limits are the scaled end
+        # Half an LSB of slack, as smofc_protocol.protocol.Codec: the DBC's limits are the scaled end
         # points. A check the bits alone cannot fail is left out.
         lo, hi = _raw_bounds(s)
         if s.minimum is not None:

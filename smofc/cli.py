@@ -16,11 +16,11 @@ from smofc_common.config import ConfigError
 SUBCOMMANDS = (
     ("drive", "hw.drive_cli"),
     ("inject", "hw.inject_cli"),
-    ("sim", "smofc_daemon.sim.sim_cli"),
+    ("sim", "smofc.sim.sim_cli"),
     ("run", "smofc_daemon.daemon.run_cli"),
     ("status/ref/clear/estop", "smofc_daemon.daemon.tools_cli"),
     ("view", "smofc_daemon.telemetry.view_cli"),
-    ("experiment", "smofc_daemon.experiments.experiment_cli"),
+    ("experiment", "smofc.experiments.experiment_cli"),
 )
 
 

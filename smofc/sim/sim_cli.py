@@ -12,7 +12,7 @@ from smofc_common.config import ConfigError, override
 
 
 def add_parser(sub) -> None:
-    from smofc_daemon.sim.scenario import BUILTIN
+    from smofc.sim.scenario import BUILTIN
 
     p = sub.add_parser(
         "sim",
@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
 
 
 def build(args) -> "object":
-    from smofc_daemon.sim.scenario import load_scenario
+    from smofc.sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     for item in args.set:
@@ -53,7 +53,7 @@ def build(args) -> "object":
 
 def _run(args) -> int:
     from smofc_daemon.core.observer import check_gains
-    from smofc_daemon.sim.lockstep import simulate, write_outputs
+    from smofc.sim.lockstep import simulate, write_outputs
 
     from smofc_daemon.telemetry.rerun_sink import Spec, SpecError
 

@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
 
 def _run(args) -> int:
     from smofc_common.cli import fail
-    from smofc_daemon.experiments.paper import QUICK, Plan, run
+    from smofc.experiments.paper import QUICK, Plan, run
 
     if args.jobs is not None and args.jobs < 1:
         fail("smofc experiment", f"--jobs: {args.jobs} is out of range (allowed: >= 1)")

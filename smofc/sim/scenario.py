@@ -11,7 +11,7 @@ from hw.config import DriveConfig
 from hw.faults import FAULT_KINDS, FaultSpec, make_fault
 from hw.plant import FrictionParams, LoadEvent, PlantParams, ScaleParams
 from hw.sensors import SensorParams
-from smofc_common.config import ConfigError, from_dict, load_yaml, param
+from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, param
 from smofc_daemon.core.config import (
     ControllerConfig,
     CoreConfig,
@@ -135,13 +135,6 @@ BUILTIN: dict[str, dict[str, Any]] = {
 }
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def load_scenario(name_or_file: str) -> Scenario:
     if name_or_file in BUILTIN:
         return from_dict(Scenario, {"name": name_or_file, **BUILTIN[name_or_file]})
@@ -152,7 +145,7 @@ def load_scenario(name_or_file: str) -> Scenario:
     if base is not None:
         if base not in BUILTIN:
             raise ConfigError(f"{name_or_file}: base: {base!r} is not allowed (allowed: {', '.join(BUILTIN)})")
-        data = _merge({"name": base, **BUILTIN[base]}, data)
+        data = deep_merge({"name": base, **BUILTIN[base]}, data)
     try:
         return from_dict(Scenario, data)
     except ConfigError as exc:

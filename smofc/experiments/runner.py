@@ -21,7 +21,7 @@ class Job:
     keep_signals: bool = False  #: return the signals (for figures and recordings)
 
     def build(self):
-        from smofc_daemon.sim.scenario import load_scenario
+        from smofc.sim.scenario import load_scenario
 
         sc = load_scenario(self.scenario)
         for k, v in self.sets:
@@ -40,7 +40,7 @@ class Outcome:
 
 
 def run_job(job: Job) -> Outcome:
-    from smofc_daemon.sim.lockstep import simulate
+    from smofc.sim.lockstep import simulate
 
     sc = job.build()
     res = simulate(sc)

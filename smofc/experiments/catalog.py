@@ -1,6 +1,6 @@
 """What ``smofc experiment paper`` runs, and the paper's numbers (algorithm.md's table).
 
-All runs are the built-in lockstep scenarios (smofc_daemon/sim/scenario.py) with the
+All runs are the built-in lockstep scenarios (smofc/sim/scenario.py) with the
 default plant: 500 Hz, 5 mA current noise, 40,000 counts/rev, 8 rpm threshold, paper
 policy and threshold detector unless a job says otherwise. U, the incipient fault's
 lost constant, is calibrated once per run of the command (:func:`calibration_jobs`).
@@ -8,7 +8,7 @@ lost constant, is calibrated once per run of the command (:func:`calibration_job
 
 from __future__ import annotations
 
-from smofc_daemon.experiments.runner import Job
+from smofc.experiments.runner import Job
 
 #: algorithm.md, "Numbers to reproduce" (paper Sec. IV)
 PAPER = {

@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hw.drive_io import DriveIO
-from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
+from smofc_common.units import RAD_S_PER_RPM, RPM_PER_RAD_S
+from smofc_daemon.core.core import ControlCore
 from smofc_daemon.core.fdi import MODE_NAMES
-from smofc_daemon.sim.scenario import Scenario
+from smofc.sim.scenario import Scenario
 
-RAD_S_PER_RPM = 1.0 / RPM_PER_RAD_S
 SIGNALS = ("t", "w_ref", "w_meas", "w_hat", "w_true", "residual", "threshold", "mode", "i_ref", "i", "V",
            "sigma_w", "sigma_i")
 

@@ -9,9 +9,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from smofc_daemon.experiments import analysis as A
-from smofc_daemon.experiments import catalog as C
-from smofc_daemon.experiments.runner import run_all
+from smofc_common.units import RPM_PER_RAD_S
+from smofc.experiments import analysis as A
+from smofc.experiments import catalog as C
+from smofc.experiments.runner import run_all
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ def run(out: Path, plan: Plan = Plan(), workers: int | None = None) -> dict:
         "experiments": metrics,
         "plan": {"slopes": list(plan.slopes), "seeds": list(plan.seeds), "far_hours": plan.far_hours},
     }
-    from smofc_daemon.experiments import figures, report
+    from smofc.experiments import figures, report
 
     figs = figures.draw_all(out, exps, delays, fits, C.PAPER["fit"], u)
     if plan.recordings:
@@ -117,7 +118,7 @@ def experiment_metrics(exps: dict) -> dict:
     hold = [i for t, i in zip(sig["t"], sig["i"]) if 3.0 <= t < 5.0]
     i_hold = sum(hold) / len(hold) if hold else float("nan")
     m["r120_fixed"]["i_hold_a"] = i_hold
-    m["r120_fixed"]["bias_rpm"] = 0.2 * mp.R * i_hold / mp.Kb * 60.0 / (2.0 * math.pi)
+    m["r120_fixed"]["bias_rpm"] = 0.2 * mp.R * i_hold / mp.Kb * RPM_PER_RAD_S
     m["r120_fixed"]["true_R_ohm"] = 1.2 * mp.R
     # 4. intermittent
     x = s("intermittent")

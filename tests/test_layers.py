@@ -1,0 +1,61 @@
+"""The package layout is the architecture: who may import whom.
+
+    smofc            dispatcher, lockstep simulator, experiments (composes both sides)
+      hw             the drive side: plant, sensors, faults, drive emulator
+      smofc_daemon   the controller side: control core, real-time daemon, telemetry
+        smofc_protocol   the contract between them (imdu.dbc and its codecs)
+        smofc_common     config, clocks, process and frame helpers
+        smofc_localbus   the host-local CAN transport (a python-can interface)
+
+A package may import those below it, never the one beside it or above it: the controller
+runs against a real drive with no simulator installed, and the drive emulator stands in
+for any controller."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+OURS = {"smofc", "hw", "smofc_daemon", "smofc_protocol", "smofc_common", "smofc_localbus"}
+ALLOWED = {
+    "smofc": OURS,
+    "hw": {"hw", "smofc_protocol", "smofc_common", "smofc_localbus"},
+    "smofc_daemon": {"smofc_daemon", "smofc_protocol", "smofc_common", "smofc_localbus"},
+    "smofc_protocol": {"smofc_protocol", "smofc_common"},
+    "smofc_common": {"smofc_common"},
+    "smofc_localbus": {"smofc_localbus", "smofc_common"},
+}
+
+
+def imports_of(package: str) -> dict[str, set[str]]:
+    """Top-level packages of ours each module of ``package`` imports (anywhere in it)."""
+    out = {}
+    for path in sorted((ROOT / package).rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        names = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+        out[str(path.relative_to(ROOT))] = names & OURS
+    return out
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_a_package_imports_only_the_layers_below_it(package):
+    found = imports_of(package)
+    assert found, f"{package}: no modules found"
+    bad = {mod: sorted(names - ALLOWED[package]) for mod, names in found.items() if names - ALLOWED[package]}
+    assert not bad, bad
+
+
+def test_the_rule_is_checked_on_real_imports():
+    """The checker itself: it sees the imports a module has (a test that could not fail
+    would pass on an empty tree)."""
+    assert "smofc_protocol" in imports_of("smofc_daemon")["smofc_daemon/daemon/node.py"]
+    assert "hw" in imports_of("smofc")["smofc/sim/lockstep.py"]
