@@ -46,7 +46,7 @@ from hw.config import DriveConfig
 from hw.faults import KIND_BY_CODE, FaultError, make_fault
 from hw.drive_io import DriveIO
 from hw.plant import PlantState
-from smofc_protocol.protocol import Assembler, Codec, bus_counters
+from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
 from hw.sensors import wrap_signed
 from hw.sync_clock import SyncClock
 from smofc_common.frameio import FrameIO, message_flags
@@ -55,8 +55,10 @@ from smofc_common.timing import LoopTiming
 
 log = logging.getLogger("smofc.drive")
 
-DISABLED, ENABLED, WATCHDOG, ESTOP, FAULT = range(5)
-STATE_NAMES = ("DISABLED", "ENABLED", "WATCHDOG", "ESTOP", "FAULT")
+# codes from the DBC's value table of DRIVE_HEARTBEAT.state, named here
+STATE_NAMES = choice_names("DRIVE_HEARTBEAT", "state")
+DISABLED, ENABLED, WATCHDOG, ESTOP, FAULT = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED", "WATCHDOG",
+                                                       "ESTOP", "FAULT")
 
 # error_flags bits (DRIVE_HEARTBEAT; also documented in the DBC)
 F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = (1 << k for k in range(6))

@@ -21,6 +21,7 @@ each; all share a 4-bit ``token``. :func:`multiframe` builds such a sequence and
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections import Counter
@@ -43,6 +44,32 @@ ERROR_KINDS = ("unknown_id", "bad_length", "bad_mux", "unknown_kind", "bad_value
 
 def load_dbc(path: str | Path = DBC_PATH) -> cantools.database.can.Database:
     return cantools.database.load_file(str(path))
+
+
+@functools.lru_cache(maxsize=None)
+def choice_names(message: str, signal: str) -> tuple[str, ...]:
+    """A signal's value table from the DBC as names by code (codes 0 .. n-1): the one place
+    wire enums (states, reasons, modes) are written; the code names its members."""
+    sig = _dbc().get_message_by_name(message).get_signal_by_name(signal)
+    table = {int(k): str(v) for k, v in (sig.choices or {}).items()}
+    if sorted(table) != list(range(len(table))):
+        raise ValueError(f"{message}.{signal}: value table {table} is not 0 .. n-1")
+    return tuple(table[i] for i in range(len(table)))
+
+
+def enum_codes(message: str, signal: str, *names: str) -> tuple[int, ...]:
+    """The DBC's codes of ``names`` in ``message.signal``'s value table (a KeyError-like
+    ValueError names a missing one)."""
+    table = choice_names(message, signal)
+    try:
+        return tuple(table.index(n) for n in names)
+    except ValueError as exc:
+        raise ValueError(f"{message}.{signal}: {exc} (table: {table})") from None
+
+
+@functools.lru_cache(maxsize=1)
+def _dbc() -> cantools.database.can.Database:
+    return load_dbc()
 
 
 @dataclass(frozen=True)

@@ -61,7 +61,6 @@ class Daemon:
         self._next_wd_ns = 0
         self._next_status_ns = 0
         self._next_gc_ns = 0
-        self.ticks = 0
         #: telemetry ring (smofc_daemon.telemetry.ring.RingWriter) or None: one push per period
         self.telemetry = None
         self._telemetry_owner = None
@@ -70,6 +69,7 @@ class Daemon:
         # flight recorder: the last ticks, preallocated (no per-tick allocation)
         self._fr_k, self._fr_wake, self._fr_read, self._fr_have = [0] * FLIGHT, [0.0] * FLIGHT, [0.0] * FLIGHT, [0] * FLIGHT
         self._fr_pos = 0
+        self._fr_n = 0
 
     # what tests and tools read of the node, under the names they always had
     @property
@@ -97,10 +97,15 @@ class Daemon:
             log.info("%s -> %s", STATE_NAMES[old], STATE_NAMES[state])
         self.notifier.status(self.status_text())
 
+    @property
+    def ticks(self) -> int:
+        """Ticks run (the node's count of SYNCs: one fact, one counter)."""
+        return self.node.counters.syncs
+
     def flight_record(self, n: int = 12) -> str:
         """The last ``n`` ticks from the flight recorder ring, oldest first."""
         out = []
-        m = min(n, self.ticks)
+        m = min(n, self._fr_n)
         for j in range(m):
             i = (self._fr_pos - m + j) % FLIGHT
             out.append(f"{self._fr_k[i]}: {self._fr_wake[i]:.0f}/{self._fr_read[i]:.0f}/{self._fr_have[i]}")
@@ -156,6 +161,7 @@ class Daemon:
         self._fr_k[i], self._fr_wake[i], self._fr_read[i], self._fr_have[i] = (
             k, (t0 - deadline_ns) / 1e3, (t_read - t_sync) / 1e3, int(have) * 2)
         self._fr_pos = (i + 1) % FLIGHT
+        self._fr_n += 1  #: entries written (the ring holds the last FLIGHT)
         tm = self.timing
         tm.wake.add((t0 - deadline_ns) / 1e3)
         tm.read.add((t_read - t_sync) / 1e3)
@@ -172,7 +178,6 @@ class Daemon:
         if self._ready_sent is False and node.state == RUNNING and node.out is not None:
             self.notifier.ready(self.status_text())
             self._ready_sent = True
-        self.ticks += 1
 
     def attach_telemetry(self, telemetry) -> None:
         """``telemetry``: a :class:`smofc_daemon.telemetry.process.Telemetry`."""

@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from smofc_protocol.protocol import Assembler, Codec, bus_counters
+from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
 from smofc_common.units import RAD_S_PER_RPM, RPM_PER_RAD_S
 from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
@@ -46,13 +46,16 @@ from smofc_daemon.daemon.config import DaemonConfig
 
 log = logging.getLogger("smofc.daemon")
 
-INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = range(4)
-STATE_NAMES = ("INIT", "WAIT_DRIVE", "RUNNING", "SAFE_STOP")
-R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE = range(8)
-REASONS = ("none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop", "drive_latched", "shutdown",
-           "implausible_samples")
-DRIVE_OK_STATES = (0, 1)  # DISABLED, ENABLED (2 WATCHDOG, 3 ESTOP, 4 FAULT are latched)
-DRIVE_WATCHDOG = 2  #: acknowledged by our enable = 0 commands: a transient cause
+# the wire's enums: codes from the DBC's value tables, named here
+STATE_NAMES = choice_names("CTRL_HEARTBEAT", "state")
+INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = enum_codes("CTRL_HEARTBEAT", "state", "INIT", "WAIT_DRIVE", "RUNNING",
+                                                  "SAFE_STOP")
+REASONS = choice_names("CTRL_HEARTBEAT", "reason")
+R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE = enum_codes(
+    "CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
+    "drive_latched", "shutdown", "implausible_samples")
+DRIVE_OK_STATES = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED")  # WATCHDOG, ESTOP, FAULT latch
+DRIVE_WATCHDOG, = enum_codes("DRIVE_HEARTBEAT", "state", "WATCHDOG")  #: acknowledged by our enable = 0 commands
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 NAN = float("nan")
 #: SAFE_STOP causes only an operator removes: they latch whatever auto_recover says (a
@@ -67,8 +70,7 @@ Frame = tuple[int, bytes]
 
 @dataclass
 class Counters:
-    syncs: int = 0
-    commands: int = 0
+    syncs: int = 0  #: ticks run: one SYNC and one VOLTAGE_CMD each
     missed_samples: int = 0
     stale_frames: int = 0
     refused_commands: int = 0
@@ -454,7 +456,6 @@ class ControllerNode:
         v = 0.0 if not enable else (out.voltage if out is not None else self._last_v)
         self.voltage = v
         self._last_v = v
-        c.commands += 1
         # the DBC's range (+-100 V) clips; v is finite here (a non-finite output stopped above)
         return self._id_cmd, self._pack_cmd(voltage=v, counter=self.last_counter, enable=int(enable))
 
