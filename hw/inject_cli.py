@@ -11,8 +11,11 @@ from hw.faults import FAULT_KINDS, FaultError, make_fault
 from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail
 from smofc_common.config import ConfigError, load_yaml
 
-# The drive reports refusals in DRIVE_DIAG at 10 Hz; wait a little more than a period.
-_CONFIRM_S = 0.25
+# The drive reports refusals in DRIVE_DIAG at 10 Hz. Each wait for one is 10 periods: a
+# new node joins the drive's sends at its next maintain(), and a drive or a tool on a
+# loaded host may be late by more than a period (with 2.5 periods, CI saw "no drive
+# answered" from a running drive). Without a drive the tool says so after 2 s.
+_CONFIRM_S = 1.0
 
 
 def add_parser(sub) -> None:
