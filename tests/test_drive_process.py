@@ -292,6 +292,11 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
                          name="logger")
     assert wait_for(lambda: len(list(chan_dir.glob("*.sock"))) == 3, 15.0), "the logger did not join"
     with node:
+        # A node that joins gets the drive's frames from the drive's next maintain() on
+        # (between its ticks, never inside an answer): 0.5 s of ticks first (500 frames,
+        # more than one drain of the drive's queue even if it stalls), then the run whose
+        # every frame the log must hold.
+        node.run_sync(0.5, voltage=lambda k, s: 2.0, counter0=6000)
         samples = node.run_sync(1.0, voltage=lambda k, s: 2.0, counter0=7000)
         node.pump(time.monotonic() + 0.3)
     procs.stop(logger, sig=signal.SIGINT)
