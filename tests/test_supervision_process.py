@@ -9,6 +9,7 @@ import time
 
 import yaml
 
+from smofc_common.config import deep_merge
 from tests.conftest import ROOT, SMOFC, run_cli, write_config
 from tests.helpers import BusNode
 from tests.test_daemon import RUNNING, SAFE_STOP, wait_running
@@ -17,25 +18,21 @@ DISABLED, ENABLED, WATCHDOG = 0, 1, 2
 R_ESTOP = 4
 
 
-def _shipped(name: str, channel: str, **loop) -> dict:
+def _shipped(name: str, channel: str, extra: dict | None = None) -> dict:
+    """A shipped config on this test's channel, with ``extra`` merged in."""
     cfg = yaml.safe_load((ROOT / "configs" / name).read_text())
-    cfg["can"] = {"interface": "localbus", "channel": channel}
-    if loop:
-        cfg["loop"] = {**cfg.get("loop", {}), **loop}
-    return cfg
+    return deep_merge(cfg, {"can": {"interface": "localbus", "channel": channel}, **(extra or {})})
 
 
-def _start(procs, tmp_path, channel, daemon_loop=None, drive_extra=None):
+def _start(procs, tmp_path, channel, daemon_loop=None):
     """The shipped drive.yaml and default.yaml (missing_limit 3, cmd_timeout 20 ms), on this
     test's channel, with ``daemon_loop`` keys changed."""
     dcfg = _shipped("drive.yaml", channel)
-    for k, v in (drive_extra or {}).items():
-        dcfg[k] = {**dcfg.get(k, {}), **v}
     assert dcfg["drive"]["cmd_timeout"] == 0.02
     node = BusNode(channel)
     drive = procs.start(SMOFC + ["drive", "--config", str(write_config(tmp_path, "drive.yaml", dcfg))], name="drive")
     assert node.wait_for("DRIVE_HEARTBEAT", 15.0) is not None
-    ccfg = _shipped("default.yaml", channel, **(daemon_loop or {}))
+    ccfg = _shipped("default.yaml", channel, {"loop": daemon_loop} if daemon_loop else None)
     daemon = procs.start(SMOFC + ["run", "--config", str(write_config(tmp_path, "daemon.yaml", ccfg))], name="daemon")
     wait_running(node, daemon)
     return node, drive, daemon
