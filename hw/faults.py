@@ -1,24 +1,10 @@
 """Speed-sensor faults, applied to the measured speed inside the drive.
 
-Paper Sec. II-B and eq. (3): w_meas = w + F. Kinds and their parameters (physical
-units; the same table drives ``smofc inject --help``, the drive's validation and the
-FAULT_INJECT framing):
-
-=============  ==========================================================
-abrupt         no parameter: the sensor disconnects and reads 0 rpm (the
-               paper's worst case); ``offset`` (rpm): a persistent step
-incipient      dF/dt = Sf F + U, F(0) = 0, i.e. F = U/Sf (e^(Sf tau) - 1)
-intermittent   bursts of +``magnitude`` rpm; burst and gap lengths drawn
-               from exponential laws of mean ``on``/``off`` s, ``seed``
-drift          F = ``rate`` tau (rpm/s)
-gain           reading scaled by ``g``
-noise          extra white noise of ``rms`` rpm
-stuck          the reading holds its value at the fault's start
-clear          back to a healthy sensor
-=============  ==========================================================
-
-tau is the time since the fault's start. One fault is active at a time; a new
-injection replaces the active one when its start time comes.
+Paper Sec. II-B and eq. (3): w_meas = w + F. The kinds, their parameters (physical
+units) and what each does are the rows of :data:`FAULT_KINDS`; the same table drives
+``smofc inject --help``, the drive's validation, the FAULT_INJECT framing and the
+simulator's ``fault:`` section. One fault is active at a time; a new injection
+replaces the active one when its start time comes.
 """
 
 from __future__ import annotations
@@ -26,6 +12,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
 
 
 class FaultError(ValueError):
@@ -42,46 +29,8 @@ class ParamSpec:
     required: bool = True
     integer: bool = False
     lo_open: bool = False
-
-
-@dataclass(frozen=True)
-class KindSpec:
-    code: int
-    doc: str
-    params: tuple[ParamSpec, ...] = ()
-
-
-FAULT_KINDS: dict[str, KindSpec] = {
-    "clear": KindSpec(0, "remove the active fault"),
-    "abrupt": KindSpec(
-        1,
-        "sensor disconnect (reads 0 rpm), or a persistent step offset",
-        (ParamSpec("offset", "rpm", "step offset; omit it for a disconnected sensor", -1e5, 1e5, required=False),),
-    ),
-    "incipient": KindSpec(
-        2,
-        "slowly growing offset, dF/dt = Sf F + U (paper eq. 3)",
-        (
-            ParamSpec("slope", "1/s", "Sf, the growth rate", 0.0, 20.0, lo_open=True),
-            ParamSpec("u", "rpm/s", "U, the driving term", -1e4, 1e4),
-        ),
-    ),
-    "intermittent": KindSpec(
-        3,
-        "fault-in/fault-out bursts of an offset",
-        (
-            ParamSpec("magnitude", "rpm", "offset during a burst", -1e5, 1e5),
-            ParamSpec("on", "s", "mean burst length", 0.0, 1e4, lo_open=True),
-            ParamSpec("off", "s", "mean gap length", 0.0, 1e4, lo_open=True),
-            ParamSpec("seed", "", "seed of the burst times", 0, 2**24, integer=True, required=False),
-        ),
-    ),
-    "drift": KindSpec(4, "offset ramping at a constant rate", (ParamSpec("rate", "rpm/s", "drift rate", -1e5, 1e5),)),
-    "gain": KindSpec(5, "reading scaled by g", (ParamSpec("g", "", "gain (1 = healthy)", 0.0, 10.0),)),
-    "noise": KindSpec(6, "extra white noise", (ParamSpec("rms", "rpm", "noise RMS", 0.0, 1e4),)),
-    "stuck": KindSpec(7, "reading frozen at its value at the start"),
-}
-KIND_BY_CODE = {k.code: name for name, k in FAULT_KINDS.items()}
+    #: what ``smofc sim`` uses when a scenario leaves the parameter out (None: nothing)
+    default: float | None = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +43,140 @@ class FaultSpec:
 
     @property
     def code(self) -> int:
-        return FAULT_KINDS[self.kind].code
+        return FAULT_CODES[self.kind]
+
+
+class Context(NamedTuple):
+    """What an activation may use: the channel's noise stream and seed, and the healthy
+    reading at the fault's start (rpm)."""
+
+    rng: random.Random
+    seed: int
+    w0: float
+
+
+#: ``reading(t, w_rpm) -> rpm``: the faulty reading at plant time t (s) for the healthy
+#: one; built once per activation by a kind's ``make(spec, context)``.
+Reading = Callable[[float, float], float]
+
+
+def _abrupt(f: FaultSpec, ctx: Context) -> Reading:
+    if "magnitude" not in f.params:
+        return lambda t, w: 0.0
+    m = f.params["magnitude"]
+    return lambda t, w: w + m
+
+
+def _incipient(f: FaultSpec, ctx: Context) -> Reading:
+    s, u, t0 = f.params["slope"], f.params["u"], f.start
+    return lambda t, w: w + incipient_offset(s, u, t - t0)
+
+
+class _Bursts:
+    """Intermittent: +magnitude during bursts; burst and gap lengths exponential."""
+
+    def __init__(self, f: FaultSpec, ctx: Context):
+        self.m, self.on, self.off = f.params["magnitude"], f.params["on"], f.params["off"]
+        self.rng = random.Random(int(f.params.get("seed", ctx.seed)))
+        self.burst = True
+        self.next_toggle = f.start + self.rng.expovariate(1.0 / self.on)
+
+    def __call__(self, t: float, w: float) -> float:
+        while t >= self.next_toggle:
+            self.burst = not self.burst
+            self.next_toggle += self.rng.expovariate(1.0 / (self.on if self.burst else self.off))
+        return w + self.m if self.burst else w
+
+
+def _drift(f: FaultSpec, ctx: Context) -> Reading:
+    r, t0 = f.params["rate"], f.start
+    return lambda t, w: w + r * (t - t0)
+
+
+def _gain(f: FaultSpec, ctx: Context) -> Reading:
+    g = f.params["g"]
+    return lambda t, w: w * g
+
+
+def _noise(f: FaultSpec, ctx: Context) -> Reading:
+    rms, gauss = f.params["rms"], ctx.rng.gauss
+    return lambda t, w: w + gauss(0.0, rms)
+
+
+def _stuck(f: FaultSpec, ctx: Context) -> Reading:
+    w0 = ctx.w0
+    return lambda t, w: w0
+
+
+@dataclass(frozen=True)
+class KindSpec:
+    """One row of the fault table: what the kind does (``make``), its parameters in the
+    order FAULT_INJECT carries them, and its help text. The wire code is the DBC's."""
+
+    doc: str
+    make: Callable[[FaultSpec, Context], Reading] | None
+    params: tuple[ParamSpec, ...] = ()
+
+
+#: The fault table. A new kind is one row here and one value in the DBC's
+#: FAULT_INJECT.kind and DRIVE_HEARTBEAT.fault_kind tables; the drive, ``smofc inject`` and
+#: ``smofc sim`` take it from here (tests/test_faults_protocol.py builds a throw-away one).
+FAULT_KINDS: dict[str, KindSpec] = {
+    "clear": KindSpec("remove the active fault", None),
+    "abrupt": KindSpec(
+        "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude", _abrupt,
+        (ParamSpec("magnitude", "rpm", "step offset; omit it for a disconnected sensor", -1e5, 1e5, required=False),),
+    ),
+    "incipient": KindSpec(
+        "slowly growing offset, dF/dt = Sf F + U, F(0) = 0: F = U/Sf (e^(Sf tau) - 1) (paper eq. 3)", _incipient,
+        (
+            ParamSpec("slope", "1/s", "Sf, the growth rate", 0.0, 20.0, lo_open=True, default=0.3),
+            # U = 1 rpm/s calibrates the paper's lost U: the ideal-observer delay
+            # ln(1 + thr Sf/U)/Sf is then 4.08 s at Sf = 0.3, thr = 8 rpm (paper: 4.2 s).
+            ParamSpec("u", "rpm/s", "U, the driving term", -1e4, 1e4, default=1.0),
+        ),
+    ),
+    "intermittent": KindSpec(
+        "bursts of +magnitude; burst and gap lengths exponential of mean on / off", _Bursts,
+        (
+            ParamSpec("magnitude", "rpm", "offset during a burst", -1e5, 1e5, default=30.0),
+            ParamSpec("on", "s", "mean burst length", 0.0, 1e4, lo_open=True, default=0.3),
+            ParamSpec("off", "s", "mean gap length", 0.0, 1e4, lo_open=True, default=1.0),
+            ParamSpec("seed", "", "seed of the burst times (omitted: the drive's)", 0, 2**24, integer=True, required=False,
+                      default=0),
+        ),
+    ),
+    "drift": KindSpec("F = rate tau", _drift,
+                      (ParamSpec("rate", "rpm/s", "drift rate", -1e5, 1e5, default=10.0),)),
+    "gain": KindSpec("reading times g", _gain, (ParamSpec("g", "", "gain (1 = healthy)", 0.0, 10.0, default=0.5),)),
+    "noise": KindSpec("extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", 0.0, 1e4, default=5.0),)),
+    "stuck": KindSpec("reading frozen at its value at the start", _stuck),
+}
+
+
+def _wire_codes() -> dict[str, int]:
+    """FAULT_INJECT.kind's value table (the DBC is the one place of the codes); every
+    row of the table must have a code and DRIVE_HEARTBEAT.fault_kind must name the same ones."""
+    from smofc_protocol.protocol import choice_names
+
+    inject = choice_names("FAULT_INJECT", "kind")
+    diag = choice_names("DRIVE_HEARTBEAT", "fault_kind")
+    codes = {n: c for c, n in enumerate(inject)}
+    missing = [k for k in FAULT_KINDS if k not in codes]
+    if missing or set(inject) != set(FAULT_KINDS) or diag[1:] != inject[1:]:
+        raise RuntimeError(f"fault table {list(FAULT_KINDS)} and the DBC's FAULT_INJECT.kind {list(inject)} / "
+                           f"DRIVE_HEARTBEAT.fault_kind {list(diag)} disagree")
+    return codes
+
+
+#: kind -> wire code, and back
+FAULT_CODES = _wire_codes()
+KIND_BY_CODE = {c: n for n, c in FAULT_CODES.items()}
+
+
+def defaults(kind: str) -> dict[str, float]:
+    """The kind's parameter defaults (what a scenario that leaves them out runs with)."""
+    return {p.name: p.default for p in FAULT_KINDS[kind].params if p.default is not None}
 
 
 def make_fault(kind: str, params: dict[str, float] | list[float], start: float = 0.0) -> FaultSpec:
@@ -150,14 +232,11 @@ class SensorFaultChannel:
     """The fault stage between the encoder's speed and ``speed_meas``."""
 
     def __init__(self, seed: int = 0):
-        self._seed = seed
         self.active: FaultSpec | None = None
         self.pending: FaultSpec | None = None
-        self._rng = random.Random(seed)
-        self._held = 0.0
-        self._burst_on = False
-        self._next_toggle = 0.0
-        self._burst_rng = random.Random(seed)
+        self._seed = seed
+        self._rng = random.Random(seed)  #: the noise kind's draws, one stream a run
+        self._reading: Reading | None = None
 
     def schedule(self, spec: FaultSpec) -> None:
         """Take ``spec`` effect at ``spec.start`` (replacing any fault still pending)."""
@@ -167,39 +246,13 @@ class SensorFaultChannel:
     def kind_code(self) -> int:
         return self.active.code if self.active else 0
 
-    def _activate(self, spec: FaultSpec, w_rpm: float) -> None:
-        self.active = None if spec.kind == "clear" else spec
-        self._held = w_rpm
-        if spec.kind == "intermittent":
-            self._burst_rng = random.Random(int(spec.params.get("seed", self._seed)))
-            self._burst_on = True
-            self._next_toggle = spec.start + self._burst_rng.expovariate(1.0 / spec.params["on"])
-
     def apply(self, t: float, w_rpm: float) -> float:
         """Measured speed at time ``t`` (s) for a healthy reading ``w_rpm``."""
         if self.pending is not None and t >= self.pending.start:
             spec, self.pending = self.pending, None
-            self._activate(spec, w_rpm)
-        f = self.active
-        if f is None or t < f.start:
+            make = FAULT_KINDS[spec.kind].make
+            self.active = spec if make is not None else None
+            self._reading = make(spec, Context(self._rng, self._seed, w_rpm)) if make is not None else None
+        if self._reading is None:
             return w_rpm
-        k, p, tau = f.kind, f.params, t - f.start
-        if k == "abrupt":
-            return w_rpm + p["offset"] if "offset" in p else 0.0
-        if k == "incipient":
-            return w_rpm + incipient_offset(p["slope"], p["u"], tau)
-        if k == "drift":
-            return w_rpm + p["rate"] * tau
-        if k == "gain":
-            return w_rpm * p["g"]
-        if k == "noise":
-            return w_rpm + self._rng.gauss(0.0, p["rms"])
-        if k == "stuck":
-            return self._held
-        if k == "intermittent":
-            while t >= self._next_toggle:
-                self._burst_on = not self._burst_on
-                mean = p["on"] if self._burst_on else p["off"]
-                self._next_toggle += self._burst_rng.expovariate(1.0 / mean)
-            return w_rpm + p["magnitude"] if self._burst_on else w_rpm
-        return w_rpm
+        return self._reading(t, w_rpm)

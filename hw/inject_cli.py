@@ -81,7 +81,7 @@ def _run(args) -> int:
         fail(prog, str(exc))
     params = [fault.params[ps.name] for ps in spec.params if ps.name in fault.params]
     codec = Codec(accept={"DRIVE_DIAG"})
-    frames = multiframe(codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": spec.code, "delay": fault.start}, params)
+    frames = multiframe(codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": fault.code, "delay": fault.start}, params)
 
     bus = can.Bus(**can_kwargs(_can_section(args.config), args))
     try:

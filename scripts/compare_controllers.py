@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from smofc_common.config import override
+from smofc.sim.scenario import set_key
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
 
@@ -21,7 +21,7 @@ def main() -> int:
     rows = []
     for scen in ("abrupt", "incipient"):
         for kind in ("itsm", "pi", "smc"):
-            sc = override(load_scenario(scen), "controller.kind", kind)
+            sc = set_key(load_scenario(scen), "controller.kind", kind)
             s = simulate(sc).summary
             rows.append({"scenario": scen, "controller": kind, **{k: s.get(k) for k in KEYS}})
     if "--json" in sys.argv:

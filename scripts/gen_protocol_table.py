@@ -1,4 +1,5 @@
-"""Write the README's CAN protocol table from smofc_protocol/imdu.dbc (the single source of truth).
+"""Write the README's CAN protocol table from smofc_protocol/imdu.dbc and its fault table
+from hw/faults.py FAULT_KINDS (each the single source of its facts).
 
 Usage: python scripts/gen_protocol_table.py [--check]
 With --check, exit 1 if README.md is not up to date (the test suite runs this).
@@ -12,8 +13,30 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this tree's DBC, whatever is installed
 
+from hw.faults import FAULT_CODES, FAULT_KINDS  # noqa: E402
 from smofc_protocol.protocol import load_dbc  # noqa: E402
+
 BEGIN, END = "<!-- protocol-table:begin (generated from smofc_protocol/imdu.dbc) -->", "<!-- protocol-table:end -->"
+F_BEGIN, F_END = "<!-- fault-table:begin (generated from hw/faults.py FAULT_KINDS) -->", "<!-- fault-table:end -->"
+
+
+def fault_table() -> str:
+    rows = ["| kind | code | parameters (units; sim default) | effect on `speed_meas` |", "|---|---|---|---|"]
+    for name, k in FAULT_KINDS.items():
+        ps = []
+        for p in k.params:
+            unit = f" {p.unit}" if p.unit else ""
+            extra = [] if p.required else ["optional"]
+            if p.default is not None:
+                extra.append(f"sim {p.default:g}")
+            ps.append(f"`--{p.name}`{unit}" + (f" ({', '.join(extra)})" if extra else ""))
+        rows.append(f"| `{name}` | {FAULT_CODES[name]} | {', '.join(ps) or 'none'} | {k.doc} |")
+    return "\n".join(rows)
+
+
+def _splice(text: str, begin: str, end: str, body: str) -> str:
+    a, b = text.index(begin) + len(begin), text.index(end)
+    return text[:a] + "\n" + body + "\n" + text[b:]
 
 
 def table() -> str:
@@ -45,11 +68,10 @@ def table() -> str:
 def main() -> int:
     readme = ROOT / "README.md"
     text = readme.read_text()
-    a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
-    new = text[:a] + "\n" + table() + "\n" + text[b:]
+    new = _splice(_splice(text, BEGIN, END, table()), F_BEGIN, F_END, fault_table())
     if "--check" in sys.argv:
         if new != text:
-            print("README.md protocol table is stale: run python scripts/gen_protocol_table.py", file=sys.stderr)
+            print("README.md protocol or fault table is stale: run python scripts/gen_protocol_table.py", file=sys.stderr)
             return 1
         return 0
     readme.write_text(new)

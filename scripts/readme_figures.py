@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smofc_common.config import override  # noqa: E402
+from smofc.sim.scenario import set_key  # noqa: E402
 from smofc.sim.lockstep import simulate  # noqa: E402
 from smofc.sim.scenario import load_scenario  # noqa: E402
 MARKERS = {
@@ -52,7 +52,7 @@ CONTROLLER_KEYS = ("detection_delay_s", "recovery_time_s", "post_fault_peak_devi
 def _run(scenario: str, overrides: dict) -> dict:
     sc = load_scenario(scenario)
     for k, v in overrides.items():
-        sc = override(sc, k, str(v).lower() if isinstance(v, bool) else str(v))
+        sc = set_key(sc, k, str(v).lower() if isinstance(v, bool) else str(v))
     return simulate(sc).summary
 
 

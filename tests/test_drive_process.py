@@ -131,7 +131,7 @@ def _onset(pairs, pred):
     "kind,args,check",
     [
         ("abrupt", ["abrupt"], lambda tail: all(m == 0.0 for _, m, w in tail) and min(w for *_, w in tail) > 100),
-        ("abrupt-offset", ["abrupt", "--offset", "80"], lambda tail: all(abs(m - w - 80) < 2 * COUNT_RPM for _, m, w in tail)),
+        ("abrupt-offset", ["abrupt", "--magnitude", "80"], lambda tail: all(abs(m - w - 80) < 2 * COUNT_RPM for _, m, w in tail)),
         ("gain", ["gain", "--g", "0.5"], lambda tail: all(abs(m - 0.5 * w) < 2 * COUNT_RPM for _, m, w in tail)),
         ("drift", ["drift", "--rate", "100"], None),
         ("noise", ["noise", "--rms", "40"], None),

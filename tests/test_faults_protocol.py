@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hw.faults import FAULT_KINDS, FaultError, SensorFaultChannel, incipient_offset, make_fault
+from hw.faults import FAULT_CODES, FAULT_KINDS, FaultError, SensorFaultChannel, incipient_offset, make_fault
 from smofc_protocol.protocol import Assembler, Codec, multiframe
 
 
@@ -36,7 +36,7 @@ def test_each_kind_acts_on_the_reading():
     before = slice(0, 499)
     out = run("abrupt", {})
     assert all(x == 100.0 for x in out[before]) and all(x == 0.0 for x in out[500:])
-    assert all(x == 150.0 for x in run("abrupt", {"offset": 50.0})[500:])
+    assert all(x == 150.0 for x in run("abrupt", {"magnitude": 50.0})[500:])
     assert run("drift", {"rate": 10.0})[1000] == pytest.approx(110.0)
     assert all(x == 50.0 for x in run("gain", {"g": 0.5})[500:])
     noisy = run("noise", {"rms": 5.0})[500:]
@@ -80,7 +80,8 @@ def test_bad_fault_requests_name_the_parameter(kind, params, needle):
 
 def test_every_kind_has_a_dbc_code():
     codec = Codec()
-    assert codec.choices("FAULT_INJECT", "kind") == {k.code: n for n, k in FAULT_KINDS.items()}
+    assert codec.choices("FAULT_INJECT", "kind") == {c: n for n, c in FAULT_CODES.items()}
+    assert set(FAULT_CODES) == set(FAULT_KINDS)
 
 
 def test_multiframe_roundtrip():

@@ -260,7 +260,7 @@ def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_
     daemon = start_daemon(procs, tmp_path, channel, ROOMY)
     with node:
         wait_running(node, daemon)
-        r = run_cli(["inject", "abrupt", "--offset", "9000", "--can-channel", channel])  # 9,100 rpm read
+        r = run_cli(["inject", "abrupt", "--magnitude", "9000", "--can-channel", channel])  # 9,100 rpm read
         assert r.returncode == 0, r.stderr
         hb = node.wait_for("CTRL_HEARTBEAT", 3.0, pred=lambda v: v["state"] == SAFE_STOP)
         assert hb is not None and hb["reason"] == 7  # implausible_samples
@@ -431,7 +431,7 @@ def test_daemon_config_errors_of_every_kind_are_one_line_exit_2(tmp_path, yaml_t
     (["run", "--config", "/nonexistent/x.yaml"], "config file not found"),
     (["run", "--bogus"], "unrecognized arguments"),
     (["drive", "--stats-json"], "expected one argument"),
-    (["inject", "abrupt", "--offset", "lots"], "--offset"),
+    (["inject", "abrupt", "--magnitude", "lots"], "--magnitude"),
     (["status", "--listen", "-1"], "--listen: -1 is out of range"),
 ])
 def test_cli_argument_errors_are_one_line_exit_2(args, needle):

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from smofc_common.config import override
+from smofc.sim.scenario import set_key
 from smofc_daemon.core.fdi import ESTIMATED
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
@@ -21,7 +21,7 @@ LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude:
 def sim(name: str, **sets):
     sc = load_scenario(name)
     for k, v in sets.items():
-        sc = override(sc, k.replace("__", "."), str(v))
+        sc = set_key(sc, k.replace("__", "."), str(v))
     sc.validate("")
     return simulate(sc)
 
@@ -93,8 +93,8 @@ def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
 @pytest.mark.parametrize("drift", [0.3, -0.3])
 def test_resistance_drift_needs_online_identification(drift):
     """+-30 % R over 60 s: RLS keeps zero false alarms, the fixed model does not."""
-    with_rls = sim("drift", plant__r_drift=drift)
-    fixed = sim("drift", plant__r_drift=drift, rls__enabled="false")
+    with_rls = sim("drift", r_drift=drift)
+    fixed = sim("drift", r_drift=drift, rls__enabled="false")
     assert with_rls.summary["detections"] == 0
     assert fixed.summary["false_alarms"] > 0
     assert with_rls.summary["rls_R_final"] == pytest.approx(1.01 * (1 + drift), rel=0.03)
@@ -119,7 +119,7 @@ def test_deterministic_for_a_seed_and_sensitive_to_it():
 def test_coarse_simulator_substep_agrees_with_the_drive_s_50_us():
     """The simulator's 500 us sub-step against the real-time drive's 50 us: the
     estimate and tracking figures agree within 0.3 rpm (noise of a 10 s run)."""
-    fine = sim("fault-free", duration=10, plant__substep_us=50, plant__command_delay_us=500).summary
+    fine = sim("fault-free", duration=10, plant__substep_us=50, command_delay_us=500).summary
     coarse = sim("fault-free", duration=10).summary
     for k in ("estimate_rms_rpm", "tracking_rms_rpm"):
         assert coarse[k] == pytest.approx(fine[k], abs=0.3)
@@ -188,3 +188,38 @@ def test_the_readme_s_lockstep_figures_are_what_a_run_gives_now(tmp_path):
     bad.write_text(text.replace(row, row.replace("tracking RMS 0.", "tracking RMS 9.")))
     r = subprocess.run(script + ["--readme", str(bad)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 1 and "fault-free 100 rpm" in r.stderr, r.stderr
+
+
+def test_a_scenario_is_the_drive_s_and_the_daemon_s_own_configs(tmp_path):
+    """``drive:`` takes configs/drive.yaml as it is and ``core:`` the daemon's core section:
+    the scenario is built from the same dataclasses (issue 13), and the short keys of
+    issue 3 name the same fields as the full ones."""
+    import yaml
+
+    from hw.config import DriveConfig
+    from smofc_common.config import ConfigError, load
+    from smofc_daemon.daemon.config import DaemonConfig
+
+    f = tmp_path / "full.yaml"
+    f.write_text(yaml.safe_dump({"drive": yaml.safe_load((ROOT / "configs/drive.yaml").read_text()),
+                                 "core": yaml.safe_load((ROOT / "configs/default.yaml").read_text())["core"]}))
+    sc = load_scenario(str(f))
+    assert sc.drive == load(DriveConfig, ROOT / "configs/drive.yaml")
+    assert sc.core == load(DaemonConfig, ROOT / "configs/default.yaml").core
+    # what the simulator derives: the seed and a speed window of one period
+    dc = sc.drive_config()
+    assert dc.sensors.seed == sc.seed and dc.sensors.speed_window == sc.core.period
+    base = load_scenario("incipient")
+    for short, full, value in [("plant.r_scale", "drive.plant.scale.r_scale", 1.2),
+                               ("sensors.speed_noise_rms", "drive.sensors.speed_noise_rms", 2.0),
+                               ("fdi.threshold_rpm", "core.fdi.threshold_rpm", 12.0),
+                               ("period", "core.period", 0.001),
+                               ("fault.slope", "fault.params.slope", 0.7)]:
+        assert set_key(base, short, str(value)) == set_key(base, full, str(value)) != base, short
+    # a bad value is named by the key as given, in one line
+    with pytest.raises(ConfigError, match=r"^fdi\.threshold_rpm: -1\.0 is out of range"):
+        set_key(base, "fdi.threshold_rpm", "-1")
+    with pytest.raises(ConfigError, match=r"^fault\.slope: .*out of range"):
+        set_key(base, "fault.slope", "-1")
+    with pytest.raises(ConfigError, match=r"^fault\.slpoe: unknown key"):
+        set_key(base, "fault.slpoe", "1")

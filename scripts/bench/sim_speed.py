@@ -12,7 +12,7 @@ import argparse
 import json
 import statistics
 
-from smofc_common.config import override
+from smofc.sim.scenario import set_key
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
 
@@ -35,7 +35,7 @@ def main() -> int:
         for _ in range(a.repeat):
             sc = load_scenario(a.scenario)
             for k, v in sets:
-                sc = override(sc, k, v)
+                sc = set_key(sc, k, v)
             s = simulate(sc).summary
             factors.append(s["sim_seconds"] / s["wall_seconds"])
         out[name] = {"realtime_factor_median": round(statistics.median(factors), 1),

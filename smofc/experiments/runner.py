@@ -8,7 +8,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
-from smofc_common.config import override
+from smofc.sim.scenario import set_key
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class Job:
 
         sc = load_scenario(self.scenario)
         for k, v in self.sets:
-            sc = override(sc, k, v)
+            sc = set_key(sc, k, v)
         sc.validate("")
         return sc
 

@@ -37,21 +37,21 @@ def simulate(sc: Scenario, sink=None) -> Result:
     """Run ``sc``; ``sink(k, t, row_dict)`` is called per sample if given (e.g. Rerun)."""
     drive_cfg = sc.drive_config()
     io = DriveIO(drive_cfg)
-    core = ControlCore(sc.core_config())
+    core = ControlCore(sc.core)
     spec = sc.fault.spec()
     if spec is not None:
         io.faults.schedule(spec)
     h = sc.period
     n = int(round(sc.duration / h))
-    delay = sc.plant.command_delay_us * 1e-6
-    sub = sc.plant.substep_us * 1e-6
+    delay = sc.command_delay_us * 1e-6
+    sub = drive_cfg.plant.substep_us * 1e-6
     delay = round(delay / sub) * sub
     plant = io.plant
     sig = {k: [0.0] * n for k in SIGNALS}
     t_ref, w_ref_, w_meas_, w_hat_, w_true_ = sig["t"], sig["w_ref"], sig["w_meas"], sig["w_hat"], sig["w_true"]
     res_, thr_, mode_, iref_, i_, v_ = sig["residual"], sig["threshold"], sig["mode"], sig["i_ref"], sig["i"], sig["V"]
     sw_, si_ = sig["sigma_w"], sig["sigma_i"]
-    r_drift = sc.plant.r_drift
+    r_drift = sc.r_drift
     v_old = 0.0
     wall0 = time.perf_counter()
     k_done = n

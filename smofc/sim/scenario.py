@@ -1,127 +1,146 @@
-"""Simulation scenarios: a typed tree, built-ins, YAML files and ``--set`` overrides."""
+"""Simulation scenarios: {name, duration, seed, settle, drive, core, fault}, built-ins, YAML
+files and ``--set`` overrides.
+
+A scenario is built from the very dataclasses the two programs load: ``drive`` is the
+drive emulator's :class:`hw.config.DriveConfig` (``configs/drive.yaml``'s shape) and
+``core`` the daemon's :class:`smofc_daemon.core.config.CoreConfig` (``configs/default.yaml``'s
+``core:``); ``fault`` names a row of :data:`hw.faults.FAULT_KINDS` and takes that row's
+parameters. A new plant parameter or fault kind therefore reaches ``smofc sim`` with no
+edit here.
+
+Short keys: ``fdi.threshold_rpm``, ``reference.*``, ``controller.kind`` ... stand for
+``core.<section>.*``; ``plant.*`` and ``sensors.*`` for ``drive.plant.*`` and
+``drive.sensors.*``, with ``plant.r_scale`` (and the other ``*_scale`` factors) for
+``drive.plant.scale.r_scale``; ``fault.<param>`` for ``fault.params.<param>``. YAML files
+may use either form; :func:`canonical_key` is the one translation.
+"""
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 from hw.config import DriveConfig
-from hw.faults import FAULT_KINDS, FaultSpec, make_fault
-from hw.plant import FrictionParams, LoadEvent, PlantParams, ScaleParams
-from hw.sensors import SensorParams
-from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, param
-from smofc_daemon.core.config import (
-    ControllerConfig,
-    CoreConfig,
-    FdiConfig,
-    ModelParams,
-    ObserverConfig,
-    ReferenceConfig,
-    RlsConfig,
-)
+from hw.faults import FAULT_KINDS, FaultError, FaultSpec, defaults, make_fault
+from hw.plant import ScaleParams
+from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, override, param
+from smofc_daemon.core.config import CoreConfig
+
+#: every parameter name of some fault kind (a typo is an error; another kind's
+#: parameter is kept for when ``fault.kind`` is switched to it)
+_FAULT_PARAMS = {p.name for k in FAULT_KINDS.values() for p in k.params}
 
 
 @dataclass
-class FaultScenario:
-    """The sensor fault of a run (hw/faults.py kinds; 'none' for a healthy run)."""
+class FaultConfig:
+    """The sensor fault of a run: a row of hw/faults.py FAULT_KINDS ('none': a healthy run).
+    Parameters the scenario leaves out take the row's ``default``."""
 
     kind: str = param("none", choices=["none", *FAULT_KINDS])
-    at: float = param(10.0, "s", min=0)
-    slope: float = param(0.3, "1/s", "incipient Sf", gt=0, max=20)
-    u: float = param(1.0, "rpm/s", "incipient U", min=-1e4, max=1e4)
-    magnitude: float | None = param(None, "rpm", "abrupt offset (null: disconnect) / intermittent burst")
-    on: float = param(0.3, "s", "intermittent mean burst", gt=0)
-    off: float = param(1.0, "s", "intermittent mean gap", gt=0)
-    rate: float = param(10.0, "rpm/s", "drift rate")
-    g: float = param(0.5, "", "gain fault", min=0, max=10)
-    rms: float = param(5.0, "rpm", "noise fault", min=0)
-    seed: int = param(0, "", "intermittent burst seed", min=0)
+    at: float = param(10.0, "s", "start (plant time)", min=0)
+    params: dict = param({}, doc="the kind's parameters by name (hw/faults.py), e.g. slope, u, magnitude")
+
+    def validate(self, prefix: str) -> None:
+        for k in self.params:
+            if k not in _FAULT_PARAMS:
+                key = f"{prefix}.{k}" if prefix else f"fault.{k}"
+                raise ConfigError(f"{key}: unknown key (allowed: kind, at, {', '.join(sorted(_FAULT_PARAMS))})")
+        try:
+            self.spec()
+        except FaultError as exc:  # "incipient.slope: ..." -> "fault.slope: ..."
+            msg = str(exc)
+            raise ConfigError(f"{prefix or 'fault'}.{msg.partition('.')[2] if msg.startswith(self.kind + '.') else msg}") from None
 
     def spec(self) -> FaultSpec | None:
-        k = self.kind
-        if k == "none":
+        if self.kind == "none":
             return None
-        p: dict[str, float] = {}
-        if k == "abrupt" and self.magnitude is not None:
-            p["offset"] = self.magnitude
-        elif k == "incipient":
-            p = {"slope": self.slope, "u": self.u}
-        elif k == "intermittent":
-            p = {"magnitude": self.magnitude if self.magnitude is not None else 30.0, "on": self.on, "off": self.off,
-                 "seed": self.seed}
-        elif k == "drift":
-            p = {"rate": self.rate}
-        elif k == "gain":
-            p = {"g": self.g}
-        elif k == "noise":
-            p = {"rms": self.rms}
-        return make_fault(k, p, start=self.at)
-
-
-@dataclass
-class PlantScenario:
-    r_scale: float = param(1.0, "", "true R / nominal R", gt=0, max=10)
-    l_scale: float = param(1.0, gt=0, max=10)
-    k_scale: float = param(1.0, gt=0, max=10)
-    j_scale: float = param(1.0, gt=0, max=10)
-    b_scale: float = param(1.0, min=0, max=10)
-    r_drift: float = param(0.0, "", "R changes linearly by this fraction over the run", min=-0.9, max=5)
-    friction: bool = param(True)
-    ripple: bool = param(True)
-    loads: list[LoadEvent] = param([])
-    current_noise_rms: float = param(0.005, "A", min=0)
-    speed_noise_rms: float = param(0.0, "rpm", "white noise on the measured speed (noisy sensor)", min=0)
-    substep_us: float = param(500.0, "us", "plant sub-step (the real-time drive uses 50; tests show both agree)", min=1, max=2000)
-    command_delay_us: float = param(500.0, "us", "SYNC -> VOLTAGE_CMD latency modelled (rounded to sub-steps)", min=0, max=1900)
+        names = {p.name for p in FAULT_KINDS[self.kind].params}
+        given = {k: v for k, v in self.params.items() if k in names and v is not None}
+        return make_fault(self.kind, {**defaults(self.kind), **given}, start=self.at)
 
 
 @dataclass
 class Scenario:
     name: str = param("custom")
     duration: float = param(20.0, "s", gt=0, max=36000)
-    seed: int = param(1, min=0)
+    seed: int = param(1, "", "seed of the drive's sensors (sets drive.sensors.seed)", min=0)
     settle_s: float = param(3.0, "s", "metrics ignore the start-up before this", min=0)
-    period: float = param(0.002, "s", gt=0, max=0.1)
-    plant: PlantScenario = field(default_factory=PlantScenario)
-    fault: FaultScenario = field(default_factory=FaultScenario)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
-    model: ModelParams = field(default_factory=ModelParams)
-    observer: ObserverConfig = field(default_factory=ObserverConfig)
-    fdi: FdiConfig = field(default_factory=FdiConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-    rls: RlsConfig = field(default_factory=RlsConfig)
+    command_delay_us: float = param(500.0, "us", "SYNC -> VOLTAGE_CMD latency modelled (rounded to plant sub-steps)",
+                                    min=0, max=1900)
+    r_drift: float = param(0.0, "", "the true R changes linearly by this fraction over the run", min=-0.9, max=5)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    core: CoreConfig = field(default_factory=CoreConfig)
+    fault: FaultConfig = field(default_factory=FaultConfig)
+
+    @property
+    def period(self) -> float:
+        return self.core.period
 
     def validate(self, prefix: str) -> None:
-        sub = self.plant.substep_us * 1e-6
+        sub = self.drive.plant.substep_us * 1e-6
         n = self.period / sub
         if abs(n - round(n)) > 1e-6:
-            raise ConfigError(f"plant.substep_us: {self.plant.substep_us!r} is not allowed (allowed: a divisor of the period {self.period * 1e6:g} us)")
-        self.fault.spec()  # raises FaultError on bad parameters
-
-    def core_config(self) -> CoreConfig:
-        return CoreConfig(period=self.period, model=self.model, observer=self.observer, fdi=self.fdi,
-                          controller=self.controller, rls=self.rls, reference=self.reference)
+            raise ConfigError(f"drive.plant.substep_us: {self.drive.plant.substep_us!r} is not allowed "
+                              f"(allowed: a divisor of the period {self.period * 1e6:g} us)")
 
     def drive_config(self) -> DriveConfig:
-        p = self.plant
-        plant = PlantParams(
-            scale=ScaleParams(p.r_scale, p.l_scale, p.k_scale, p.j_scale, p.b_scale),
-            loads=copy.deepcopy(p.loads),
-            substep_us=p.substep_us,
-        )
-        if not p.friction:
-            plant.friction = FrictionParams(Tc=0.0, Ts=0.0)
-        if not p.ripple:
-            plant.ripple = []
-        sensors = SensorParams(current_noise_rms=p.current_noise_rms, speed_noise_rms=p.speed_noise_rms, seed=self.seed,
-                               speed_window=self.period)
-        return DriveConfig(plant=plant, sensors=sensors)
+        """The drive as simulated: the scenario's seed, and the encoder's speed window
+        one control period (as the DS1104's timer latches it)."""
+        sensors = dataclasses.replace(self.drive.sensors, seed=self.seed, speed_window=self.period)
+        return dataclasses.replace(self.drive, sensors=sensors)
 
 
-#: U = 1 rpm/s calibrates the paper's lost U: the ideal-observer delay
-#: ln(1 + thr Sf/U)/Sf is then 4.08 s at Sf = 0.3, thr = 8 rpm (paper: 4.2 s).
+#: What ``smofc sim`` changes from the two programs' defaults: a 500 us plant sub-step
+#: (10x faster than the real-time drive's 50 us; tests/test_sim.py shows both agree).
+SIM_DEFAULTS: dict[str, Any] = {"drive": {"plant": {"substep_us": 500.0}}}
+
+_CORE_SECTIONS = {f.name for f in dataclasses.fields(CoreConfig)}
+_SCALES = {f.name for f in dataclasses.fields(ScaleParams)}
+
+
+def canonical_key(key: str) -> str:
+    """The full dotted key of a short one (see the module docstring); others unchanged."""
+    head, _, rest = key.partition(".")
+    if head in _CORE_SECTIONS:
+        return f"core.{key}"
+    if head == "plant" and rest:
+        return f"drive.plant.scale.{rest}" if rest in _SCALES else f"drive.{key}"
+    if head == "sensors":
+        return f"drive.{key}"
+    if head == "fault" and rest and rest.partition(".")[0] not in ("kind", "at", "params"):
+        return f"fault.params.{rest}"
+    return key
+
+
+def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v and key not in ("fault.params", "drive.can"):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def canonical(data: dict) -> dict:
+    """A scenario mapping with every short key put in its place."""
+    out: dict = {}
+    for key, v in _flatten(data).items():
+        node = out
+        *path, last = canonical_key(key).split(".")
+        for p in path:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"{key}: '{p}' has no sub-keys")
+            node = nxt
+        node[last] = v
+    return out
+
+
+#: Built-in scenarios (short keys). The fault parameters they leave out are the fault
+#: table's defaults (incipient: Sf 0.3, U 1 rpm/s, the calibration of the paper's lost U).
 BUILTIN: dict[str, dict[str, Any]] = {
     "fault-free": {"duration": 20.0},
     "abrupt": {"duration": 20.0, "fault": {"kind": "abrupt", "at": 10.0}},
@@ -130,26 +149,46 @@ BUILTIN: dict[str, dict[str, Any]] = {
                                                  "on": 0.3, "off": 1.5, "seed": 2}},
     "reversal": {"duration": 20.0, "reference": {"profile": "reversal", "speed_rpm": 500.0, "accel_rpm_s": 1000.0,
                                                  "hold_s": 2.0}, "fdi": {"threshold_rpm": 8.0}},
-    "drift": {"duration": 60.0, "plant": {"r_drift": 0.3, "loads": [{"kind": "step", "at": 0.0, "magnitude": 0.03}]},
+    "drift": {"duration": 60.0, "r_drift": 0.3, "plant": {"loads": [{"kind": "step", "at": 0.0, "magnitude": 0.03}]},
               "rls": {"enabled": True}},
 }
 
 
+def _build(data: dict) -> Scenario:
+    return from_dict(Scenario, deep_merge(SIM_DEFAULTS, canonical(data)))
+
+
 def load_scenario(name_or_file: str) -> Scenario:
     if name_or_file in BUILTIN:
-        return from_dict(Scenario, {"name": name_or_file, **BUILTIN[name_or_file]})
+        return _build({"name": name_or_file, **BUILTIN[name_or_file]})
     if not name_or_file.endswith((".yaml", ".yml")):
         raise ConfigError(f"scenario: {name_or_file!r} is not allowed (allowed: {', '.join(BUILTIN)} or a .yaml file)")
     data = load_yaml(name_or_file)
     base = data.pop("base", None)
-    if base is not None:
-        if base not in BUILTIN:
-            raise ConfigError(f"{name_or_file}: base: {base!r} is not allowed (allowed: {', '.join(BUILTIN)})")
-        data = deep_merge({"name": base, **BUILTIN[base]}, data)
+    if base is not None and base not in BUILTIN:
+        raise ConfigError(f"{name_or_file}: base: {base!r} is not allowed (allowed: {', '.join(BUILTIN)})")
     try:
-        return from_dict(Scenario, data)
+        if base is not None:
+            return _build(deep_merge(canonical({"name": base, **BUILTIN[base]}), canonical(data)))
+        return _build(data)
     except ConfigError as exc:
         raise ConfigError(f"{name_or_file}: {exc}") from None
+
+
+def set_key(sc: Scenario, key: str, raw: str) -> Scenario:
+    """``sc`` with the (short or full) dotted ``key`` set from the YAML scalar ``raw``;
+    a bad key or value raises a one-line ConfigError naming the key as given."""
+    full = canonical_key(key)
+    try:
+        new = override(sc, full, raw)
+        new.fault.validate("fault")
+        new.validate("")
+    except ConfigError as exc:
+        msg = str(exc)
+        if full != key and msg.startswith(full):
+            msg = key + msg[len(full):]
+        raise ConfigError(msg) from None
+    return new
 
 
 def to_plain(sc: Scenario) -> dict:

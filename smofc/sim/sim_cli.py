@@ -8,7 +8,7 @@ import sys
 
 from hw.faults import FaultError
 from smofc_common.cli import fail
-from smofc_common.config import ConfigError, override
+from smofc_common.config import ConfigError
 
 
 def add_parser(sub) -> None:
@@ -33,20 +33,20 @@ def add_parser(sub) -> None:
 
 
 def build(args) -> "object":
-    from smofc.sim.scenario import load_scenario
+    from smofc.sim.scenario import load_scenario, set_key
 
     sc = load_scenario(args.scenario)
     for item in args.set:
         key, eq, raw = item.partition("=")
         if not eq or not key:
             raise ConfigError(f"--set: {item!r} is not allowed (allowed: KEY=VALUE)")
-        sc = override(sc, key.strip(), raw)
+        sc = set_key(sc, key.strip(), raw)
     if args.seed is not None:
         if args.seed < 0:
             raise ConfigError(f"--seed: {args.seed} is out of range (allowed: an integer >= 0)")
         sc = dataclasses.replace(sc, seed=args.seed)
     if args.duration is not None:
-        sc = override(sc, "duration", str(args.duration))
+        sc = set_key(sc, "duration", str(args.duration))
     sc.validate("")
     return sc
 
@@ -65,7 +65,7 @@ def _run(args) -> int:
         sc = build(args)
     except FaultError as exc:
         fail("smofc sim", f"fault.{exc}")
-    problems = check_gains(sc.model, sc.observer)
+    problems = check_gains(sc.core.model, sc.core.observer)
     if problems:
         if not args.force:
             fail("smofc sim", problems[0] + " (use --force to run anyway)")
