@@ -142,7 +142,12 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         assert key in s
     assert s["fault_at_s"] == 3.0 and s["sim_seconds"] == pytest.approx(5.0)
     header = (out / "signals.csv").read_text().splitlines()[0]
-    assert header == "t,w_ref,w_meas,w_hat,w_true,residual,threshold,mode,i_ref,i,V"
+    # issue 3's columns, and exactly the per-tick record the core declares (issue 13)
+    from smofc.sim.lockstep import SIGNALS
+
+    cols = header.split(",")
+    assert set("t w_ref w_meas w_hat w_true residual threshold mode i_ref i V".split()) <= set(cols)
+    assert tuple(cols) == SIGNALS
     assert len((out / "signals.csv").read_text().splitlines()) == 2501
 
 

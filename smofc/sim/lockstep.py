@@ -16,13 +16,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hw.drive_io import DriveIO
-from smofc_common.units import RAD_S_PER_RPM, RPM_PER_RAD_S
-from smofc_daemon.core.core import ControlCore
+from smofc_common.units import RAD_S_PER_RPM
+from smofc_daemon.core.core import RECORD, ControlCore, record
 from smofc_daemon.core.fdi import MODE_NAMES
 from smofc.sim.scenario import Scenario
 
-SIGNALS = ("t", "w_ref", "w_meas", "w_hat", "w_true", "residual", "threshold", "mode", "i_ref", "i", "V",
-           "sigma_w", "sigma_i")
+#: the columns of a run: sample time, the control core's per-tick record (rpm, A, V) and
+#: the plant's true speed (rpm)
+SIGNALS = ("t", *RECORD, "w_true")
 
 
 @dataclass
@@ -43,18 +44,14 @@ def simulate(sc: Scenario, sink=None) -> Result:
         io.faults.schedule(spec)
     h = sc.period
     n = int(round(sc.duration / h))
-    delay = sc.command_delay_us * 1e-6
     sub = drive_cfg.plant.substep_us * 1e-6
-    delay = round(delay / sub) * sub
+    delay = round(sc.command_delay_us * 1e-6 / sub) * sub
     plant = io.plant
-    sig = {k: [0.0] * n for k in SIGNALS}
-    t_ref, w_ref_, w_meas_, w_hat_, w_true_ = sig["t"], sig["w_ref"], sig["w_meas"], sig["w_hat"], sig["w_true"]
-    res_, thr_, mode_, iref_, i_, v_ = sig["residual"], sig["threshold"], sig["mode"], sig["i_ref"], sig["i"], sig["V"]
-    sw_, si_ = sig["sigma_w"], sig["sigma_i"]
+    rows: list[tuple] = []
+    truth: list[float] = []
     r_drift = sc.r_drift
     v_old = 0.0
     wall0 = time.perf_counter()
-    k_done = n
     for k in range(n):
         t = k * h
         if r_drift:
@@ -62,36 +59,25 @@ def simulate(sc: Scenario, sink=None) -> Result:
         sm = io.sample()
         out = core.step(t, sm.speed_meas * RAD_S_PER_RPM, sm.current)
         if not out.finite:
-            k_done = k
             break
         if delay > 0:
             plant.advance(v_old, delay)
-            plant.advance(out.voltage, h - delay)
+            plant.advance(out.V, h - delay)
         else:
-            plant.advance(out.voltage, h)
-        v_old = out.voltage
+            plant.advance(out.V, h)
+        v_old = out.V
         core.update()
-        t_ref[k] = t
-        w_ref_[k] = out.w_ref * RPM_PER_RAD_S
-        w_meas_[k] = sm.speed_meas
-        w_hat_[k] = out.w_hat * RPM_PER_RAD_S
-        w_true_[k] = sm.speed_true
-        res_[k] = out.residual_rpm
-        thr_[k] = out.threshold_rpm
-        mode_[k] = out.mode
-        iref_[k] = out.i_ref
-        i_[k] = sm.current
-        v_[k] = out.voltage
-        sw_[k] = out.sigma_w
-        si_[k] = out.sigma_i
+        rows.append(record(out))
+        truth.append(sm.speed_true)
         if sink is not None:
             sink(k, t, out, sm)
     wall = time.perf_counter() - wall0
-    if k_done < n:
-        for key in sig:
-            del sig[key][k_done:]
+    done = len(rows)
+    sig = {"t": [k * h for k in range(done)]}
+    sig.update(zip(RECORD, map(list, zip(*rows))) if rows else ((name, []) for name in RECORD))
+    sig["w_true"] = truth
     res = Result(sc, sig, list(core.fdi.events))
-    res.summary = summarise(sc, sig, res.events, wall, finite=k_done == n)
+    res.summary = summarise(sc, sig, res.events, wall, finite=done == n)
     if core.rls is not None:
         res.summary["rls_R_final"] = core.rls.R
         res.summary["rls_Kb_final"] = core.rls.Kb
@@ -161,7 +147,7 @@ def write_outputs(res: Result, out_dir: str | Path) -> None:
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     sig = res.signals
-    cols = ("t", "w_ref", "w_meas", "w_hat", "w_true", "residual", "threshold", "mode", "i_ref", "i", "V")
+    cols = SIGNALS
     with open(d / "signals.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)

@@ -16,7 +16,8 @@ reads a clock or a socket. All speeds inside are rad/s; rpm only at the edges.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import operator
+from dataclasses import dataclass, field, fields
 
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.controllers import make_cascade
@@ -28,21 +29,38 @@ from smofc_daemon.core.rls import ResistanceIdentifier
 from smofc_common.units import RPM_PER_RAD_S
 
 
+def _signal(unit: str, doc: str):
+    return field(metadata={"record": True, "unit": unit, "doc": doc})
+
+
 @dataclass
 class CoreOutput:
-    voltage: float  #: V, the command
-    i_ref: float  #: A
-    w_ref: float  #: rad/s
-    w_meas: float  #: rad/s
-    w_hat: float  #: rad/s
-    w_c: float  #: rad/s, the speed fed back
-    residual_rpm: float
-    threshold_rpm: float
-    mode: int  #: SENSOR / ESTIMATED
-    sigma_w: float
-    sigma_i: float
-    event: FdiEvent | None
-    finite: bool
+    """One sample of the control core. The fields marked ``record``, in this order, are the
+    per-tick record: :data:`RECORD` names them, and the simulator's signals and CSV, the
+    telemetry ring and the Rerun stream take their columns from it (one edit adds one).
+    Record units are the display units (rpm, A, V); the core computes in rad/s."""
+
+    w_ref: float = _signal("rpm", "speed reference")
+    w_meas: float = _signal("rpm", "measured speed")
+    w_hat: float = _signal("rpm", "observer estimate")
+    residual: float = _signal("rpm", "|w_meas - w_hat|, as the detector saw it")
+    threshold: float = _signal("rpm", "detection threshold in force")
+    mode: int = _signal("", "feedback mode: SENSOR, ESTIMATED (DBC value table CTRL_STATUS.mode)")
+    i_ref: float = _signal("A", "current reference")
+    i: float = _signal("A", "measured current")
+    V: float = _signal("V", "voltage command")
+    sigma_w: float = _signal("", "speed-loop sliding variable")
+    sigma_i: float = _signal("", "current-loop sliding variable")
+    event: FdiEvent | None = None
+    finite: bool = True
+
+
+#: the per-tick record's fields, in order
+RECORD: tuple[str, ...] = tuple(f.name for f in fields(CoreOutput) if f.metadata.get("record"))
+#: the record's units by field
+RECORD_UNITS: dict[str, str] = {f.name: f.metadata["unit"] for f in fields(CoreOutput) if f.metadata.get("record")}
+#: ``record(out)``: the record's values of a CoreOutput, in RECORD order (one C call)
+record = operator.attrgetter(*RECORD)
 
 
 class ControlCore:
@@ -85,10 +103,11 @@ class ControlCore:
         v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)
         c = self.cascade
         finite = all(math.isfinite(x) for x in (v, w_hat, c.i_ref, c.sigma_w, c.sigma_i))
-        out = CoreOutput(v if finite else 0.0, c.i_ref, w_ref, w_meas, w_hat, w_c,
-                         self.fdi.residual_rpm, self.fdi.threshold_rpm, mode, c.sigma_w, c.sigma_i, ev, finite)
+        r = RPM_PER_RAD_S
+        out = CoreOutput(w_ref * r, w_meas * r, w_hat * r, self.fdi.residual_rpm, self.fdi.threshold_rpm, mode, c.i_ref,
+                         i_meas, v if finite else 0.0, c.sigma_w, c.sigma_i, ev, finite)
         self._last = out
-        self._i_meas = i_meas
+        self._w_meas = w_meas
         return out
 
     def update(self) -> None:
@@ -102,18 +121,18 @@ class ControlCore:
             # Freeze on the filtered residual: single noise peaks must not stop learning,
             # a growing fault must.
             a = self.h / (cfg.rls.freeze_filter_s + self.h)
-            self.residual_filtered += a * (out.residual_rpm - self.residual_filtered)
+            self.residual_filtered += a * (out.residual - self.residual_filtered)
             trusted = out.mode == SENSOR and (self._commissioning or
-                                              self.residual_filtered < cfg.rls.freeze_fraction * out.threshold_rpm)
+                                              self.residual_filtered < cfg.rls.freeze_fraction * out.threshold)
             d = min(cfg.model.command_delay, self.h) / self.h
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
-            if self.rls.update(self._i_meas, v_avg, out.w_meas, trusted):
+            if self.rls.update(out.i, v_avg, self._w_meas, trusted):
                 self.observer.set_electrical(self.rls.R, self.rls.Kb)
-        self.v_before, self.v_held = self.v_held, out.voltage
+        self.v_before, self.v_held = self.v_held, out.V
         self.tick += 1
 
     def clear(self, t: float) -> FdiEvent:
         return self.fdi.clear(self.tick, t)
 
 
-__all__ = ["ControlCore", "CoreOutput", "SENSOR", "ESTIMATED"]
+__all__ = ["ControlCore", "CoreOutput", "RECORD", "RECORD_UNITS", "record", "SENSOR", "ESTIMATED"]

@@ -30,7 +30,7 @@ from smofc_common.frameio import FrameIO
 from smofc_common.rtclock import sleep_until_ns
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
-from smofc_common.units import RPM_PER_RAD_S
+from smofc_daemon.core.core import RECORD, record
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import (CONSUMED, EV_NONE, INIT, NAN, REASONS, RUNNING, SAFE_STOP, STATE_NAMES,
                                       ControllerNode)
@@ -189,19 +189,17 @@ class Daemon:
         node = self.node
         t = k * self.cfg.core.period
         state = node.state
-        mode = node.mode if state in (RUNNING, SAFE_STOP) else NAN
         out = node.out
         tm = self.timing
         if out is not None:
-            r = RPM_PER_RAD_S
-            self.telemetry.push(k, t, time.time(), state, node.reason, mode, out.w_ref * r, node.w_meas_rpm,
-                                out.w_hat * r, out.residual_rpm, out.threshold_rpm, out.i_ref, node.i_meas, out.voltage,
-                                out.sigma_w, out.sigma_i, wake_us, self.exec_ns / 1e3, tm.overruns, node.event)
+            self.telemetry.push(k, t, time.time(), state, node.reason, *record(out), wake_us, self.exec_ns / 1e3,
+                                tm.overruns, node.event)
         else:
-            enc, cur = node._enc, node._cur
-            self.telemetry.push(k, t, time.time(), state, node.reason, mode, NAN,
-                                enc["speed_meas"] if enc is not None else NAN, NAN, NAN, NAN, NAN,
-                                cur["current"] if cur is not None else NAN, node.voltage, NAN, NAN, wake_us,
+            # no core output this tick: what the drive sent, the mode reported, 0 V
+            vals = dict.fromkeys(RECORD, NAN)
+            vals.update(w_meas=node.w_meas_rpm, i=node.i_meas, V=node.voltage,
+                        mode=node.mode if state in (RUNNING, SAFE_STOP) else NAN)
+            self.telemetry.push(k, t, time.time(), state, node.reason, *(vals[n] for n in RECORD), wake_us,
                                 self.exec_ns / 1e3, tm.overruns, node.event)
         node.event = EV_NONE
 
@@ -211,10 +209,11 @@ class Daemon:
         wall = time.time()
         h = self.cfg.core.period
         node = self.node
+        gap = (NAN,) * len(RECORD)
         for j in range(min(n, 1000)):
             k = k0 + j
-            self.telemetry.push(k, k * h, wall, node.state, node.reason, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN,
-                                NAN, NAN, NAN, NAN, self.timing.overruns, EV_NONE)
+            self.telemetry.push(k, k * h, wall, node.state, node.reason, *gap, NAN, NAN, self.timing.overruns,
+                                EV_NONE)
 
     def housekeeping(self, now_ns: int) -> None:
         """Heartbeat, timing report, systemd watchdog and status, the transport's upkeep

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
-from smofc_common.units import RAD_S_PER_RPM, RPM_PER_RAD_S
+from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
@@ -453,7 +453,7 @@ class ControllerNode:
                 log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
         self.out = out
         enable = self.state == RUNNING
-        v = 0.0 if not enable else (out.voltage if out is not None else self._last_v)
+        v = 0.0 if not enable else (out.V if out is not None else self._last_v)
         self.voltage = v
         self._last_v = v
         # the DBC's range (+-100 V) clips; v is finite here (a non-finite output stopped above)
@@ -476,19 +476,18 @@ class ControllerNode:
         return frames
 
     def _status(self, out: CoreOutput | None) -> list[Frame]:
-        r = RPM_PER_RAD_S
         counter = self.last_counter
         if out is None:
             # no sample this tick: repeat the last estimate with the mode in force
             lo = self._last_out if self.state == RUNNING else None
             return [(self._id_status, self._pack_status(
-                mode=self.mode, omega_hat=lo.w_hat * r if lo else 0.0, residual=lo.residual_rpm if lo else 0.0,
-                threshold=lo.threshold_rpm if lo else 0.0, counter=counter))]
+                mode=self.mode, omega_hat=lo.w_hat if lo else 0.0, residual=lo.residual if lo else 0.0,
+                threshold=lo.threshold if lo else 0.0, counter=counter))]
         # values beyond a signal's range saturate there (the DBC's [min|max])
         rls = self.core.rls
-        return [(self._id_status, self._pack_status(mode=out.mode, omega_hat=out.w_hat * r, residual=out.residual_rpm,
-                                                    threshold=out.threshold_rpm, counter=counter)),
-                (self._id_signals, self._pack_signals(w_ref=out.w_ref * r, i_ref=out.i_ref, voltage=out.voltage,
+        return [(self._id_status, self._pack_status(mode=out.mode, omega_hat=out.w_hat, residual=out.residual,
+                                                    threshold=out.threshold, counter=counter)),
+                (self._id_signals, self._pack_signals(w_ref=out.w_ref, i_ref=out.i_ref, voltage=out.V,
                                                       rls_r=rls.R if rls is not None else 0.0))]
 
     # ------------------------------------------------------------ periodic

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from smofc_daemon.core.core import RECORD
+
 log = logging.getLogger("smofc.telemetry")
 
 #: entity path -> ring/signal field
@@ -36,6 +38,8 @@ SCALARS = {
     "sliding/sigma_w": "sigma_w", "sliding/sigma_i": "sigma_i",
     "timing/wake_us": "wake_us", "timing/exec_us": "exec_us", "timing/overruns": "overruns",
 }
+# a record field without a place above still streams, under core/<name>
+SCALARS.update({f"core/{name}": name for name in RECORD if name not in SCALARS.values()})
 TRUE_SPEED = "speed/true"
 #: entity -> (name, RGB, width px): the paper's figures draw reference, measured, true and
 #: estimated speed apart; the threshold is the line the residual must stay under

@@ -38,19 +38,23 @@ from pathlib import Path
 
 import numpy as np
 
-#: One record per control tick. Units: rpm for speeds and residuals, A, V, us.
-FIELDS = (
+from smofc_daemon.core.core import RECORD
+
+#: One record per control tick: the loop's header, the control core's per-tick record
+#: (smofc_daemon.core.core.RECORD: rpm, A, V) and the loop's timing.
+HEAD = (
     "k",          # tick index (SYNC counter before 16-bit wrap)
     "t",          # sample time, s (k * period)
     "wall",       # CLOCK_REALTIME at the tick, s
     "state",      # daemon state (INIT, WAIT_DRIVE, RUNNING, SAFE_STOP)
     "reason",     # SAFE_STOP reason (smofc_daemon.daemon.node.REASONS)
-    "mode",       # feedback mode (SENSOR 0, ESTIMATED 1, SAFE_STOP 2)
-    "w_ref", "w_meas", "w_hat", "residual", "threshold",
-    "i_ref", "i", "V", "sigma_w", "sigma_i",
+)
+TAIL = (
     "wake_us", "exec_us", "overruns",
     "event",      # 0 none, else EVENT_CODES index
 )
+#: ``mode`` in the ring is the mode reported (SAFE_STOP 2 outside RUNNING, DBC CTRL_STATUS.mode)
+FIELDS = HEAD + RECORD + TAIL
 EVENT_CODES = ("", "detection", "readmission", "safe_stop", "running")
 MAGIC = b"SMOFCRNG"
 HEADER = struct.Struct("<8sQQQQQdQ")
