@@ -22,7 +22,7 @@ def test_incipient_is_the_solution_of_eq3():
         dfdt = (incipient_offset(sf, u, tau + h) - incipient_offset(sf, u, tau - h)) / (2 * h)
         assert dfdt == pytest.approx(sf * incipient_offset(sf, u, tau) + u, rel=1e-6)
     assert incipient_offset(sf, u, 0.0) == 0.0
-    # algorithm.md: ideal detection delay ln(1 + thr Sf / U) / Sf = 4.08 s at thr 8 rpm
+    # the ideal detection delay (hw/faults.py, incipient's u) ln(1 + thr Sf / U) / Sf = 4.08 s at thr 8 rpm
     delay = math.log(1 + 8 * sf / u) / sf
     assert incipient_offset(sf, u, delay) == pytest.approx(8.0)
 

@@ -84,7 +84,7 @@ def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
     dc = sim("incipient", fdi__detector="cusum").summary["detection_delay_s"]
     assert d8 is not None and d12 is not None and dc is not None
     assert d12 > d8 > dc
-    # the ideal-observer delays at U = 1 rpm/s are 4.08 s and 5.0 s (algorithm.md);
+    # the ideal-observer delays at U = 1 rpm/s are 4.08 s and 5.0 s (ln(1 + thr Sf/U)/Sf, hw/faults.py);
     # residual noise makes the first crossing earlier, never later than ideal + 0.5 s
     ideal = lambda thr: math.log(1 + thr * 0.3 / 1.0) / 0.3  # noqa: E731
     assert d8 < ideal(8) + 0.5 and d12 < ideal(12) + 0.5

@@ -1,4 +1,4 @@
-"""What ``smofc experiment paper`` runs, and the paper's numbers (algorithm.md's table).
+"""What ``smofc experiment paper`` runs, and the paper's numbers (its Sec. IV, transcribed in PAPER below).
 
 All runs are the built-in lockstep scenarios (smofc/sim/scenario.py) with the
 default plant: 500 Hz, 5 mA current noise, 40,000 counts/rev, 8 rpm threshold, paper
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from smofc.experiments.runner import Job
 
-#: algorithm.md, "Numbers to reproduce" (paper Sec. IV)
+#: the numbers to reproduce, paper Sec. IV
 PAPER = {
     "dd_sf03_thr8_s": 4.2,
     "dd_sf03_thr12_s": 5.6,

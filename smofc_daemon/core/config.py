@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from smofc_common.config import ConfigError, param
+from smofc_protocol.protocol import choice_names
 
 
 @dataclass
@@ -29,8 +30,10 @@ class ModelParams:
 
 @dataclass
 class ObserverConfig:
-    """Generalised super-twisting observer on the current dynamics (Moreno & Osorio 2012)."""
+    """The speed observer: ``kind`` picks one of core/observer.py OBSERVERS; the gains
+    below are the generalised super-twisting observer's (Moreno & Osorio 2012)."""
 
+    kind: str = param("super_twisting", choices=["super_twisting"])
     k1: float = param(8.0, "(rad/s)/A^0.5", "kappa11: gain of the |s|^1/2 term", gt=0)
     k2: float = param(80.0, "(rad/s^2)", "kappa12: gain of the integral (sign) term; must exceed the unmodelled acceleration", gt=0)
     k3: float = param(0.0, "1/A^0.5", "kappa13: linear-term weight of phi1/phi2", min=0)
@@ -122,7 +125,7 @@ class RlsConfig:
 class ReferenceConfig:
     """Speed reference profile (rpm, s). See smofc_daemon/core/reference.py."""
 
-    profile: str = param("ramp_hold", choices=["stop", "step", "ramp_hold", "trapezoid", "reversal", "sine", "staircase"])
+    profile: str = param("ramp_hold", choices=list(choice_names("SPEED_REF", "profile")))
     speed_rpm: float = param(100.0, "rpm", "target / amplitude", min=-3000, max=3000)
     start_s: float = param(0.0, "s", min=0)
     ramp_s: float = param(2.0, "s", "ramp time (ramp_hold, trapezoid)", gt=0)

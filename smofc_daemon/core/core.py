@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, fields
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.controllers import make_cascade
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector, FdiEvent
-from smofc_daemon.core.observer import SuperTwistingObserver
+from smofc_daemon.core.observer import make_observer
 from smofc_daemon.core.reference import Reference
 from smofc_daemon.core.rls import ResistanceIdentifier
 
@@ -68,7 +68,7 @@ class ControlCore:
         self.cfg = cfg
         h = cfg.period
         self.h = h
-        self.observer = SuperTwistingObserver(cfg.model, cfg.observer, h)
+        self.observer = make_observer(cfg.model, cfg.observer, h)
         self.fdi = FaultDetector(cfg.fdi)
         self.cascade = make_cascade(cfg.model, cfg.controller, h)
         self.reference = Reference(cfg.reference)

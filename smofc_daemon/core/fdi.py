@@ -19,9 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from smofc_daemon.core.config import FdiConfig
+from smofc_protocol.protocol import choice_names, enum_codes
 
-SENSOR, ESTIMATED, SAFE_STOP = 0, 1, 2
-MODE_NAMES = ("SENSOR", "ESTIMATED", "SAFE_STOP")
+#: the feedback modes, by their codes on the wire (CTRL_STATUS.mode and CTRL_HEARTBEAT.mode)
+MODE_NAMES = choice_names("CTRL_STATUS", "mode")
+SENSOR, ESTIMATED, SAFE_STOP = enum_codes("CTRL_STATUS", "mode", "SENSOR", "ESTIMATED", "SAFE_STOP")
+if choice_names("CTRL_HEARTBEAT", "mode") != MODE_NAMES:
+    raise RuntimeError("the DBC's CTRL_STATUS.mode and CTRL_HEARTBEAT.mode value tables disagree")
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,37 @@ ZOH removes.)
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 from smofc_daemon.core.config import ModelParams, ObserverConfig
+
+
+class SpeedObserver(Protocol):
+    """What the control core and the daemon call on an observer (all of it). Speeds rad/s,
+    currents A, voltages V, times s. Register a new one in :data:`OBSERVERS` and add its
+    name to ``observer.kind``'s choices (core/config.py)."""
+
+    def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float): ...
+
+    @staticmethod
+    def check(model: ModelParams, cfg: ObserverConfig) -> list[str]:
+        """Start-up check of the gains: one line per violated condition (empty: fine)."""
+
+    def set_step(self, h: float) -> None:
+        """The next update closes ``h`` s (a multiple of the period after missed samples)."""
+
+    def set_delay(self, delay: float) -> None:
+        """The last command reached the drive ``delay`` s after its sample."""
+
+    def set_electrical(self, R: float, Kb: float) -> None:
+        """New R (ohm) and Kb (V s/rad), from online identification."""
+
+    def reset(self, i: float, w: float) -> None:
+        """Restart from a measured current and speed (after SAFE_STOP)."""
+
+    def update(self, i_meas: float, v_held: float, v_before: float | None = None) -> float:
+        """One sample: the current now, the command held over the step and the one before
+        it (held for the command delay) -> the speed estimate w_hat."""
 
 
 class GainError(ValueError):
@@ -45,6 +74,11 @@ class GainError(ValueError):
 
 
 def check_gains(model: ModelParams, cfg: ObserverConfig) -> list[str]:
+    """The configured observer's start-up check of its gains; return the violations."""
+    return OBSERVERS[cfg.kind].check(model, cfg)
+
+
+def _check_super_twisting(model: ModelParams, cfg: ObserverConfig) -> list[str]:
     """Sufficient conditions for finite-time convergence; return the violations.
 
     In the scaled error x1 = s L/Kb the error dynamics are a super-twisting system
@@ -68,6 +102,8 @@ def check_gains(model: ModelParams, cfg: ObserverConfig) -> list[str]:
 
 class SuperTwistingObserver:
     """State: i_hat (A) and z (rad/s, = -w_hat). Step: :meth:`update` per sample."""
+
+    check = staticmethod(_check_super_twisting)
 
     def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float):
         self.cfg = cfg
@@ -165,3 +201,11 @@ class SuperTwistingObserver:
         if cfg.acceleration_feedforward and cfg.load_adaptation > 0:
             self.T_hat -= h * cfg.load_adaptation * self.J * inj
         return -self.z
+
+
+#: observer.kind -> class (each a :class:`SpeedObserver`)
+OBSERVERS: dict[str, type] = {"super_twisting": SuperTwistingObserver}
+
+
+def make_observer(model: ModelParams, cfg: ObserverConfig, h: float) -> SpeedObserver:
+    return OBSERVERS[cfg.kind](model, cfg, h)

@@ -95,6 +95,8 @@ PROFILE_PARAMS: dict[str, tuple[str, ...]] = {
     "sine": ("speed_rpm", "period_s", "offset_rpm"),
     "staircase": ("speed_rpm", "steps", "hold_s"),
 }
+if list(PROFILE_PARAMS) != ReferenceConfig.__dataclass_fields__["profile"].metadata["choices"]:
+    raise RuntimeError("PROFILE_PARAMS and the DBC's SPEED_REF.profile value table disagree")
 
 
 def reference_from_params(profile: str, params: dict[str, float], start_s: float) -> ReferenceConfig:

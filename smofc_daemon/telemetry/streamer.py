@@ -20,11 +20,11 @@ import time
 import numpy as np
 
 from smofc_common.procs import pid_alive
+from smofc_daemon.core.fdi import MODE_NAMES
 from smofc_daemon.telemetry.ring import EVENT_CODES, RingReader
 from smofc_daemon.telemetry.rerun_sink import WEB_PORT, RerunSink, Spec
 
 log = logging.getLogger("smofc.telemetry")
-MODE_NAMES = ("SENSOR", "ESTIMATED", "SAFE_STOP")
 
 
 class TruthTap:
@@ -150,7 +150,7 @@ def _event_text(code: int, row) -> str:
         r = int(row["reason"])
         return f"SAFE_STOP at t = {row['t']:.3f} s (tick {int(row['k'])}): {REASONS[r] if 0 <= r < len(REASONS) else r}; 0 V"
     return (f"{name} at t = {row['t']:.3f} s (tick {int(row['k'])}): residual {row['residual']:.2f} rpm, "
-            f"threshold {row['threshold']:.2f} rpm, feedback {MODE_NAMES[int(row['mode'])] if 0 <= row['mode'] < 3 else '?'}")
+            f"threshold {row['threshold']:.2f} rpm, feedback {MODE_NAMES[int(row['mode'])] if 0 <= row['mode'] < len(MODE_NAMES) else '?'}")
 
 
 def main(argv: list[str] | None = None) -> int:
