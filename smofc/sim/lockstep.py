@@ -12,8 +12,11 @@ import csv
 import json
 import math
 import time
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from hw.drive_io import DriveIO
 from smofc_common.units import RAD_S_PER_RPM
@@ -47,8 +50,10 @@ def simulate(sc: Scenario, sink=None) -> Result:
     sub = drive_cfg.plant.substep_us * 1e-6
     delay = round(sc.command_delay_us * 1e-6 / sub) * sub
     plant = io.plant
-    rows: list[tuple] = []
-    truth: list[float] = []
+    # one flat buffer of records: no object per tick survives the tick (a list of tuples
+    # would keep the garbage collector busy; measured 5 % of the run)
+    rows = array("d")
+    truth = array("d")
     r_drift = sc.r_drift
     v_old = 0.0
     wall0 = time.perf_counter()
@@ -67,15 +72,16 @@ def simulate(sc: Scenario, sink=None) -> Result:
             plant.advance(out.V, h)
         v_old = out.V
         core.update()
-        rows.append(record(out))
+        rows.extend(record(out))
         truth.append(sm.speed_true)
         if sink is not None:
             sink(k, t, out, sm)
     wall = time.perf_counter() - wall0
-    done = len(rows)
+    done = len(truth)
+    cols = np.frombuffer(rows, dtype=np.float64).reshape(done, len(RECORD)).T
     sig = {"t": [k * h for k in range(done)]}
-    sig.update(zip(RECORD, map(list, zip(*rows))) if rows else ((name, []) for name in RECORD))
-    sig["w_true"] = truth
+    sig.update(zip(RECORD, cols.tolist()))
+    sig["w_true"] = truth.tolist()
     res = Result(sc, sig, list(core.fdi.events))
     res.summary = summarise(sc, sig, res.events, wall, finite=done == n)
     if core.rls is not None:
