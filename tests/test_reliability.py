@@ -75,8 +75,8 @@ def test_any_plausible_sample_sequence_gives_a_finite_bounded_command(samples):
     core = ControlCore(cfg)
     for k, (w_rpm, i) in enumerate(samples):
         out = core.step(k * cfg.period, w_rpm / RPM_PER_RAD_S, i)
-        assert out.finite and math.isfinite(out.voltage)
-        assert abs(out.voltage) <= cfg.model.v_max + 1e-9
+        assert out.finite and math.isfinite(out.V)
+        assert abs(out.V) <= cfg.model.v_max + 1e-9
         core.update()
 
 
