@@ -24,9 +24,10 @@ security:
   accept_remote_reference: true
   accept_remote_commands: true
 core:
+  preset: robust           # robust (default: online R and Kb, adaptive threshold, CUSUM) | paper (configs/paper.yaml)
   period: 0.002
   reference: {profile: ramp_hold, speed_rpm: 100.0, ramp_s: 2.0}
-  fdi: {threshold_rpm: 8.0, policy: paper, detector: threshold}
+  fdi: {threshold_rpm: 8.0}
   controller: {kind: itsm}
 telemetry:
   rerun: "off"             # off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (quoted: YAML reads off as false)

@@ -29,29 +29,40 @@ MARKERS = {
     "controllers": ("<!-- controller-table:begin (scripts/readme_figures.py) -->", "<!-- controller-table:end -->"),
 }
 #: (run, scenario, overrides, figures: (label, summary key, unit)), the command to repeat it
+P = {"preset": "paper"}
+REV = {"reference.profile": "reversal", "reference.speed_rpm": 500, "reference.accel_rpm_s": 1000,
+       "reference.hold_s": 2, "duration": 30}
 CLOSED_LOOP = [
     ("fault-free 100 rpm", "fault-free", {}, [("estimate RMS", "estimate_rms_rpm", "rpm"),
                                               ("tracking RMS", "tracking_rms_rpm", "rpm")]),
     ("abrupt disconnect at 10 s", "abrupt", {}, [("detection delay", "detection_delay_s", "s"),
                                                  ("true speed after it at least", "post_fault_min_true_over_ref", "%"),
                                                  ("RMS after detection", "tracking_rms_after_detection_rpm", "rpm")]),
-    ("incipient, paper policy, 4 rpm", "incipient", {"fdi.threshold_rpm": 4.0}, [("detections", "detections", "")]),
-    ("same, robust policy", "incipient", {"fdi.threshold_rpm": 4.0, "fdi.policy": "robust"},
-     [("detections", "detections", "")]),
-    ("incipient, threshold 8 rpm (paper 4.2 s)", "incipient", {}, [("detection delay", "detection_delay_s", "s")]),
-    ("incipient, threshold 12 rpm (paper 5.6 s)", "incipient", {"fdi.threshold_rpm": 12.0},
+    ("incipient (Sf 0.3, U 1 rpm/s), default", "incipient", {}, [("detection delay", "detection_delay_s", "s"),
+                                                                 ("detections", "detections", "")]),
+    ("same, paper preset (threshold 8 rpm; paper 4.2 s at its U)", "incipient", P,
      [("detection delay", "detection_delay_s", "s")]),
-    ("incipient, CUSUM", "incipient", {"fdi.detector": "cusum"}, [("detection delay", "detection_delay_s", "s")]),
-    ("R +30 % over 60 s, fixed model", "drift", {"rls.enabled": False}, [("detections", "detections", "")]),
-    ("R +30 % over 60 s, RLS", "drift", {}, [("detections", "detections", "")]),
+    ("paper preset, threshold 12 rpm (paper 5.6 s)", "incipient", {**P, "fdi.threshold_rpm": 12.0},
+     [("detection delay", "detection_delay_s", "s")]),
+    ("paper preset, 4 rpm", "incipient", {**P, "fdi.threshold_rpm": 4.0}, [("detections", "detections", "")]),
+    ("same, robust policy", "incipient", {**P, "fdi.threshold_rpm": 4.0, "fdi.policy": "robust"},
+     [("detections", "detections", "")]),
+    ("reversals +-500 rpm, R +10 %, default", "fault-free", {**REV, "plant.r_scale": 1.1},
+     [("false detections", "detections", ""), ("estimate RMS", "estimate_rms_rpm", "rpm")]),
+    ("same, paper preset", "fault-free", {**P, **REV, "plant.r_scale": 1.1},
+     [("false detections", "detections", ""), ("estimate RMS", "estimate_rms_rpm", "rpm")]),
+    ("R +30 % over 60 s, default", "drift", {}, [("detections", "detections", "")]),
+    ("same, paper preset (fixed model)", "drift", {**P, "rls.enabled": False}, [("detections", "detections", "")]),
 ]
 CONTROLLER_KEYS = ("detection_delay_s", "recovery_time_s", "post_fault_peak_deviation_rpm",
                    "tracking_rms_after_detection_rpm", "tracking_rms_rpm")
 
 
 def _run(scenario: str, overrides: dict) -> dict:
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, preset=overrides.get("preset"))
     for k, v in overrides.items():
+        if k == "preset":
+            continue
         sc = set_key(sc, k, str(v).lower() if isinstance(v, bool) else str(v))
     return simulate(sc).summary
 
@@ -65,7 +76,8 @@ def _fmt(v) -> str:
 
 
 def _command(scenario: str, overrides: dict) -> str:
-    sets = "".join(f" --set {k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in overrides.items())
+    sets = "".join(f" --preset {v}" if k == "preset" else f" --set {k}={str(v).lower() if isinstance(v, bool) else v}"
+                   for k, v in overrides.items())
     return f"`smofc sim --scenario {scenario}{sets} --out DIR`"
 
 

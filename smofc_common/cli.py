@@ -35,12 +35,25 @@ def can_kwargs(section: dict, args: argparse.Namespace) -> dict:
 
 
 def load_with_can(cls: type, args: argparse.Namespace):
-    """Load config ``cls`` from ``args.config`` (None: built-in) with --can-* applied."""
+    """Load config ``cls`` from ``args.config`` (None: built-in) with --can-* applied, and
+    ``--preset`` (if the command has it) as ``core.preset``."""
     import dataclasses
 
-    from smofc_common.config import load
+    from smofc_common.config import ConfigError, from_dict, load, load_yaml
 
-    cfg = load(cls, args.config)
+    preset = getattr(args, "preset", None)
+    if preset is None:
+        cfg = load(cls, args.config)
+    else:
+        data = load_yaml(args.config) if args.config else {}
+        core = data.get("core") or {}
+        if not isinstance(core, dict):
+            raise ConfigError(f"{args.config}: core: {core!r} is not allowed (allowed: a mapping)")
+        data["core"] = {**core, "preset": preset}
+        try:
+            cfg = from_dict(cls, data)
+        except ConfigError as exc:
+            raise ConfigError(f"{args.config}: {exc}" if args.config else str(exc)) from None
     cfg = dataclasses.replace(cfg, can=can_kwargs(cfg.can, args))
     cfg.validate("")
     return cfg

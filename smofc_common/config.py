@@ -120,6 +120,9 @@ def _keys(cls: type) -> str:
 
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     """Build dataclass ``cls`` from ``data``, validating every key and value."""
+    prepare = getattr(cls, "prepare", None)
+    if prepare is not None:  # e.g. a preset filling the keys data leaves out
+        data = prepare(data, prefix)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for k in data:

@@ -100,27 +100,36 @@ def test_missed_samples_stretch_the_observer_step():
     assert core.observer.h == pytest.approx(core.h)
 
 
-def test_commissioning_inhibits_detection_then_lets_it_act():
-    """rls.commissioning_s = 1: a residual far over the threshold raises no alarm before
-    1 s (the model is being learnt), and does after."""
+def _commissioning_run(offset_rpm: float, at: float = 0.2):
     from hw.plant import Plant, PlantParams
 
     cfg = CoreConfig(rls=RlsConfig(enabled=True, commissioning_s=1.0))
     core, plant = ControlCore(cfg), Plant(PlantParams(substep_us=500.0))
     modes = []
-    for k in range(1000):
+    for k in range(1500):
         t = k * core.h
-        out = core.step(t, plant.state.w + (50 * RAD_S_PER_RPM if t >= 0.2 else 0.0), plant.state.i)
+        out = core.step(t, plant.state.w + (offset_rpm * RAD_S_PER_RPM if t >= at else 0.0), plant.state.i)
         plant.advance(out.V, core.h)
         core.update()
-        modes.append((t, out.mode, out.residual))
-    assert all(m == SENSOR for t, m, _ in modes if t < 1.0)
-    assert min(r for t, _, r in modes if 0.3 < t < 1.0) > cfg.fdi.threshold_rpm
-    assert any(m == ESTIMATED for t, m, _ in modes if t >= 1.0)
+        modes.append((t, out.mode, out.residual, out.threshold))
+    return cfg, modes
+
+
+def test_commissioning_inhibits_detection_then_lets_it_act():
+    """rls.commissioning_s = 1: a 15 rpm offset (over the threshold, under instant_factor
+    thresholds) raises no alarm before 1 s (a model error is being learnt, and partly is),
+    and the same offset after 1 s is detected."""
+    cfg, modes = _commissioning_run(15.0)
+    assert all(m == SENSOR for t, m, *_ in modes if t < 1.0)
+    assert any(thr < r < cfg.fdi.instant_factor * thr for t, _, r, thr in modes if 0.2 < t < 1.0)
+    _, modes = _commissioning_run(15.0, at=1.2)
+    assert any(m == ESTIMATED for t, m, *_ in modes if t >= 1.2)
 
 
 class _Oracle:
     """A throw-away observer: it 'estimates' a fixed 42 rpm and records what it is told."""
+
+    s = 0.0
 
     def __init__(self, model, cfg, h):
         self.h, self.calls = h, []

@@ -84,7 +84,9 @@ def test_the_loop_runs_answers_every_sync_and_tracks(stack, channel):
 
 def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, procs):
     drive, daemon, node = stack
-    node.pump(time.monotonic() + 2.5)  # past the ramp (reading, so nothing stale queues up)
+    # past the ramp and the default's 3 s commissioning window (rls.commissioning_s: the
+    # sensor is trusted in it), reading, so nothing stale queues up
+    node.pump(time.monotonic() + 3.5)
     node.seen.clear()
     inj = subprocess.Popen(SMOFC + ["inject", "abrupt", "--can-channel", channel, "--no-confirm"], env=os.environ.copy())
     procs.procs.append(inj)

@@ -23,7 +23,7 @@ def feed(det: FaultDetector, residuals, w_ref=100.0):
 
 
 def test_paper_policy_follows_the_residual_sample_by_sample():
-    det = FaultDetector(FdiConfig(threshold_rpm=4.0, policy="paper"))
+    det = FaultDetector(FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="paper"))
     modes = feed(det, [3.9, 4.1, 3.9, 4.1, 4.2, 3.0])
     assert modes == [SENSOR, ESTIMATED, SENSOR, ESTIMATED, ESTIMATED, SENSOR]
     kinds = [e.kind for e in det.events]
@@ -33,7 +33,8 @@ def test_paper_policy_follows_the_residual_sample_by_sample():
 
 
 def test_robust_policy_debounces_holds_and_readmits():
-    cfg = FdiConfig(threshold_rpm=4.0, policy="robust", debounce_s=0.01, hysteresis=0.5, readmit_s=0.1)
+    cfg = FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.01,
+                    hysteresis=0.5, readmit_s=0.1, instant_factor=None)
     det = FaultDetector(cfg)
     # a 4-sample spike (8 ms < 10 ms debounce) is ignored
     assert feed(det, [5.0] * 4 + [0.0])[-1] == SENSOR and not det.events
@@ -47,14 +48,16 @@ def test_robust_policy_debounces_holds_and_readmits():
 
 
 def test_latch_needs_an_operator_clear():
-    det = FaultDetector(FdiConfig(threshold_rpm=4.0, policy="robust", debounce_s=0.0, latch=True))
+    det = FaultDetector(FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.0,
+                                  latch=True))
     assert feed(det, [5.0] + [0.0] * 2000)[-1] == ESTIMATED
     ev = det.clear(2001, 4.002)
     assert det.mode == SENSOR and ev.kind == "clear"
 
 
 def test_relative_threshold_has_a_floor():
-    det = FaultDetector(FdiConfig(threshold_mode="relative", threshold_percent=8.0, threshold_floor_rpm=4.0))
+    det = FaultDetector(FdiConfig(threshold_mode="relative", detector="threshold", policy="paper", threshold_percent=8.0,
+                                  threshold_floor_rpm=4.0))
     assert det.threshold(100.0) == pytest.approx(8.0)
     assert det.threshold(-500.0) == pytest.approx(40.0)
     assert det.threshold(10.0) == pytest.approx(4.0)
@@ -63,8 +66,9 @@ def test_relative_threshold_has_a_floor():
 def test_cusum_accumulates_a_small_persistent_residual():
     """3 rpm forever is never above an 8 rpm threshold; the CUSUM (nu 2, H 1 rpm s)
     alarms after (1 rpm s)/(3 - 2 rpm) = 1 s."""
-    thr = FaultDetector(FdiConfig(threshold_rpm=8.0))
-    cus = FaultDetector(FdiConfig(threshold_rpm=8.0, detector="cusum", cusum_drift_rpm=2.0, cusum_h_rpm_s=1.0))
+    thr = FaultDetector(FdiConfig(threshold_rpm=8.0, threshold_mode="absolute", detector="threshold", policy="paper"))
+    cus = FaultDetector(FdiConfig(threshold_rpm=8.0, threshold_mode="absolute", detector="cusum", cusum_drift_rpm=2.0,
+                                  cusum_h_rpm_s=1.0, policy="paper"))
     assert ESTIMATED not in feed(thr, [3.0] * 1000)
     modes = feed(cus, [3.0] * 1000)
     k = modes.index(ESTIMATED)

@@ -49,7 +49,7 @@ DRIVE_SIDE = textwrap.dedent('''
 
 
 def _copy_tree(dst):
-    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     for f in files:
         if f.startswith(("docs/", "tests/browser/")) or not (ROOT / f).is_file():
             continue

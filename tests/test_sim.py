@@ -18,8 +18,8 @@ from tests.conftest import ROOT, run_cli
 LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"
 
 
-def sim(name: str, **sets):
-    sc = load_scenario(name)
+def sim(name: str, preset: str | None = None, **sets):
+    sc = load_scenario(name, preset=preset)
     for k, v in sets.items():
         sc = set_key(sc, k.replace("__", "."), str(v))
     sc.validate("")
@@ -71,17 +71,17 @@ def test_the_same_core_runs_at_1_and_2_khz(period):
 
 
 def test_incipient_paper_policy_chatters_at_4_rpm_and_robust_does_not():
-    paper = sim("incipient", fdi__threshold_rpm=4)
-    robust = sim("incipient", fdi__threshold_rpm=4, fdi__policy="robust")
+    paper = sim("incipient", "paper", fdi__threshold_rpm=4)
+    robust = sim("incipient", "paper", fdi__threshold_rpm=4, fdi__policy="robust")
     assert paper.summary["detections"] >= 3  # repeated reconfiguration (Fig. 9c)
     assert robust.summary["detections"] == 1
     assert paper.summary["false_alarms"] == robust.summary["false_alarms"] == 0
 
 
 def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
-    d8 = sim("incipient").summary["detection_delay_s"]
-    d12 = sim("incipient", fdi__threshold_rpm=12).summary["detection_delay_s"]
-    dc = sim("incipient", fdi__detector="cusum").summary["detection_delay_s"]
+    d8 = sim("incipient", "paper").summary["detection_delay_s"]
+    d12 = sim("incipient", "paper", fdi__threshold_rpm=12).summary["detection_delay_s"]
+    dc = sim("incipient", "paper", fdi__detector="cusum").summary["detection_delay_s"]
     assert d8 is not None and d12 is not None and dc is not None
     assert d12 > d8 > dc
     # the ideal-observer delays at U = 1 rpm/s are 4.08 s and 5.0 s (ln(1 + thr Sf/U)/Sf, hw/faults.py);
@@ -93,8 +93,10 @@ def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
 @pytest.mark.parametrize("drift", [0.3, -0.3])
 def test_resistance_drift_needs_online_identification(drift):
     """+-30 % R over 60 s: RLS keeps zero false alarms, the fixed model does not."""
-    with_rls = sim("drift", r_drift=drift)
-    fixed = sim("drift", r_drift=drift, rls__enabled="false")
+    # the paper preset with its RLS switched on (no rate limit): R +-30 % in 60 s is
+    # 0.5 %/s, faster than the default's rate limit (README "The default is robust")
+    with_rls = sim("drift", "paper", r_drift=drift)
+    fixed = sim("drift", "paper", r_drift=drift, rls__enabled="false")
     assert with_rls.summary["detections"] == 0
     assert fixed.summary["false_alarms"] > 0
     assert with_rls.summary["rls_R_final"] == pytest.approx(1.01 * (1 + drift), rel=0.03)

@@ -1,14 +1,17 @@
 """What ``smofc experiment paper`` runs, and the paper's numbers (its Sec. IV, transcribed in PAPER below).
 
 All runs are the built-in lockstep scenarios (smofc/sim/scenario.py) with the
-default plant: 500 Hz, 5 mA current noise, 40,000 counts/rev, 8 rpm threshold, paper
-policy and threshold detector unless a job says otherwise. U, the incipient fault's
+default plant and the ``paper`` preset: 500 Hz, 5 mA current noise, 40,000 counts/rev,
+8 rpm threshold, paper policy and threshold detector unless a job says otherwise. U, the incipient fault's
 lost constant, is calibrated once per run of the command (:func:`calibration_jobs`).
 """
 
 from __future__ import annotations
 
 from smofc.experiments.runner import Job
+
+#: every job of the reproduction runs the paper's configuration (the default is robust)
+PRESET = "paper"
 
 #: the numbers to reproduce, paper Sec. IV
 PAPER = {
@@ -46,11 +49,11 @@ def incipient(slope: float, u: float, seed: int, detector: str = "paper", thr: f
 
 
 def calibration_jobs(u: float, seeds=SEEDS) -> list[Job]:
-    return [Job(f"cal/{u:.5f}/{s}", "incipient", incipient(0.3, u, s)) for s in seeds]
+    return [Job(f"cal/{u:.5f}/{s}", "incipient", incipient(0.3, u, s), preset=PRESET) for s in seeds]
 
 
 def sweep_jobs(u: float, slopes=SLOPES, seeds=SEEDS) -> list[Job]:
-    return [Job(f"sweep/{det}/{sf}/{s}", "incipient", incipient(sf, u, s, det))
+    return [Job(f"sweep/{det}/{sf}/{s}", "incipient", incipient(sf, u, s, det), preset=PRESET)
             for det in DETECTORS for sf in slopes for s in seeds]
 
 
@@ -59,13 +62,14 @@ def false_alarm_jobs(hours: float, chunk_s: float = 900.0) -> list[Job]:
     each with its own seed; the same chunks for both detectors."""
     n = max(1, int(round(hours * 3600.0 / chunk_s)))
     dur = hours * 3600.0 / n
-    return [Job(f"far/{det}/{c}", "fault-free", _s(("duration", dur), ("seed", 1000 + c)) + DETECTORS[det])
+    return [Job(f"far/{det}/{c}", "fault-free", _s(("duration", dur), ("seed", 1000 + c)) + DETECTORS[det],
+                preset=PRESET)
             for det in DETECTORS for c in range(n)]
 
 
 def experiment_jobs(u: float) -> list[Job]:
     """Experiments 1-6 (one seed each, signals kept for figures and recordings)."""
-    J = lambda key, scen, *pairs: Job(key, scen, _s(*pairs), keep_signals=True)  # noqa: E731
+    J = lambda key, scen, *pairs: Job(key, scen, _s(*pairs), keep_signals=True, preset=PRESET)  # noqa: E731
     jobs = [
         # 1. abrupt: disconnected at 10 s while ramping (0 -> 100 rpm over 15 s), Fig. 2 / 8
         J("abrupt", "abrupt", ("reference.ramp_s", 15.0), ("duration", 20.0)),

@@ -19,11 +19,12 @@ class Job:
     scenario: str
     sets: tuple[tuple[str, str], ...] = ()
     keep_signals: bool = False  #: return the signals (for figures and recordings)
+    preset: str = "robust"  #: core preset (smofc_daemon/core/presets.py), applied before ``sets``
 
     def build(self):
         from smofc.sim.scenario import load_scenario
 
-        sc = load_scenario(self.scenario)
+        sc = load_scenario(self.scenario, preset=self.preset)
         for k, v in self.sets:
             sc = set_key(sc, k, v)
         sc.validate("")

@@ -158,21 +158,34 @@ def _build(data: dict) -> Scenario:
     return from_dict(Scenario, deep_merge(SIM_DEFAULTS, canonical(data)))
 
 
-def load_scenario(name_or_file: str) -> Scenario:
+def load_scenario(name_or_file: str, preset: str | None = None) -> Scenario:
+    """A built-in or a YAML file; ``preset`` (smofc_daemon/core/presets.py) goes under the
+    core keys the scenario gives (as ``core.preset`` in the file would)."""
+    if preset is not None:
+        base = load_scenario(name_or_file)
+        data = canonical({"name": base.name, **(BUILTIN.get(name_or_file) or _file_data(name_or_file))})
+        data.setdefault("core", {})["preset"] = preset
+        try:
+            return _build(data)
+        except ConfigError as exc:
+            raise ConfigError(f"--preset: {exc}" if str(exc).startswith("core.preset") else str(exc)) from None
     if name_or_file in BUILTIN:
         return _build({"name": name_or_file, **BUILTIN[name_or_file]})
     if not name_or_file.endswith((".yaml", ".yml")):
         raise ConfigError(f"scenario: {name_or_file!r} is not allowed (allowed: {', '.join(BUILTIN)} or a .yaml file)")
-    data = load_yaml(name_or_file)
-    base = data.pop("base", None)
-    if base is not None and base not in BUILTIN:
-        raise ConfigError(f"{name_or_file}: base: {base!r} is not allowed (allowed: {', '.join(BUILTIN)})")
     try:
-        if base is not None:
-            return _build(deep_merge(canonical({"name": base, **BUILTIN[base]}), canonical(data)))
-        return _build(data)
+        return _build(_file_data(name_or_file))
     except ConfigError as exc:
         raise ConfigError(f"{name_or_file}: {exc}") from None
+
+
+def _file_data(path: str) -> dict:
+    """A scenario file's mapping, its ``base:`` built-in merged under it (canonical keys)."""
+    data = load_yaml(path)
+    base = data.pop("base", None)
+    if base is not None and base not in BUILTIN:
+        raise ConfigError(f"{path}: base: {base!r} is not allowed (allowed: {', '.join(BUILTIN)})")
+    return deep_merge(canonical({"name": base, **BUILTIN[base]}), canonical(data)) if base is not None else data
 
 
 def set_key(sc: Scenario, key: str, raw: str) -> Scenario:
@@ -180,6 +193,9 @@ def set_key(sc: Scenario, key: str, raw: str) -> Scenario:
     a bad key or value raises a one-line ConfigError naming the key as given."""
     full = canonical_key(key)
     try:
+        if full == "core.preset":
+            raise ConfigError(f"{key}: is set at load (allowed: --preset NAME, or core: {{preset: NAME}} in the "
+                              "scenario file), so that it goes under the scenario's own keys")
         new = override(sc, full, raw)
         new.fault.validate("fault")
         new.validate("")

@@ -23,6 +23,7 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key, e.g. fault.at=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
+    p.add_argument("--preset", metavar="NAME", help="core preset before the --set keys: robust (the default) or paper")
     p.add_argument("--seed", type=int, help="random seed of the drive's sensors")
     p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -35,7 +36,7 @@ def add_parser(sub) -> None:
 def build(args) -> "object":
     from smofc.sim.scenario import load_scenario, set_key
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, preset=args.preset)
     for item in args.set:
         key, eq, raw = item.partition("=")
         if not eq or not key:

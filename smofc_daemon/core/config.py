@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from smofc_common.config import ConfigError, param
+from smofc_common.config import ConfigError, deep_merge, param
+from smofc_daemon.core.presets import PRESETS
 from smofc_protocol.protocol import choice_names
 
 
@@ -38,7 +39,7 @@ class ObserverConfig:
     k2: float = param(80.0, "(rad/s^2)", "kappa12: gain of the integral (sign) term; must exceed the unmodelled acceleration", gt=0)
     k3: float = param(0.0, "1/A^0.5", "kappa13: linear-term weight of phi1/phi2", min=0)
     acceleration_feedforward: bool = param(True, doc="feed the model acceleration (Kt i - B w - Tc)/J into the integral state")
-    load_adaptation: float = param(3.0, "1/s", "rate at which the persistent part of the unmodelled torque is learnt into a_ff (0: off)", min=0, max=100)
+    load_adaptation: float = param(20.0, "1/s", "rate at which the persistent part of the unmodelled torque is learnt into a_ff (0: off)", min=0, max=100)
     max_unmodelled_accel: float = param(20.0, "rad/s^2", "bound C on |dw/dt - a_ff| the gains must dominate (start-up check)", gt=0)
 
 
@@ -47,16 +48,31 @@ class FdiConfig:
     """Residual evaluation and feedback switching (paper Sec. III-B, and ours)."""
 
     threshold_rpm: float = param(8.0, "rpm", "absolute threshold (threshold_mode: absolute)", gt=0)
-    threshold_mode: str = param("absolute", choices=["absolute", "relative"])
+    threshold_mode: str = param("adaptive", choices=["absolute", "relative", "adaptive"],
+                                doc="adaptive: threshold_rpm widened while the observer is off its sliding set")
     threshold_percent: float = param(8.0, "%", "of |w_ref| (threshold_mode: relative)", gt=0, max=100)
     threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
-    detector: str = param("threshold", choices=["threshold", "cusum"])
-    cusum_drift_rpm: float = param(2.0, "rpm", "nu: residual allowance per sample", gt=0)
-    cusum_h_rpm_s: float = param(1.0, "rpm s", "alarm level of the CUSUM sum", gt=0)
-    policy: str = param("paper", choices=["paper", "robust"])
-    debounce_s: float = param(0.01, "s", "robust: alarm must persist this long", min=0)
+    speed_uncertainty_percent: float = param(2.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
+                                             "the identification has not removed leaves in the estimate)", min=0, max=50)
+    s_gain_rpm_per_ma: float = param(1.0, "rpm/mA", "adaptive: threshold added per mA of the observer's current "
+                                     "error |i_hat - i| above the deadband (measured: the speed error is ~0.5 rpm/mA "
+                                     "when a load step throws the observer off)", min=0)
+    s_deadband_ma: float = param(15.0, "mA", "adaptive: |i_hat - i| the current noise alone reaches (5 mA RMS noise: "
+                                 "~2.2 mA RMS, peaks of 12 mA)", min=0)
+    s_hold_s: float = param(0.1, "s", "adaptive: the widening decays with this time constant after the observer is "
+                            "back (its speed error outlasts |i_hat - i|)", gt=0)
+    detector: str = param("cusum", choices=["threshold", "cusum"])
+    cusum_drift_rpm: float = param(5.0, "rpm", "nu: residual allowance per sample (adaptive: plus the threshold's "
+                                   "widening): above the residual's noise peaks (~4 rpm)", gt=0)
+    cusum_h_rpm_s: float = param(0.25, "rpm s", "alarm level of the CUSUM sum: a 30 rpm burst alarms in ~10 ms", gt=0)
+    policy: str = param("robust", choices=["paper", "robust"])
+    debounce_s: float = param(0.0, "s", "robust: alarm must persist this long", min=0)
+    instant_factor: float | None = param(4.0, "", "a residual above this many thresholds (without the adaptive "
+                                         "widening) alarms at once: no debounce (robust policy), no accumulating "
+                                         "(cusum); a disconnected sensor. 4: above the 0.07 N m load step's 29 rpm "
+                                         "at 100 rpm (null: never)", gt=1)
     hysteresis: float = param(0.5, "", "robust: re-admission below this fraction of the threshold", gt=0, max=1)
-    readmit_s: float = param(1.0, "s", "robust: residual low this long before the sensor is trusted again", min=0)
+    readmit_s: float = param(0.1, "s", "robust: residual low this long before the sensor is trusted again", min=0)
     latch: bool = param(False, doc="robust: stay on the estimate until an operator clear")
 
 
@@ -109,14 +125,23 @@ class ControllerConfig:
 class RlsConfig:
     """Online identification of R (and Kb) while the sensor is trusted."""
 
-    enabled: bool = param(False)
-    identify_kb: bool = param(False, doc="also identify Kb (needs speed excitation)")
-    forgetting: float = param(0.998, "", "lambda (memory h/(1 - lambda) = 1 s at 2 ms)", gt=0.9, max=1.0)
+    enabled: bool = param(True)
+    identify_kb: bool = param(True, doc="also identify Kb (needs speed excitation: the start-up ramp gives it)")
+    forgetting: float = param(0.998, "", "lambda during commissioning (memory h/(1 - lambda) = 1 s at 2 ms)", gt=0.9, max=1.0)
+    tracking_forgetting: float | None = param(0.9998, "", "lambda after commissioning (null: forgetting). A memory much "
+                                              "longer than a fault's growth and shorter than the winding's thermal "
+                                              "time constant tracks a warming motor without learning a sensor fault "
+                                              "into R", gt=0.9, max=1.0)
     freeze_fraction: float = param(0.5, "", "freeze while the filtered residual exceeds this fraction of the threshold", gt=0, max=1)
     freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
+    max_rate_per_s: float | None = param(0.001, "1/s", "after commissioning the estimates in use follow the "
+                                         "least-squares ones at most this fraction of nominal a second (null: no "
+                                         "limit). A warming winding: alpha dT/dt = 0.00393 x i^2 R / C_th, 0.1 %/s "
+                                         "at 3.2 A from cold (hw/plant.py ThermalParams); a sensor fault asks for "
+                                         "more and is learnt at most this fast", gt=0)
     min_current: float = param(0.05, "A", "no update below this |i| (no information on R)", min=0)
     bounds: float = param(0.5, "", "estimates are kept within +-bounds of nominal (fraction)", gt=0, max=0.9)
-    commissioning_s: float = param(0.0, "s", "learn for this long from start whatever the residual, with detection "
+    commissioning_s: float = param(3.0, "s", "learn for this long from start whatever the residual, with detection "
                                    "inhibited (the sensor is trusted at commissioning; a model error larger than the "
                                    "threshold is learnt instead of alarmed)", min=0, max=600)
 
@@ -138,6 +163,10 @@ class ReferenceConfig:
 
 @dataclass
 class CoreConfig:
+    """The control core. ``preset`` (core/presets.py) fills every key the config leaves out:
+    ``robust`` (the default: these dataclass defaults) or ``paper``."""
+
+    preset: str = param("robust", choices=list(PRESETS), doc="robust (the default) or paper (the paper's settings)")
     period: float = param(0.002, "s", "control period", gt=0, max=0.1)
     model: ModelParams = field(default_factory=ModelParams)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
@@ -145,6 +174,15 @@ class CoreConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     rls: RlsConfig = field(default_factory=RlsConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+
+    @staticmethod
+    def prepare(data: dict, prefix: str) -> dict:
+        """The preset's values under the keys ``data`` gives (from_dict calls this first)."""
+        name = data.get("preset", "robust")
+        if name not in PRESETS:
+            key = f"{prefix}.preset" if prefix else "preset"
+            raise ConfigError(f"{key}: {name!r} is not allowed (allowed: one of {', '.join(PRESETS)})")
+        return deep_merge(PRESETS[name], data)
 
     def validate(self, prefix: str) -> None:
         if self.fdi.threshold_mode == "relative" and self.fdi.threshold_floor_rpm <= 0:

@@ -77,7 +77,7 @@ class ControlCore:
         self.v_before = 0.0  #: the command before it, V (holds for command_delay)
         self.tick = 0
         self.residual_filtered = 0.0  #: rpm, for the RLS freeze
-        self._commissioning = False
+        self._commissioning = cfg.rls.enabled  #: until the first step says otherwise
         self._last: CoreOutput | None = None
 
     def set_reference(self, reference: Reference) -> None:
@@ -95,9 +95,12 @@ class ControlCore:
             self.observer.set_delay(command_delay)
         w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
         w_ref, dw_ref = self.reference(t)
-        self._commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
+        commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
+        if self._commissioning and not commissioning:
+            self.rls.end_commissioning()
+        self._commissioning = commissioning
         ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,
-                             w_ref * RPM_PER_RAD_S, inhibit=self._commissioning)
+                             w_ref * RPM_PER_RAD_S, inhibit=self._commissioning, s_obs=self.observer.s)
         mode = self.fdi.mode
         w_c = w_meas if mode == SENSOR else w_hat
         v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)

@@ -45,35 +45,61 @@ class FaultDetector:
         self.g = 0.0  #: CUSUM sum, rpm s
         self.residual_rpm = 0.0
         self.threshold_rpm = cfg.threshold_rpm
+        self.s_env = 0.0  #: adaptive: envelope of the observer's current error above its deadband, mA
+        #: the threshold without the observer-error widening, rpm: the instant alarm's
+        #: reference (a step of the command makes |i_hat - i| jump by its timing error
+        #: on a real bus, and a disconnect is such a step)
+        self.threshold_base = cfg.threshold_rpm
         self.alarm = False
         self.alarm_prev = False
         self._alarm_since: float | None = None
         self._low_since: float | None = None
         self.events: list[FdiEvent] = []
 
-    def threshold(self, w_ref_rpm: float) -> float:
+    def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0) -> float:
+        """The threshold in force, rpm. ``s_obs``: the observer's current error i_hat - i
+        (A) after its step, its own measure of being off the sliding set (adaptive mode)."""
         c = self.cfg
         if c.threshold_mode == "absolute":
+            self.threshold_base = c.threshold_rpm
             return c.threshold_rpm
-        return max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
+        if c.threshold_mode == "adaptive":
+            # Robust residual evaluation: while the observer is thrown off (a load step,
+            # an acceleration it does not model), its estimate is off by about
+            # 0.5 rpm/mA of |i_hat - i|; a sensor fault leaves i_hat - i alone (the
+            # observer does not see the sensor), so the widening costs no detection.
+            # A peak envelope decaying with s_hold_s: the speed error outlasts s.
+            over = max(0.0, abs(s_obs) * 1e3 - c.s_deadband_ma)
+            self.s_env = max(over, self.s_env * (1.0 - h / c.s_hold_s) if h < c.s_hold_s else 0.0)
+            self.threshold_base = c.threshold_rpm + c.speed_uncertainty_percent / 100.0 * abs(w_ref_rpm)
+            return self.threshold_base + c.s_gain_rpm_per_ma * self.s_env
+        self.threshold_base = max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
+        return self.threshold_base
 
     def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float,
-               inhibit: bool = False) -> FdiEvent | None:
+               inhibit: bool = False, s_obs: float = 0.0) -> FdiEvent | None:
         """One sample; returns the event it caused, if any. ``self.mode`` is the feedback.
         ``inhibit``: residual and threshold are computed, no alarm is raised (the
         commissioning window of the online identification, while the sensor is trusted)."""
         c = self.cfg
         r = abs(w_meas_rpm - w_hat_rpm)
-        thr = self.threshold(w_ref_rpm)
+        thr = self.threshold(w_ref_rpm, h, s_obs)
         self.residual_rpm, self.threshold_rpm = r, thr
         if inhibit and self.mode == SENSOR:
+            # commissioning: a model error is learnt, not alarmed (one of R +30 % gives
+            # ~60 rpm on the start-up ramp, as much as a disconnect: the two cannot be told
+            # apart by the residual, so the sensor is trusted for the window)
             self.g, self.alarm, self.alarm_prev = 0.0, False, False
             return None
         if c.detector == "threshold":
             alarm = r > thr
         else:
-            self.g = min(max(0.0, self.g + (r - c.cusum_drift_rpm) * h), 2.0 * c.cusum_h_rpm_s)
-            alarm = self.g > c.cusum_h_rpm_s
+            # the allowance grows with the adaptive threshold's widening (0 otherwise)
+            nu = c.cusum_drift_rpm + (thr - c.threshold_rpm)
+            self.g = min(max(0.0, self.g + (r - nu) * h), 2.0 * c.cusum_h_rpm_s)
+            # a residual of several thresholds needs no accumulating (a disconnected sensor)
+            instant = c.instant_factor is not None and r > c.instant_factor * self.threshold_base
+            alarm = self.g > c.cusum_h_rpm_s or instant
         self.alarm = alarm
         ev = None
         if alarm == self.alarm_prev and self.mode == SENSOR and not alarm:
@@ -92,7 +118,8 @@ class FaultDetector:
                 if alarm:
                     if self._alarm_since is None:
                         self._alarm_since = t
-                    if t - self._alarm_since >= c.debounce_s - 1e-12:
+                    if t - self._alarm_since >= c.debounce_s - 1e-12 or (c.instant_factor is not None and
+                                                                      r > c.instant_factor * self.threshold_base):
                         self.mode = ESTIMATED
                         self._low_since = None
                         ev = FdiEvent(tick, t, "detection", r, thr, why + f" for {c.debounce_s * 1e3:.0f} ms")

@@ -46,6 +46,10 @@ class SpeedObserver(Protocol):
     currents A, voltages V, times s. Register a new one in :data:`OBSERVERS` and add its
     name to ``observer.kind``'s choices (core/config.py)."""
 
+    #: the current error i_hat - i after the last step (A): 0 on the sliding set; how far
+    #: the observer is from converged (the adaptive threshold widens with it)
+    s: float
+
     def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float): ...
 
     @staticmethod

@@ -21,12 +21,24 @@ class ResistanceIdentifier:
     def __init__(self, model: ModelParams, cfg: RlsConfig, h: float):
         self.cfg, self.h, self.L = cfg, h, model.L
         self.R0, self.Kb0 = model.R, model.Kb
-        self.R, self.Kb = model.R, model.Kb
+        self.R, self.Kb = model.R, model.Kb  #: the estimates in use (the observer's), ohm, V s/rad
+        self.R_ls, self.Kb_ls = model.R, model.Kb  #: the least-squares estimates behind them
         # covariance: (0.1 R0)^2 and (0.05 Kb0)^2 prior spreads
         self.P = [[(0.1 * model.R) ** 2, 0.0], [0.0, (0.05 * model.Kb) ** 2]]
         self._i_prev: float | None = None
         self.frozen = False
         self.updates = 0
+        self.lam = cfg.forgetting  #: the forgetting factor in force
+        self._max_step: float | None = None  #: largest move a step, fraction of nominal (after commissioning)
+
+    def end_commissioning(self) -> None:
+        """From now on track with ``tracking_forgetting`` (a long memory), and let the
+        estimates in use follow the least-squares ones at most ``max_rate_per_s`` of nominal
+        a second."""
+        if self.cfg.tracking_forgetting is not None:
+            self.lam = self.cfg.tracking_forgetting
+        if self.cfg.max_rate_per_s is not None:
+            self._max_step = self.cfg.max_rate_per_s * self.h
 
     def update(self, i: float, v_held: float, w_meas: float, trusted: bool) -> bool:
         """Feed one sample; returns True when the estimates moved."""
@@ -38,27 +50,40 @@ class ResistanceIdentifier:
         if abs(i_mid) < self.cfg.min_current:
             return False
         y = v_held - self.L * (i - i_prev) / self.h
-        lam = self.cfg.forgetting
+        lam = self.lam
         if self.cfg.identify_kb:
             phi = (i_mid, w_meas)
             P = self.P
             Pphi = (P[0][0] * phi[0] + P[0][1] * phi[1], P[1][0] * phi[0] + P[1][1] * phi[1])
             denom = lam + phi[0] * Pphi[0] + phi[1] * Pphi[1]
             k = (Pphi[0] / denom, Pphi[1] / denom)
-            err = y - (self.R * phi[0] + self.Kb * phi[1])
-            self.R += k[0] * err
-            self.Kb += k[1] * err
-            self.P = [[(P[0][0] - k[0] * Pphi[0]) / lam, (P[0][1] - k[0] * Pphi[1]) / lam],
-                      [(P[1][0] - k[1] * Pphi[0]) / lam, (P[1][1] - k[1] * Pphi[1]) / lam]]
+            err = y - (self.R_ls * phi[0] + self.Kb_ls * phi[1])
+            self.R_ls += k[0] * err
+            self.Kb_ls += k[1] * err
+            P = [[(P[0][0] - k[0] * Pphi[0]) / lam, (P[0][1] - k[0] * Pphi[1]) / lam],
+                 [(P[1][0] - k[1] * Pphi[0]) / lam, (P[1][1] - k[1] * Pphi[1]) / lam]]
+            # Covariance windup: at constant speed and current only one direction of (R,
+            # Kb) is excited and the forgetting inflates the other without bound; cap each
+            # variance at the prior's (0.5 R0)^2, (0.5 Kb0)^2 (the R-only branch does the same).
+            cap = max(P[0][0] / (0.5 * self.R0) ** 2, P[1][1] / (0.5 * self.Kb0) ** 2, 1.0)
+            self.P = [[x / cap for x in row] for row in P]
         else:
             p = self.P[0][0]
-            y -= self.Kb * w_meas
+            y -= self.Kb_ls * w_meas
             denom = lam + i_mid * p * i_mid
             k = p * i_mid / denom
-            self.R += k * (y - self.R * i_mid)
+            self.R_ls += k * (y - self.R_ls * i_mid)
             self.P[0][0] = min((p - k * i_mid * p) / lam, (0.5 * self.R0) ** 2)
         b = self.cfg.bounds
-        self.R = min(max(self.R, self.R0 * (1 - b)), self.R0 * (1 + b))
-        self.Kb = min(max(self.Kb, self.Kb0 * (1 - b)), self.Kb0 * (1 + b))
+        self.R_ls = min(max(self.R_ls, self.R0 * (1 - b)), self.R0 * (1 + b))
+        self.Kb_ls = min(max(self.Kb_ls, self.Kb0 * (1 - b)), self.Kb0 * (1 + b))
+        if self._max_step is None:
+            self.R, self.Kb = self.R_ls, self.Kb_ls
+        else:
+            # the estimates the observer uses follow the least-squares ones at a bounded
+            # rate: the drift of a warming winding passes, a fault's fast growth does not
+            dr, dk = self._max_step * self.R0, self._max_step * self.Kb0
+            self.R = min(max(self.R_ls, self.R - dr), self.R + dr)
+            self.Kb = min(max(self.Kb_ls, self.Kb - dk), self.Kb + dk)
         self.updates += 1
         return True

@@ -13,6 +13,8 @@ def add_parser(sub) -> None:
                        description="Run the 500 Hz controller daemon on the bus. Default config: the paper's "
                                    "ramp-and-hold to 100 rpm, threshold 8 rpm (configs/default.yaml).")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
+    p.add_argument("--preset", metavar="NAME", help="core preset: robust (the default) or paper (the paper's settings); "
+                                                  "keys of the config's core: section apply on top")
     p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
     p.add_argument("--timing-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")
     p.add_argument("--rerun", metavar="SPEC", help="live view / recording: off, spawn, connect[=URL], serve[=HOST], "

@@ -1,0 +1,140 @@
+"""The default configuration is the robust one (issue 14): no false alarm on a motor that
+is not the nominal one, and it still detects. Lockstep runs of the built-in defaults (no
+key given) through the same core as the daemon.
+
+The grid is issue 14's section 1 (one plant error at a time, each on every built-in
+reference profile): R -20 % / +30 % (a copper winding ~75 K warmer), Kb = Kt +-5 %,
+J -30 % / +50 %, B x0.5 / x3, Coulomb and static friction +-50 %, a 0.07 N m load step
+(30 % of the torque at the amplifier's 4 A). Zero false alarms is the requirement; the
+paper preset on the same runs is the contrast (it must show false alarms, or the grid
+would not test anything)."""
+
+from __future__ import annotations
+
+import pytest
+
+from smofc.sim.lockstep import simulate
+from smofc.sim.scenario import load_scenario, set_key
+
+PLANTS = {
+    "R-20%": {"plant.r_scale": 0.8}, "R+30%": {"plant.r_scale": 1.3},
+    "K-5%": {"plant.k_scale": 0.95}, "K+5%": {"plant.k_scale": 1.05},
+    "J-30%": {"plant.j_scale": 0.7}, "J+50%": {"plant.j_scale": 1.5},
+    "Bx0.5": {"plant.b_scale": 0.5}, "Bx3": {"plant.b_scale": 3.0},
+    "friction-50%": {"plant.friction.Tc": 0.01, "plant.friction.Ts": 0.013},
+    "friction+50%": {"plant.friction.Tc": 0.03, "plant.friction.Ts": 0.039},
+    "load 0.07 N m": {"plant.loads": "[{kind: step, at: 8, magnitude: 0.07}]"},
+}
+PROFILES = {
+    "ramp_hold": {}, "step": {"reference.profile": "step"}, "trapezoid": {"reference.profile": "trapezoid"},
+    "reversal": {"reference.profile": "reversal", "reference.speed_rpm": 500, "reference.accel_rpm_s": 1000,
+                 "reference.hold_s": 2},
+    "sine": {"reference.profile": "sine"}, "staircase": {"reference.profile": "staircase"},
+}
+
+
+def run(scenario: str, preset: str | None = None, **sets):
+    sc = load_scenario(scenario, preset=preset)
+    for k, v in sets.items():
+        sc = set_key(sc, k, str(v))
+    return simulate(sc).summary
+
+
+@pytest.mark.parametrize("plant", list(PLANTS))
+def test_no_false_alarm_on_a_motor_that_is_not_the_nominal_one(plant):
+    """20 s of every profile with this plant error: no detection at all (the default)."""
+    bad = {}
+    for prof, ps in PROFILES.items():
+        s = run("fault-free", duration=20, **PLANTS[plant], **ps)
+        if s["detections"] or not s["finite"]:
+            bad[prof] = s["detections"]
+    assert not bad, f"{plant}: false detections by profile {bad}"
+
+
+def test_the_grid_has_teeth_the_paper_preset_fails_it():
+    """The same runs with the paper's configuration do raise false alarms (R +30 % on the
+    ramp, K +5 % and J +50 % on the reversal): a grid the default passes is not empty."""
+    rev = PROFILES["reversal"]
+    assert run("fault-free", "paper", duration=20, **PLANTS["R+30%"])["detections"] > 0
+    assert run("fault-free", "paper", duration=20, **PLANTS["K+5%"], **rev)["detections"] > 0
+    assert run("fault-free", "paper", duration=20, **PLANTS["J+50%"], **rev)["detections"] > 0
+
+
+def test_a_warming_winding_is_tracked_not_alarmed():
+    """The thermal model on (hw/plant.py ThermalParams: 8 K/W, 40 J/K), 0.1 N m of load at
+    300 rpm for 240 s: ~2 A, ~4 W, the winding ~17 K warmer, R +6.7 %, which biases a
+    fixed model's estimate by dR i/Kb ~ 20 rpm. The default follows it and raises nothing;
+    the paper preset alarms on the same run."""
+    sets = {"duration": 240, "plant.thermal.enabled": "true", "reference.speed_rpm": 300,
+            "plant.loads": "[{kind: step, at: 0, magnitude: 0.1}]"}
+    s = run("fault-free", **sets)
+    assert s["detections"] == 0 and s["estimate_rms_rpm"] < 2.0
+    assert run("fault-free", "paper", **sets)["detections"] > 0
+
+
+def test_a_disconnected_sensor_is_detected_within_two_samples():
+    s = run("abrupt")
+    assert s["false_alarms"] == 0 and s["detection_delay_s"] is not None
+    assert s["detection_delay_s"] <= 2 * 0.002 + 1e-9
+
+
+def ideal_cusum_delay(slope: float, u: float, nu: float, h_level: float, h: float = 0.002) -> float:
+    """When g = int (F - nu)+ dt first exceeds h_level for F = U/Sf (e^(Sf t) - 1), s."""
+    import math
+
+    g, t = 0.0, 0.0
+    while g <= h_level:
+        g = max(0.0, g + (u / slope * math.expm1(slope * t) - nu) * h)
+        t += h
+    return t
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_incipient_fault_is_detected(seed):
+    """Sf 0.3, U 1 rpm/s at 5 s: detected, no false alarm before it, and no later than the
+    ideal CUSUM on the fault itself with the default's allowance (nu + 2 % of 100 rpm) and
+    level, plus 0.3 s: the encoder's 0.75 rpm quantisation is ~0.25 s of the fault's
+    growth there, and the rate-limited identification absorbs at most 0.1 %/s x 4 s of R
+    (~0.2 rpm at 0.35 A)."""
+    from smofc_daemon.core.config import FdiConfig
+
+    f = FdiConfig()
+    bound = ideal_cusum_delay(0.3, 1.0, f.cusum_drift_rpm + f.speed_uncertainty_percent, f.cusum_h_rpm_s) + 0.3
+    s = run("incipient", seed=seed)
+    assert s["false_alarms"] == 0 and s["detection_delay_s"] is not None
+    assert s["detection_delay_s"] <= bound, (s["detection_delay_s"], bound)
+
+
+def test_intermittent_bursts_are_one_detection_each():
+    """The built-in intermittent fault (30 rpm bursts): one detection per burst whose gap
+    before it exceeds the re-admission time (fdi.readmit_s), none between."""
+    s = run("intermittent", duration=12)
+    from hw.faults import FAULT_KINDS, Context, FaultSpec
+    import random
+
+    sc = load_scenario("intermittent")
+    spec = sc.fault.spec()
+    reading = FAULT_KINDS["intermittent"].make(spec, Context(random.Random(0), 0, 0.0))
+    t, bursts, on = 0.0, 0, False
+    while t < 12.0:
+        now = reading(t, 0.0) != 0.0 if t >= spec.start else False
+        bursts += now and not on
+        on = now
+        t += 0.002
+    assert s["detections"] == bursts and s["false_alarms"] == 0, (s["detections"], bursts)
+
+
+def test_bad_values_of_the_new_keys_are_one_line_exit_2(tmp_path):
+    from tests.conftest import assert_one_line_error, run_cli
+
+    for args, needle in [(["--set", "fdi.instant_factor=0.5"], "fdi.instant_factor: 0.5 is not allowed"),
+                         (["--set", "fdi.s_deadband_ma=-1"], "fdi.s_deadband_ma: -1"),
+                         (["--set", "rls.max_rate_per_s=0"], "rls.max_rate_per_s: 0"),
+                         (["--set", "rls.tracking_forgetting=2"], "rls.tracking_forgetting: 2"),
+                         (["--set", "fdi.threshold_mode=magic"], "fdi.threshold_mode: 'magic'"),
+                         (["--preset", "best"], "preset: 'best' is not allowed (allowed: one of robust, paper)"),
+                         (["--set", "preset=paper"], "preset: is set at load")]:
+        r = run_cli(["sim", "--scenario", "fault-free", *args, "--out", str(tmp_path / "x")])
+        assert_one_line_error(r, needle)
+    r = run_cli(["run", "--preset", "best", "--can-channel", "nobody"])
+    assert_one_line_error(r, "preset: 'best' is not allowed")
