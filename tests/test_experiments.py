@@ -92,3 +92,35 @@ def test_experiment_cli_errors_are_one_line():
     assert r.returncode == 2 and "--jobs: 0 is out of range" in r.stderr
     r = run_cli(["experiment", "everything", "--out", "/tmp/x"])
     assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+def test_robustness_experiment_quick(tmp_path):
+    """`smofc experiment robustness --quick`: the report, three figures and the JSON; the
+    default has no false alarm on its reduced grid where the paper preset has some, and
+    the false-alarm bound is the Poisson one (0 in T hours: -ln(0.05)/T = 3.0/T)."""
+    import json as _json
+
+    from smofc.experiments.robustness import poisson_upper
+
+    out = tmp_path / "rob"
+    r = run_cli(["experiment", "robustness", "--quick", "--out", str(out)], timeout=600)
+    assert r.returncode == 0, r.stderr
+    res = _json.loads((out / "robustness.json").read_text())
+    t = res["totals"]
+    assert t["default"]["false_alarms"] == 0 and t["paper"]["false_alarms"] > 0
+    assert t["default"]["abrupt_within_2_samples"] == t["default"]["cells"]
+    assert t["default"]["per_hour_upper95"] == pytest.approx(-math.log(0.05) / t["default"]["hours"], rel=1e-6)
+    assert poisson_upper(2, 1.0) == pytest.approx(6.2958, rel=1e-3)  # chi2(0.95, 6) / 2
+    for f in ("fig_robustness_false_alarms.png", "fig_robustness_incipient.png", "fig_tradeoff.png"):
+        assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "robustness.md").read_text()
+    assert "| default | 0 |" in md and "CUSUM (the default)" in md
+
+
+def test_the_poisson_bound_holds_for_many_alarms():
+    """Above ~745 expected events exp(-mu) underflows; the bound must stay above the rate
+    (normal approximation: n + 1.645 sqrt(n))."""
+    from smofc.experiments.robustness import poisson_upper
+
+    n, hours = 3299, 1.2
+    assert poisson_upper(n, hours) == pytest.approx((n + 1.645 * math.sqrt(n) + 1) / hours, rel=0.01)

@@ -16,21 +16,9 @@ import pytest
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario, set_key
 
-PLANTS = {
-    "R-20%": {"plant.r_scale": 0.8}, "R+30%": {"plant.r_scale": 1.3},
-    "K-5%": {"plant.k_scale": 0.95}, "K+5%": {"plant.k_scale": 1.05},
-    "J-30%": {"plant.j_scale": 0.7}, "J+50%": {"plant.j_scale": 1.5},
-    "Bx0.5": {"plant.b_scale": 0.5}, "Bx3": {"plant.b_scale": 3.0},
-    "friction-50%": {"plant.friction.Tc": 0.01, "plant.friction.Ts": 0.013},
-    "friction+50%": {"plant.friction.Tc": 0.03, "plant.friction.Ts": 0.039},
-    "load 0.07 N m": {"plant.loads": "[{kind: step, at: 8, magnitude: 0.07}]"},
-}
-PROFILES = {
-    "ramp_hold": {}, "step": {"reference.profile": "step"}, "trapezoid": {"reference.profile": "trapezoid"},
-    "reversal": {"reference.profile": "reversal", "reference.speed_rpm": 500, "reference.accel_rpm_s": 1000,
-                 "reference.hold_s": 2},
-    "sine": {"reference.profile": "sine"}, "staircase": {"reference.profile": "staircase"},
-}
+from smofc.experiments.robustness import PLANT_ERRORS, PROFILES
+
+PLANTS = {k: v for k, v in PLANT_ERRORS.items() if k != "nominal"}
 
 
 def run(scenario: str, preset: str | None = None, **sets):
@@ -55,9 +43,9 @@ def test_the_grid_has_teeth_the_paper_preset_fails_it():
     """The same runs with the paper's configuration do raise false alarms (R +30 % on the
     ramp, K +5 % and J +50 % on the reversal): a grid the default passes is not empty."""
     rev = PROFILES["reversal"]
-    assert run("fault-free", "paper", duration=20, **PLANTS["R+30%"])["detections"] > 0
-    assert run("fault-free", "paper", duration=20, **PLANTS["K+5%"], **rev)["detections"] > 0
-    assert run("fault-free", "paper", duration=20, **PLANTS["J+50%"], **rev)["detections"] > 0
+    assert run("fault-free", "paper", duration=20, **PLANTS["R +30 %"])["detections"] > 0
+    assert run("fault-free", "paper", duration=20, **PLANTS["Kb=Kt +5 %"], **rev)["detections"] > 0
+    assert run("fault-free", "paper", duration=20, **PLANTS["J +50 %"], **rev)["detections"] > 0
 
 
 def test_a_warming_winding_is_tracked_not_alarmed():

@@ -8,9 +8,12 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     p = sub.add_parser("experiment", help="reproduce the paper's experiments (report, figures, results.json)",
-                       description="Run the paper's Sec. IV experiments in lockstep on every core and write "
-                                   "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd.")
-    p.add_argument("which", choices=["paper"], help="the experiment set")
+                       description="Run an experiment set in lockstep on every core. paper: the paper's Sec. IV, writing "
+                                   "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd; robustness: "
+                                   "DIR/robustness.md, heat maps, the trade-off figure and DIR/robustness.json.")
+    p.add_argument("which", choices=["paper", "robustness"],
+                   help="paper: the paper's Sec. IV; robustness: the default against the paper preset on a grid "
+                        "of plant errors and profiles, and each detector's false-alarm / delay trade-off")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quick", action="store_true", help="a reduced sweep (3 slopes x 2 seeds, 72 s of false-alarm "
                                                         "run, no recordings): for tests, not for the numbers")
@@ -20,10 +23,17 @@ def add_parser(sub) -> None:
 
 def _run(args) -> int:
     from smofc_common.cli import fail
-    from smofc.experiments.paper import QUICK, Plan, run
 
     if args.jobs is not None and args.jobs < 1:
         fail("smofc experiment", f"--jobs: {args.jobs} is out of range (allowed: >= 1)")
+    if args.which == "robustness":
+        from smofc.experiments import robustness as R
+
+        r = R.run(Path(args.out), R.QUICK if args.quick else R.Plan(), args.jobs)
+        print(json.dumps({"out": args.out, "totals": r["totals"], "wall_seconds": r["wall_seconds"]}))
+        return 0
+    from smofc.experiments.paper import QUICK, Plan, run
+
     r = run(Path(args.out), QUICK if args.quick else Plan(), args.jobs)
     print(json.dumps({"out": args.out, "u_rpm_s": r["calibration"]["u_rpm_s"], "wall_seconds": r["wall_seconds"]}))
     return 0

@@ -25,6 +25,7 @@ class ResistanceIdentifier:
         self.R_ls, self.Kb_ls = model.R, model.Kb  #: the least-squares estimates behind them
         # covariance: (0.1 R0)^2 and (0.05 Kb0)^2 prior spreads
         self.P = [[(0.1 * model.R) ** 2, 0.0], [0.0, (0.05 * model.Kb) ** 2]]
+        self._p00_max, self._p11_max = (0.5 * model.R) ** 2, (0.5 * model.Kb) ** 2
         self._i_prev: float | None = None
         self.frozen = False
         self.updates = 0
@@ -52,21 +53,21 @@ class ResistanceIdentifier:
         y = v_held - self.L * (i - i_prev) / self.h
         lam = self.lam
         if self.cfg.identify_kb:
-            phi = (i_mid, w_meas)
+            # 2x2 symmetric covariance as scalars: no allocation in the loop's update
             P = self.P
-            Pphi = (P[0][0] * phi[0] + P[0][1] * phi[1], P[1][0] * phi[0] + P[1][1] * phi[1])
-            denom = lam + phi[0] * Pphi[0] + phi[1] * Pphi[1]
-            k = (Pphi[0] / denom, Pphi[1] / denom)
-            err = y - (self.R_ls * phi[0] + self.Kb_ls * phi[1])
-            self.R_ls += k[0] * err
-            self.Kb_ls += k[1] * err
-            P = [[(P[0][0] - k[0] * Pphi[0]) / lam, (P[0][1] - k[0] * Pphi[1]) / lam],
-                 [(P[1][0] - k[1] * Pphi[0]) / lam, (P[1][1] - k[1] * Pphi[1]) / lam]]
+            p00, p01, p11 = P[0][0], P[0][1], P[1][1]
+            a0, a1 = p00 * i_mid + p01 * w_meas, p01 * i_mid + p11 * w_meas  # P phi
+            denom = lam + i_mid * a0 + w_meas * a1
+            k0, k1 = a0 / denom, a1 / denom
+            err = y - (self.R_ls * i_mid + self.Kb_ls * w_meas)
+            self.R_ls += k0 * err
+            self.Kb_ls += k1 * err
+            p00, p01, p11 = (p00 - k0 * a0) / lam, (p01 - k0 * a1) / lam, (p11 - k1 * a1) / lam
             # Covariance windup: at constant speed and current only one direction of (R,
             # Kb) is excited and the forgetting inflates the other without bound; cap each
             # variance at the prior's (0.5 R0)^2, (0.5 Kb0)^2 (the R-only branch does the same).
-            cap = max(P[0][0] / (0.5 * self.R0) ** 2, P[1][1] / (0.5 * self.Kb0) ** 2, 1.0)
-            self.P = [[x / cap for x in row] for row in P]
+            cap = max(p00 / self._p00_max, p11 / self._p11_max, 1.0)
+            P[0][0], P[0][1], P[1][0], P[1][1] = p00 / cap, p01 / cap, p01 / cap, p11 / cap
         else:
             p = self.P[0][0]
             y -= self.Kb_ls * w_meas

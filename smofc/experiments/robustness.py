@@ -1,0 +1,248 @@
+"""``smofc experiment robustness``: the default and the paper preset on motors that are not
+the nominal one (issue 14).
+
+1. A grid of plant errors x reference profiles: false alarms per hour of fault-free
+   running, and the detection delay of an abrupt disconnect and of the incipient fault
+   (Sf 0.3, U 1 rpm/s), for both configurations; heat maps.
+2. The trade-off of each detector: false-alarm rate over the fault-free grid against the
+   incipient delay on the nominal plant, as the paper detector's threshold or our CUSUM
+   allowance moves (an ROC-style curve; the same runs for both).
+
+The false-alarm rates carry a one-sided 95 % Poisson upper bound from the simulated hours
+actually run (0 alarms in T hours: 3.0 / T per hour).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from smofc.experiments.runner import Job, run_all
+
+#: issue 14 section 1: one plant error at a time (the grid tests/test_robust_default.py runs)
+PLANT_ERRORS: dict[str, dict[str, object]] = {
+    "nominal": {},
+    "R -20 %": {"plant.r_scale": 0.8}, "R +30 %": {"plant.r_scale": 1.3},
+    "Kb=Kt -5 %": {"plant.k_scale": 0.95}, "Kb=Kt +5 %": {"plant.k_scale": 1.05},
+    "J -30 %": {"plant.j_scale": 0.7}, "J +50 %": {"plant.j_scale": 1.5},
+    "B x0.5": {"plant.b_scale": 0.5}, "B x3": {"plant.b_scale": 3.0},
+    "friction -50 %": {"plant.friction.Tc": 0.01, "plant.friction.Ts": 0.013},
+    "friction +50 %": {"plant.friction.Tc": 0.03, "plant.friction.Ts": 0.039},
+    "load step 0.07 N m": {"plant.loads": "[{kind: step, at: 8, magnitude: 0.07}]"},
+}
+#: every built-in reference profile; the reversal at 1,000 rpm/s between +-500 rpm
+PROFILES: dict[str, dict[str, object]] = {
+    "ramp_hold": {}, "step": {"reference.profile": "step"}, "trapezoid": {"reference.profile": "trapezoid"},
+    "reversal": {"reference.profile": "reversal", "reference.speed_rpm": 500, "reference.accel_rpm_s": 1000,
+                 "reference.hold_s": 2},
+    "sine": {"reference.profile": "sine"}, "staircase": {"reference.profile": "staircase"},
+}
+CONFIGS = {"default": "robust", "paper": "paper"}
+#: the trade-off: detector -> (preset, fixed keys, the key that moves, its values). The
+#: first two differ only in the detector (same identification, adaptive threshold and
+#: policy): the threshold detector's level against the CUSUM's allowance.
+SWEEPS = {
+    "threshold detector (default otherwise)": ("robust", {"fdi.detector": "threshold"}, "fdi.threshold_rpm",
+                                               (6.0, 8.0, 10.0, 12.0, 14.0)),
+    "CUSUM (the default)": ("robust", {}, "fdi.cusum_drift_rpm", (3.0, 4.0, 5.0, 6.0, 8.0)),
+    "paper preset": ("paper", {}, "fdi.threshold_rpm", (8.0, 12.0, 16.0)),
+}
+
+
+@dataclass(frozen=True)
+class Plan:
+    plants: tuple = tuple(PLANT_ERRORS)
+    profiles: tuple = tuple(PROFILES)
+    far_s: float = 60.0  #: fault-free seconds per grid cell
+    sweep_far_s: float = 20.0  #: fault-free seconds per grid cell in the trade-off
+    seeds: tuple = (1, 2, 3, 4, 5)  #: incipient runs of the trade-off
+
+
+QUICK = Plan(plants=("nominal", "R +30 %", "J +50 %"), profiles=("ramp_hold", "reversal"), far_s=20.0,
+             sweep_far_s=10.0, seeds=(1,))
+
+
+def _sets(*dicts, **extra) -> tuple[tuple[str, str], ...]:
+    out = {}
+    for d in dicts:
+        out.update(d)
+    out.update(extra)
+    return tuple((k, str(v)) for k, v in out.items())
+
+
+def grid_jobs(plan: Plan) -> list[Job]:
+    jobs = []
+    for cfg, preset in CONFIGS.items():
+        for p in plan.plants:
+            for r in plan.profiles:
+                base = (PLANT_ERRORS[p], PROFILES[r])
+                jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration=plan.far_s), preset=preset))
+                jobs.append(Job(f"grid/{cfg}/{p}/{r}/abrupt", "abrupt", _sets(*base, duration=14.0), preset=preset))
+                jobs.append(Job(f"grid/{cfg}/{p}/{r}/incipient", "incipient", _sets(*base, duration=15.0),
+                                preset=preset))
+    return jobs
+
+
+def sweep_jobs(plan: Plan) -> list[Job]:
+    jobs = []
+    for name, (preset, fixed, key, values) in SWEEPS.items():
+        for v in values:
+            for p in plan.plants:
+                for r in plan.profiles:
+                    jobs.append(Job(f"sweep/{name}/{v}/far/{p}/{r}", "fault-free",
+                                    _sets(PLANT_ERRORS[p], PROFILES[r], fixed, {key: v}, duration=plan.sweep_far_s),
+                                    preset=preset))
+            for s in plan.seeds:
+                jobs.append(Job(f"sweep/{name}/{v}/inc/{s}", "incipient", _sets(fixed, {key: v}, seed=s),
+                                preset=preset))
+    return jobs
+
+
+def poisson_upper(n: int, hours: float, conf: float = 0.95) -> float:
+    """One-sided upper bound of a Poisson rate with ``n`` events in ``hours`` (per hour)."""
+    def cdf(mu: float) -> float:  # P(X <= n), in logs (exp(-mu) underflows past mu ~ 745)
+        if mu <= 0.0:
+            return 1.0
+        return sum(math.exp(k * math.log(mu) - mu - math.lgamma(k + 1)) for k in range(n + 1))
+
+    lo, hi = 0.0, 10.0 * (n + 3)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cdf(mid) > 1.0 - conf else (lo, mid)
+    return hi / hours
+
+
+def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
+    cells: dict = {}
+    for cfg in CONFIGS:
+        for p in plan.plants:
+            for r in plan.profiles:
+                far = grid[f"grid/{cfg}/{p}/{r}/far"].summary
+                ab = grid[f"grid/{cfg}/{p}/{r}/abrupt"].summary
+                inc = grid[f"grid/{cfg}/{p}/{r}/incipient"].summary
+                cells[f"{cfg}/{p}/{r}"] = {
+                    "false_alarms": far["detections"], "hours": far["sim_seconds"] / 3600.0,
+                    "false_alarms_per_hour": far["detections"] / (far["sim_seconds"] / 3600.0),
+                    "abrupt_delay_s": ab["detection_delay_s"], "abrupt_false_alarms": ab["false_alarms"],
+                    "incipient_delay_s": inc["detection_delay_s"], "incipient_false_alarms": inc["false_alarms"]}
+    totals = {}
+    for cfg in CONFIGS:
+        mine = [v for k, v in cells.items() if k.startswith(cfg + "/")]
+        n, hours = sum(c["false_alarms"] for c in mine), sum(c["hours"] for c in mine)
+        totals[cfg] = {"false_alarms": n, "hours": hours, "per_hour": n / hours,
+                       "per_hour_upper95": poisson_upper(n, hours),
+                       "abrupt_within_2_samples": sum(1 for c in mine if c["abrupt_delay_s"] is not None
+                                                      and c["abrupt_delay_s"] <= 0.004 + 1e-9),
+                       "incipient_detected": sum(1 for c in mine if c["incipient_delay_s"] is not None),
+                       "cells": len(mine)}
+    curves = {}
+    for name, (_, _, key, values) in SWEEPS.items():
+        pts = []
+        for v in values:
+            far = [o.summary for k, o in sweep.items() if k.startswith(f"sweep/{name}/{v}/far/")]
+            inc = [o.summary["detection_delay_s"] for k, o in sweep.items() if k.startswith(f"sweep/{name}/{v}/inc/")]
+            n, hours = sum(s["detections"] for s in far), sum(s["sim_seconds"] for s in far) / 3600.0
+            pts.append({key: v, "false_alarms": n, "hours": hours, "per_hour": n / hours,
+                        "per_hour_upper95": poisson_upper(n, hours),
+                        "incipient_delay_mean_s": statistics.fmean(d for d in inc if d is not None)
+                        if any(d is not None for d in inc) else None,
+                        "incipient_missed": sum(1 for d in inc if d is None)})
+        curves[name] = pts
+    return {"cells": cells, "totals": totals, "curves": curves}
+
+
+def figures(out: Path, plan: Plan, res: dict) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = []
+    for metric, label, fname in (("false_alarms_per_hour", "false alarms per hour", "fig_robustness_false_alarms.png"),
+                                 ("incipient_delay_s", "incipient detection delay (s)", "fig_robustness_incipient.png")):
+        fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(plan.plants) + 2.0), constrained_layout=True)
+        for ax, cfg in zip(axes, CONFIGS):
+            m = np.array([[res["cells"][f"{cfg}/{p}/{r}"][metric] if res["cells"][f"{cfg}/{p}/{r}"][metric] is not None
+                           else np.nan for r in plan.profiles] for p in plan.plants], dtype=float)
+            im = ax.imshow(m, aspect="auto", cmap="Reds" if metric.startswith("false") else "viridis")
+            ax.set_xticks(range(len(plan.profiles)), plan.profiles, rotation=30, fontsize=8)
+            ax.set_yticks(range(len(plan.plants)), plan.plants, fontsize=8)
+            for i in range(m.shape[0]):
+                for j in range(m.shape[1]):
+                    ax.text(j, i, "miss" if np.isnan(m[i, j]) else f"{m[i, j]:.3g}", ha="center", va="center",
+                            fontsize=7)
+            ax.set_title(f"{cfg}: {label}", fontsize=9)
+            fig.colorbar(im, ax=ax, shrink=0.8)
+        fig.savefig(out / fname, dpi=110)
+        plt.close(fig)
+        names.append(fname)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    for name, pts in res["curves"].items():
+        key = SWEEPS[name][2]
+        xs = [p["per_hour"] for p in pts]
+        ys = [p["incipient_delay_mean_s"] if p["incipient_delay_mean_s"] is not None else np.nan for p in pts]
+        ax.plot(xs, ys, "o-", label=name)
+        for p, x, y in zip(pts, xs, ys):
+            ax.annotate(f"{p[key]:g}", (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlabel("false alarms per hour over the fault-free grid")
+    ax.set_ylabel("incipient delay, Sf 0.3 (s)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(out / "fig_tradeoff.png", dpi=110)
+    plt.close(fig)
+    names.append("fig_tradeoff.png")
+    return names
+
+
+def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
+    t = res["totals"]
+    lines = [
+        "# Robustness: the default against the paper preset",
+        "",
+        f"Regenerated by `smofc experiment robustness --out DIR` in {wall:.0f} s. Lockstep runs: "
+        f"{len(plan.plants)} plant errors (one at a time) x {len(plan.profiles)} reference profiles, each "
+        f"{plan.far_s:g} s fault-free, an abrupt disconnect at 10 s and the incipient fault (Sf 0.3, U 1 rpm/s) "
+        "at 5 s.",
+        "",
+        "| configuration | false alarms | simulated hours | per hour (95 % upper bound) | abrupt within 2 samples | "
+        "incipient detected |",
+        "|---|---|---|---|---|---|",
+    ]
+    for cfg, v in t.items():
+        lines.append(f"| {cfg} | {v['false_alarms']} | {v['hours']:.2f} | {v['per_hour']:.1f} "
+                     f"({v['per_hour_upper95']:.2f}) | {v['abrupt_within_2_samples']} of {v['cells']} | "
+                     f"{v['incipient_detected']} of {v['cells']} |")
+    lines += ["", f"![false alarms]({figs[0]})", "", f"![incipient delay]({figs[1]})", "",
+              "## Trade-off: false-alarm rate against incipient delay", "",
+              f"Each point: the fault-free grid at {plan.sweep_far_s:g} s a cell, and the incipient fault on the "
+              f"nominal plant, seeds {', '.join(map(str, plan.seeds))}.", "",
+              "| detector | setting | false alarms / h (95 % upper) | incipient delay, mean (s) | missed |",
+              "|---|---|---|---|---|"]
+    for name, pts in res["curves"].items():
+        key = SWEEPS[name][2]
+        for p in pts:
+            d = p["incipient_delay_mean_s"]
+            lines.append(f"| {name} | {key} = {p[key]:g} | {p['per_hour']:.1f} ({p['per_hour_upper95']:.2f}) | "
+                         f"{'-' if d is None else f'{d:.2f}'} | {p['incipient_missed']} |")
+    lines += ["", f"![trade-off]({figs[2]})", ""]
+    return "\n".join(lines)
+
+
+def run(out: Path, plan: Plan = Plan(), workers: int | None = None) -> dict:
+    t0 = time.monotonic()
+    out.mkdir(parents=True, exist_ok=True)
+    grid = run_all(grid_jobs(plan), "robustness grid", workers)
+    sweep = run_all(sweep_jobs(plan), "detector trade-off", workers)
+    res = analyse(plan, grid, sweep)
+    figs = figures(out, plan, res)
+    wall = time.monotonic() - t0
+    res["wall_seconds"] = wall
+    (out / "robustness.json").write_text(json.dumps(res, indent=1))
+    (out / "robustness.md").write_text(report(plan, res, figs, wall))
+    return res
