@@ -124,3 +124,23 @@ def test_the_poisson_bound_holds_for_many_alarms():
 
     n, hours = 3299, 1.2
     assert poisson_upper(n, hours) == pytest.approx((n + 1.645 * math.sqrt(n) + 1) / hours, rel=0.01)
+
+
+def test_the_paper_preset_reproduces_the_committed_report():
+    """The default changed (issue 14); the reproduction runs the paper preset and must give
+    the committed docs/paper-report/results.json figures exactly (lockstep is
+    deterministic): four experiments re-run at the committed U."""
+    from smofc.experiments import catalog as C
+    from smofc.experiments.runner import run_job
+    from tests.conftest import ROOT
+
+    committed = json.loads((ROOT / "docs/paper-report/results.json").read_text())
+    u = committed["calibration"]["u_rpm_s"]
+    jobs = {j.key: j for j in C.experiment_jobs(u)}
+    for key, fields in (("incipient_thr12", ("detection_delay_s", "detections")),
+                        ("r120_rls", ("detection_delay_s", "detections", "rls_R_final")),
+                        ("drift_rls", ("detections", "rls_R_final")), ("reversal", ("detections", "tracking_rms_rpm"))):
+        assert jobs[key].preset == "paper"
+        s = run_job(jobs[key]).summary
+        for f in fields:
+            assert s[f] == pytest.approx(committed["experiments"][key][f], rel=1e-9), (key, f)
