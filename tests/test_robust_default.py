@@ -126,3 +126,20 @@ def test_bad_values_of_the_new_keys_are_one_line_exit_2(tmp_path):
         assert_one_line_error(r, needle)
     r = run_cli(["run", "--preset", "best", "--can-channel", "nobody"])
     assert_one_line_error(r, "preset: 'best' is not allowed")
+
+
+def test_the_shipped_paper_config_and_the_cli_flag_give_the_paper_preset():
+    """configs/paper.yaml and `core: {preset: paper}` load the paper's settings; keys the
+    file gives still win over the preset; the built-in default is the robust preset."""
+    from smofc_common.config import from_dict, load
+    from smofc_daemon.daemon.config import DaemonConfig
+    from tests.conftest import ROOT
+
+    paper = load(DaemonConfig, ROOT / "configs/paper.yaml").core
+    assert paper.preset == "paper" and paper.fdi.policy == "paper" and not paper.rls.enabled
+    assert paper.fdi.threshold_mode == "absolute" and paper.fdi.detector == "threshold"
+    mixed = from_dict(DaemonConfig, {"core": {"preset": "paper", "fdi": {"threshold_rpm": 12.0}}}).core
+    assert mixed.fdi.threshold_rpm == 12.0 and mixed.fdi.policy == "paper"
+    default = load(DaemonConfig, None).core
+    assert default.preset == "robust" and default.rls.enabled and default.fdi.detector == "cusum"
+    assert load(DaemonConfig, ROOT / "configs/default.yaml").core == default
