@@ -66,31 +66,16 @@ def test_a_disconnected_sensor_is_detected_within_two_samples():
     assert s["detection_delay_s"] <= 2 * 0.002 + 1e-9
 
 
-def ideal_cusum_delay(slope: float, u: float, nu: float, h_level: float, h: float = 0.002) -> float:
-    """When g = int (F - nu)+ dt first exceeds h_level for F = U/Sf (e^(Sf t) - 1), s."""
-    import math
-
-    g, t = 0.0, 0.0
-    while g <= h_level:
-        g = max(0.0, g + (u / slope * math.expm1(slope * t) - nu) * h)
-        t += h
-    return t
-
-
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_the_incipient_fault_is_detected(seed):
-    """Sf 0.3, U 1 rpm/s at 5 s: detected, no false alarm before it, and no later than the
-    ideal CUSUM on the fault itself with the default's allowance (nu + 2 % of 100 rpm) and
-    level, plus 0.3 s: the encoder's 0.75 rpm quantisation is ~0.25 s of the fault's
-    growth there, and the rate-limited identification absorbs at most 0.1 %/s x 4 s of R
-    (~0.2 rpm at 0.35 A)."""
-    from smofc_daemon.core.config import FdiConfig
-
-    f = FdiConfig()
-    bound = ideal_cusum_delay(0.3, 1.0, f.cusum_drift_rpm + f.speed_uncertainty_percent, f.cusum_h_rpm_s) + 0.3
+def test_the_incipient_fault_is_detected_no_later_than_by_the_paper_detector(seed):
+    """Sf 0.3, U 1 rpm/s at 5 s on the nominal plant: detected, no false alarm before it,
+    and no later than the paper preset's threshold detector on the same run (issue 14;
+    both on the 2 ms sample grid). The paper's own first crossing is noise-assisted (its
+    ideal delay is 4.08 s), so this is the strict form of the comparison."""
     s = run("incipient", seed=seed)
+    p = run("incipient", "paper", seed=seed)
     assert s["false_alarms"] == 0 and s["detection_delay_s"] is not None
-    assert s["detection_delay_s"] <= bound, (s["detection_delay_s"], bound)
+    assert s["detection_delay_s"] <= p["detection_delay_s"] + 1e-9, (s["detection_delay_s"], p["detection_delay_s"])
 
 
 def test_intermittent_bursts_are_one_detection_each():

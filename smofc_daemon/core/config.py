@@ -52,8 +52,13 @@ class FdiConfig:
                                 doc="adaptive: threshold_rpm widened while the observer is off its sliding set")
     threshold_percent: float = param(8.0, "%", "of |w_ref| (threshold_mode: relative)", gt=0, max=100)
     threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
-    speed_uncertainty_percent: float = param(2.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
+    speed_uncertainty_percent: float = param(0.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
                                              "the identification has not removed leaves in the estimate)", min=0, max=50)
+    current_transient_rpm_per_a: float = param(16.0, "rpm/A", "adaptive: threshold added per A of |i - i_slow| (an R "
+                                               "error the identification has not removed biases the estimate by dR "
+                                               "i/Kb; the slow part is learnt, the transient part is bounded here: "
+                                               "16 rpm/A = 10 % of R)", min=0)
+    current_slow_s: float = param(2.0, "s", "adaptive: time constant of i_slow", gt=0)
     s_gain_rpm_per_ma: float = param(1.0, "rpm/mA", "adaptive: threshold added per mA of the observer's current "
                                      "error |i_hat - i| above the deadband (measured: the speed error is ~0.5 rpm/mA "
                                      "when a load step throws the observer off)", min=0)
@@ -62,8 +67,8 @@ class FdiConfig:
     s_hold_s: float = param(0.1, "s", "adaptive: the widening decays with this time constant after the observer is "
                             "back (its speed error outlasts |i_hat - i|)", gt=0)
     detector: str = param("cusum", choices=["threshold", "cusum"])
-    cusum_drift_rpm: float = param(5.0, "rpm", "nu: residual allowance per sample (adaptive: plus the threshold's "
-                                   "widening): above the residual's noise peaks (~4 rpm)", gt=0)
+    cusum_drift_rpm: float = param(3.0, "rpm", "nu: residual allowance per sample (adaptive: plus the threshold's "
+                                   "widening): about the residual's noise peaks (~3.5 rpm)", gt=0)
     cusum_h_rpm_s: float = param(0.25, "rpm s", "alarm level of the CUSUM sum: a 30 rpm burst alarms in ~10 ms", gt=0)
     policy: str = param("robust", choices=["paper", "robust"])
     debounce_s: float = param(0.0, "s", "robust: alarm must persist this long", min=0)

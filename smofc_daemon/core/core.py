@@ -100,7 +100,8 @@ class ControlCore:
             self.rls.end_commissioning()
         self._commissioning = commissioning
         ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,
-                             w_ref * RPM_PER_RAD_S, inhibit=self._commissioning, s_obs=self.observer.s)
+                             w_ref * RPM_PER_RAD_S, inhibit=self._commissioning, s_obs=self.observer.s,
+                             i_meas=i_meas)
         mode = self.fdi.mode
         w_c = w_meas if mode == SENSOR else w_hat
         v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)

@@ -50,13 +50,14 @@ class FaultDetector:
         #: reference (a step of the command makes |i_hat - i| jump by its timing error
         #: on a real bus, and a disconnect is such a step)
         self.threshold_base = cfg.threshold_rpm
+        self.i_slow = 0.0  #: adaptive: the current low-passed with current_slow_s, A
         self.alarm = False
         self.alarm_prev = False
         self._alarm_since: float | None = None
         self._low_since: float | None = None
         self.events: list[FdiEvent] = []
 
-    def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0) -> float:
+    def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0, i_meas: float = 0.0) -> float:
         """The threshold in force, rpm. ``s_obs``: the observer's current error i_hat - i
         (A) after its step, its own measure of being off the sliding set (adaptive mode)."""
         c = self.cfg
@@ -71,19 +72,21 @@ class FaultDetector:
             # A peak envelope decaying with s_hold_s: the speed error outlasts s.
             over = max(0.0, abs(s_obs) * 1e3 - c.s_deadband_ma)
             self.s_env = max(over, self.s_env * (1.0 - h / c.s_hold_s) if h < c.s_hold_s else 0.0)
-            self.threshold_base = c.threshold_rpm + c.speed_uncertainty_percent / 100.0 * abs(w_ref_rpm)
+            self.i_slow += min(h / c.current_slow_s, 1.0) * (i_meas - self.i_slow)
+            self.threshold_base = (c.threshold_rpm + c.speed_uncertainty_percent / 100.0 * abs(w_ref_rpm)
+                                   + c.current_transient_rpm_per_a * abs(i_meas - self.i_slow))
             return self.threshold_base + c.s_gain_rpm_per_ma * self.s_env
         self.threshold_base = max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
         return self.threshold_base
 
     def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float,
-               inhibit: bool = False, s_obs: float = 0.0) -> FdiEvent | None:
+               inhibit: bool = False, s_obs: float = 0.0, i_meas: float = 0.0) -> FdiEvent | None:
         """One sample; returns the event it caused, if any. ``self.mode`` is the feedback.
         ``inhibit``: residual and threshold are computed, no alarm is raised (the
         commissioning window of the online identification, while the sensor is trusted)."""
         c = self.cfg
         r = abs(w_meas_rpm - w_hat_rpm)
-        thr = self.threshold(w_ref_rpm, h, s_obs)
+        thr = self.threshold(w_ref_rpm, h, s_obs, i_meas)
         self.residual_rpm, self.threshold_rpm = r, thr
         if inhibit and self.mode == SENSOR:
             # commissioning: a model error is learnt, not alarmed (one of R +30 % gives
