@@ -161,22 +161,21 @@ def _build(data: dict) -> Scenario:
 def load_scenario(name_or_file: str, preset: str | None = None) -> Scenario:
     """A built-in or a YAML file; ``preset`` (smofc_daemon/core/presets.py) goes under the
     core keys the scenario gives (as ``core.preset`` in the file would)."""
-    if preset is not None:
-        base = load_scenario(name_or_file)
-        data = canonical({"name": base.name, **(BUILTIN.get(name_or_file) or _file_data(name_or_file))})
-        data.setdefault("core", {})["preset"] = preset
-        try:
-            return _build(data)
-        except ConfigError as exc:
-            raise ConfigError(f"--preset: {exc}" if str(exc).startswith("core.preset") else str(exc)) from None
     if name_or_file in BUILTIN:
-        return _build({"name": name_or_file, **BUILTIN[name_or_file]})
-    if not name_or_file.endswith((".yaml", ".yml")):
+        data, where = canonical({"name": name_or_file, **BUILTIN[name_or_file]}), None
+    elif name_or_file.endswith((".yaml", ".yml")):
+        data, where = canonical(_file_data(name_or_file)), name_or_file
+    else:
         raise ConfigError(f"scenario: {name_or_file!r} is not allowed (allowed: {', '.join(BUILTIN)} or a .yaml file)")
+    if preset is not None:
+        data.setdefault("core", {})["preset"] = preset
     try:
-        return _build(_file_data(name_or_file))
+        return _build(data)
     except ConfigError as exc:
-        raise ConfigError(f"{name_or_file}: {exc}") from None
+        msg = str(exc)
+        if preset is not None and msg.startswith("core.preset"):
+            raise ConfigError(f"--preset: {msg}") from None
+        raise ConfigError(f"{where}: {msg}" if where else msg) from None
 
 
 def _file_data(path: str) -> dict:

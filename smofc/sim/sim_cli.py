@@ -6,7 +6,6 @@ import dataclasses
 import json
 import sys
 
-from hw.faults import FaultError
 from smofc_common.cli import fail
 from smofc_common.config import ConfigError
 
@@ -62,10 +61,7 @@ def _run(args) -> int:
         spec = Spec.parse(args.rerun)
     except SpecError as exc:
         fail("smofc sim", f"--rerun: {exc}")
-    try:
-        sc = build(args)
-    except FaultError as exc:
-        fail("smofc sim", f"fault.{exc}")
+    sc = build(args)  # a ConfigError (fault parameters included) is one line, exit 2
     problems = check_gains(sc.core.model, sc.core.observer)
     if problems:
         if not args.force:
