@@ -114,7 +114,16 @@ def test_robustness_experiment_quick(tmp_path):
     for f in ("fig_robustness_false_alarms.png", "fig_robustness_incipient.png", "fig_tradeoff.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "robustness.md").read_text()
-    assert "| default | 0 |" in md and "CUSUM (the default)" in md
+    assert "| default | 0 |" in md and "CUSUM on the low-passed residual (the default)" in md
+    # the trade-off at zero false alarms: each detector's fastest setting without one, and
+    # ours against the paper's detector, computed from the curves (not written by hand)
+    z = res["at_zero_false_alarms"]
+    ours, theirs = z["best"]["CUSUM on the low-passed residual (the default)"], \
+        z["best"]["threshold on the raw residual (the paper's detector)"]
+    assert ours is not None and theirs is not None
+    assert z["ratio_ours_to_threshold"] == pytest.approx(
+        ours["incipient_delay_mean_s"] / theirs["incipient_delay_mean_s"])
+    assert f"**{z['ratio_ours_to_threshold']:.2f}x**" in md
 
 
 def test_the_poisson_bound_holds_for_many_alarms():

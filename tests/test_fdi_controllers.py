@@ -23,7 +23,7 @@ def feed(det: FaultDetector, residuals, w_ref=100.0):
 
 
 def test_paper_policy_follows_the_residual_sample_by_sample():
-    det = FaultDetector(FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="paper"))
+    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="paper"))
     modes = feed(det, [3.9, 4.1, 3.9, 4.1, 4.2, 3.0])
     assert modes == [SENSOR, ESTIMATED, SENSOR, ESTIMATED, ESTIMATED, SENSOR]
     kinds = [e.kind for e in det.events]
@@ -33,7 +33,7 @@ def test_paper_policy_follows_the_residual_sample_by_sample():
 
 
 def test_robust_policy_debounces_holds_and_readmits():
-    cfg = FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.01,
+    cfg = FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.01,
                     hysteresis=0.5, readmit_s=0.1, instant_factor=None)
     det = FaultDetector(cfg)
     # a 4-sample spike (8 ms < 10 ms debounce) is ignored
@@ -48,7 +48,7 @@ def test_robust_policy_debounces_holds_and_readmits():
 
 
 def test_latch_needs_an_operator_clear():
-    det = FaultDetector(FdiConfig(threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.0,
+    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.0,
                                   latch=True))
     assert feed(det, [5.0] + [0.0] * 2000)[-1] == ESTIMATED
     ev = det.clear(2001, 4.002)
@@ -56,7 +56,7 @@ def test_latch_needs_an_operator_clear():
 
 
 def test_relative_threshold_has_a_floor():
-    det = FaultDetector(FdiConfig(threshold_mode="relative", detector="threshold", policy="paper", threshold_percent=8.0,
+    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_mode="relative", detector="threshold", policy="paper", threshold_percent=8.0,
                                   threshold_floor_rpm=4.0))
     assert det.threshold(100.0) == pytest.approx(8.0)
     assert det.threshold(-500.0) == pytest.approx(40.0)
@@ -66,13 +66,49 @@ def test_relative_threshold_has_a_floor():
 def test_cusum_accumulates_a_small_persistent_residual():
     """3 rpm forever is never above an 8 rpm threshold; the CUSUM (nu 2, H 1 rpm s)
     alarms after (1 rpm s)/(3 - 2 rpm) = 1 s."""
-    thr = FaultDetector(FdiConfig(threshold_rpm=8.0, threshold_mode="absolute", detector="threshold", policy="paper"))
-    cus = FaultDetector(FdiConfig(threshold_rpm=8.0, threshold_mode="absolute", detector="cusum", cusum_drift_rpm=2.0,
+    thr = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=8.0, threshold_mode="absolute", detector="threshold", policy="paper"))
+    cus = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=8.0, threshold_mode="absolute", detector="cusum", cusum_drift_rpm=2.0,
                                   cusum_h_rpm_s=1.0, policy="paper"))
     assert ESTIMATED not in feed(thr, [3.0] * 1000)
     modes = feed(cus, [3.0] * 1000)
     k = modes.index(ESTIMATED)
     assert k * H == pytest.approx(1.0, abs=2 * H)
+
+
+def test_the_detectors_evaluate_the_low_passed_residual_and_the_instant_alarm_the_raw_one():
+    """A 10 rpm step of the residual reaches an 8 rpm threshold through the 0.1 s
+    low-pass after -tau ln(1 - 8/10) = 0.161 s; a 40 rpm one (5 base thresholds) alarms the
+    CUSUM at its first sample through the instant alarm on the raw residual."""
+    thr = FaultDetector(FdiConfig(residual_filter_s=0.1, threshold_rpm=8.0, threshold_mode="absolute",
+                                  detector="threshold", policy="paper"))
+    k = feed(thr, [10.0] * 200).index(ESTIMATED)
+    assert k * H == pytest.approx(-0.1 * math.log(1 - 0.8), abs=2 * H)
+    cus = FaultDetector(FdiConfig(residual_filter_s=0.1, threshold_rpm=8.0, threshold_mode="absolute", detector="cusum",
+                                  policy="robust", instant_factor=4.0))
+    assert feed(cus, [40.0])[0] == ESTIMATED
+
+
+def test_a_growing_fault_is_not_readmitted_when_the_observer_is_thrown_off():
+    """The default detector on a residual of 3 rpm (a fault caught and still there): the
+    sensor stays out even while |i_hat - i| jumps to 60 mA for 0.15 s (the switch, a late
+    sample on a bus), which widens the threshold by 45 rpm; re-admission compares with the
+    allowance without that widening. Then the fault goes and the sensor comes back."""
+    det = FaultDetector(FdiConfig())
+    k = 0
+
+    def run(n, r, s_obs=0.0):
+        nonlocal k
+        for _ in range(n):
+            det.update(k, k * H, H, 100.0 + r, 100.0, 100.0, s_obs=s_obs, i_meas=0.3)
+            k += 1
+        return det.mode
+
+    assert run(500, 0.0) == SENSOR
+    assert run(500, 3.0) == ESTIMATED
+    assert run(75, 3.0, s_obs=0.06) == ESTIMATED and det.threshold_rpm > 40.0
+    assert run(500, 3.0) == ESTIMATED
+    assert [e.kind for e in det.events] == ["detection"]
+    assert run(1000, 0.0) == SENSOR and det.events[-1].kind == "readmission"
 
 
 def ideal_loop(cascade, load: float, w_ref_fn, duration=3.0):

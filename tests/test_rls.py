@@ -77,3 +77,24 @@ def test_estimates_stay_within_the_bounds():
     rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, bounds=0.5), H)
     run(rls, samples(3.0 * M.R, M.Kb, 2000))
     assert rls.R == pytest.approx(1.5 * M.R)
+
+
+def test_the_model_in_use_follows_along_the_line_to_the_least_squares_one():
+    """After commissioning the in-use (R, Kb) follow (R_ls, Kb_ls) at 0.1 %/s. Held at one
+    operating point (i0, w0) the data fixes only R i0 + Kb w0, and LS wanders along that
+    line: R_ls 5 % down, Kb_ls up by what keeps the combination. Followed along the line,
+    the estimate at that point never moves; clamped one parameter at a time, Kb (0.8 % to
+    go) would arrive first and the estimate would drift by dR i0 / Kb."""
+    m, cfg = ModelParams(), RlsConfig()
+    rls = ResistanceIdentifier(m, cfg, 0.002)
+    rls.end_commissioning()
+    i0, w0 = 0.3, 10.47  # A, rad/s (100 rpm)
+    rls.R_ls = 0.95 * m.R
+    rls.Kb_ls = m.Kb + 0.05 * m.R * i0 / w0
+    c0 = m.R * i0 + m.Kb * w0
+    worst = 0.0
+    for _ in range(int(60 / 0.002)):
+        rls.follow()
+        worst = max(worst, abs(rls.R * i0 + rls.Kb * w0 - c0) / m.Kb)
+    assert rls.R == pytest.approx(rls.R_ls) and rls.Kb == pytest.approx(rls.Kb_ls)
+    assert worst < 1e-9  # rad/s: the estimate at (i0, w0) did not move

@@ -78,22 +78,68 @@ def test_the_incipient_fault_is_detected_no_later_than_by_the_paper_detector(see
     assert s["detection_delay_s"] <= p["detection_delay_s"] + 1e-9, (s["detection_delay_s"], p["detection_delay_s"])
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_incipient_fault_is_detected_in_at_most_0_6x_the_paper_detectors_delay(seed):
+    """Issue 14's trade-off target on the same run: the default against the paper's
+    detector (a threshold on the raw residual) at its best, the lowest level without a
+    false alarm over the grid with the current-transient bound it needs (16 rpm/A): 6 rpm
+    (docs/robustness-report: 5 rpm raises two), everything else the default: <= 0.6x its
+    delay."""
+    s = run("incipient", seed=seed)
+    thr = run("incipient", seed=seed, **{"fdi.detector": "threshold", "fdi.residual_filter_s": 0.0,
+                                         "fdi.current_transient_rpm_per_a": 16.0, "fdi.threshold_rpm": 6.0})
+    assert s["false_alarms"] == 0 and thr["false_alarms"] == 0
+    assert s["detection_delay_s"] <= 0.6 * thr["detection_delay_s"], (s["detection_delay_s"], thr["detection_delay_s"])
+
+
+@pytest.mark.parametrize("part, plant, profile", [
+    # the raw residual's noise peaks (3.8 rpm) on the load step's transient: the low-pass
+    # keeps them inside the allowance
+    ({"fdi.residual_filter_s": 0.0}, "load step 0.07 N m", "ramp_hold"),
+    # the staircase holds 25 rpm through the commissioning: R and Kb are not split, the
+    # in-use Kb then follows the identified one at 0.1 %/s and only the gap term bounds it
+    ({"fdi.model_gap_gain": 0.0}, "Kb=Kt -5 %", "staircase"),
+    # the current's fast part bounds an unremoved R error's transient
+    ({"fdi.current_transient_rpm_per_a": 0.0}, "R +30 %", "trapezoid"),
+])
+def test_each_part_of_the_robust_evaluation_is_needed(part, plant, profile):
+    """The default with one part of its residual evaluation switched off raises false
+    alarms where the default raises none (the grid test above): each part has a reason."""
+    assert run("fault-free", duration=20, **PLANT_ERRORS[plant], **PROFILES[profile])["detections"] == 0
+    assert run("fault-free", duration=20, **PLANT_ERRORS[plant], **PROFILES[profile], **part)["detections"] > 0
+
+
 def test_intermittent_bursts_are_one_detection_each():
     """The built-in intermittent fault (30 rpm bursts): one detection per burst whose gap
-    before it exceeds the re-admission time (fdi.readmit_s), none between."""
-    s = run("intermittent", duration=12)
-    from hw.faults import FAULT_KINDS, Context, FaultSpec
+    before it exceeds the re-admission time, none between. Re-admission waits for the
+    low-passed residual to fall from the burst's M back inside the CUSUM's allowance nu,
+    tau ln(M / nu), then fdi.readmit_s: a burst sooner than that after the last one finds
+    the feedback still on the estimate (no second detection)."""
+    import math
     import random
 
+    from hw.faults import FAULT_KINDS, Context
+
+    s = run("intermittent", duration=12)
     sc = load_scenario("intermittent")
     spec = sc.fault.spec()
+    f = sc.core.fdi
+    t_readmit = f.readmit_s + f.residual_filter_s * math.log(spec.params["magnitude"] / f.cusum_drift_rpm)
     reading = FAULT_KINDS["intermittent"].make(spec, Context(random.Random(0), 0, 0.0))
-    t, bursts, on = 0.0, 0, False
+    t, bursts, on, last_end, gaps = 0.0, 0, False, None, []
     while t < 12.0:
         now = reading(t, 0.0) != 0.0 if t >= spec.start else False
-        bursts += now and not on
+        if now and not on:
+            gap = math.inf if last_end is None else t - last_end
+            gaps.append(gap)
+            bursts += gap > t_readmit
+        if on and not now:
+            last_end = t
         on = now
         t += 0.002
+    # the seed's gaps are far from the re-admission time (a well-posed count)
+    assert all(g > 1.5 * t_readmit or g < 0.5 * t_readmit for g in gaps), (gaps, t_readmit)
+    assert len(gaps) > bursts >= 2  # a merged burst is in the run: the rule is exercised
     assert s["detections"] == bursts and s["false_alarms"] == 0, (s["detections"], bursts)
 
 
@@ -105,6 +151,8 @@ def test_bad_values_of_the_new_keys_are_one_line_exit_2(tmp_path):
                          (["--set", "rls.max_rate_per_s=0"], "rls.max_rate_per_s: 0"),
                          (["--set", "rls.tracking_forgetting=2"], "rls.tracking_forgetting: 2"),
                          (["--set", "fdi.threshold_mode=magic"], "fdi.threshold_mode: 'magic'"),
+                         (["--set", "fdi.residual_filter_s=-0.1"], "fdi.residual_filter_s: -0.1"),
+                         (["--set", "fdi.model_gap_gain=-1"], "fdi.model_gap_gain: -1"),
                          (["--preset", "best"], "preset: 'best' is not allowed (allowed: one of robust, paper)"),
                          (["--set", "preset=paper"], "preset: is set at load")]:
         r = run_cli(["sim", "--scenario", "fault-free", *args, "--out", str(tmp_path / "x")])

@@ -42,13 +42,25 @@ PROFILES: dict[str, dict[str, object]] = {
     "sine": {"reference.profile": "sine"}, "staircase": {"reference.profile": "staircase"},
 }
 CONFIGS = {"default": "robust", "paper": "paper"}
-#: the trade-off: detector -> (preset, fixed keys, the key that moves, its values). The
-#: first two differ only in the detector (same identification, adaptive threshold and
-#: policy): the threshold detector's level against the CUSUM's allowance.
+#: the trade-off: detector -> (preset, fixed keys, the key that moves, its values). All
+#: but the paper preset share the default's identification, adaptive threshold and
+#: policy; the paper's detector is a threshold on the raw residual, the default a CUSUM on
+#: the low-passed one. The threshold on the low-passed residual shows what the filter
+#: alone gives.
+THRESHOLD_RAW = "threshold on the raw residual (the paper's detector)"
+#: the paper's detector with the current-transient bound it needs on the load steps
+#: (the default's 8 rpm/A is tuned for the CUSUM on the low-passed residual)
+THRESHOLD_RAW_OWN = "threshold on the raw residual, current_transient_rpm_per_a 16"
+OURS = "CUSUM on the low-passed residual (the default)"
 SWEEPS = {
-    "threshold detector (default otherwise)": ("robust", {"fdi.detector": "threshold"}, "fdi.threshold_rpm",
-                                               (6.0, 8.0, 10.0, 12.0, 14.0)),
-    "CUSUM (the default)": ("robust", {}, "fdi.cusum_drift_rpm", (3.0, 4.0, 5.0, 6.0, 8.0)),
+    THRESHOLD_RAW: ("robust", {"fdi.detector": "threshold", "fdi.residual_filter_s": 0.0}, "fdi.threshold_rpm",
+                    (5.0, 6.0, 7.0, 8.0, 10.0, 12.0)),
+    THRESHOLD_RAW_OWN: ("robust", {"fdi.detector": "threshold", "fdi.residual_filter_s": 0.0,
+                                   "fdi.current_transient_rpm_per_a": 16.0}, "fdi.threshold_rpm",
+                        (5.0, 6.0, 7.0, 8.0, 10.0)),
+    "threshold on the low-passed residual": ("robust", {"fdi.detector": "threshold"}, "fdi.threshold_rpm",
+                                             (1.5, 2.0, 3.0, 4.0, 6.0)),
+    OURS: ("robust", {}, "fdi.cusum_drift_rpm", (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)),
     "paper preset": ("paper", {}, "fdi.threshold_rpm", (8.0, 12.0, 16.0)),
 }
 
@@ -152,7 +164,22 @@ def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
                         if any(d is not None for d in inc) else None,
                         "incipient_missed": sum(1 for d in inc if d is None)})
         curves[name] = pts
-    return {"cells": cells, "totals": totals, "curves": curves}
+    return {"cells": cells, "totals": totals, "curves": curves, "at_zero_false_alarms": at_zero(curves)}
+
+
+def at_zero(curves: dict) -> dict:
+    """Per detector, its fastest incipient detection among the settings with no false alarm
+    over the fault-free grid; and ours against the paper's detector (issue 14: <= 0.6x)."""
+    best = {}
+    for name, pts in curves.items():
+        ok = [p for p in pts if p["false_alarms"] == 0 and p["incipient_missed"] == 0]
+        best[name] = min(ok, key=lambda p: p["incipient_delay_mean_s"]) if ok else None
+    mine = best.get(OURS)
+    # against the paper's detector at its best: the faster of its two tunings
+    raw = [best[n] for n in (THRESHOLD_RAW, THRESHOLD_RAW_OWN) if best.get(n)]
+    theirs = min(raw, key=lambda p: p["incipient_delay_mean_s"]) if raw else None
+    ratio = (mine["incipient_delay_mean_s"] / theirs["incipient_delay_mean_s"]) if mine and theirs else None
+    return {"best": best, "ratio_ours_to_threshold": ratio}
 
 
 def figures(out: Path, plan: Plan, res: dict) -> list[str]:
@@ -230,6 +257,16 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
             d = p["incipient_delay_mean_s"]
             lines.append(f"| {name} | {key} = {p[key]:g} | {p['per_hour']:.1f} ({p['per_hour_upper95']:.2f}) | "
                          f"{'-' if d is None else f'{d:.2f}'} | {p['incipient_missed']} |")
+    z = res["at_zero_false_alarms"]
+    lines += ["", "At zero false alarms over the grid, each detector's fastest setting:", "",
+              "| detector | setting | incipient delay, mean (s) |", "|---|---|---|"]
+    for name, p in z["best"].items():
+        key = SWEEPS[name][2]
+        lines.append(f"| {name} | " + ("none without a false alarm | - |" if p is None else
+                                       f"{key} = {p[key]:g} | {p['incipient_delay_mean_s']:.2f} |"))
+    if z["ratio_ours_to_threshold"] is not None:
+        lines += ["", "Ours against the paper's detector (the faster of its two tunings) at zero false alarms: "
+                      f"**{z['ratio_ours_to_threshold']:.2f}x** the delay."]
     lines += ["", f"![trade-off]({figs[2]})", ""]
     return "\n".join(lines)
 

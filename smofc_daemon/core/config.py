@@ -54,11 +54,21 @@ class FdiConfig:
     threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
     speed_uncertainty_percent: float = param(0.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
                                              "the identification has not removed leaves in the estimate)", min=0, max=50)
-    current_transient_rpm_per_a: float = param(16.0, "rpm/A", "adaptive: threshold added per A of |i - i_slow| (an R "
-                                               "error the identification has not removed biases the estimate by dR "
-                                               "i/Kb; the slow part is learnt, the transient part is bounded here: "
-                                               "16 rpm/A = 10 % of R)", min=0)
+    resistance_uncertainty_percent: float = param(0.5, "%", "adaptive: the R error the online identification "
+                                                  "leaves, as a threshold of this share of R |i| / Kb (i low-passed). "
+                                                  "Its tracking lags a warming winding by dR/dt x its memory: at 2 A "
+                                                  "from cold 0.04 %/s x 10 s = 0.4 %, 1.3 rpm", min=0, max=50)
+    current_transient_rpm_per_a: float = param(8.0, "rpm/A", "adaptive: threshold added per A of |i_f - i_slow| "
+                                               "(i_f: the current low-passed as the residual; an R error the "
+                                               "identification has not removed biases the estimate by dR i/Kb; the "
+                                               "slow part is learnt, the transient part is bounded here: 8 rpm/A = 5 % "
+                                               "of R / Kb)", min=0)
     current_slow_s: float = param(2.0, "s", "adaptive: time constant of i_slow", gt=0)
+    model_gap_gain: float = param(1.0, "", "adaptive: threshold added per rpm of the gap between the model in use and "
+                                  "the identifier's least-squares one, |(Kb - Kb_ls) w + (R - R_ls) i| / Kb: the "
+                                  "in-use model follows at rls.max_rate_per_s, so a model error the commissioning "
+                                  "could not split (a profile that holds one operating point) is bounded here until "
+                                  "it is learnt", min=0)
     s_gain_rpm_per_ma: float = param(1.0, "rpm/mA", "adaptive: threshold added per mA of the observer's current "
                                      "error |i_hat - i| above the deadband (measured: the speed error is ~0.5 rpm/mA "
                                      "when a load step throws the observer off)", min=0)
@@ -66,17 +76,30 @@ class FdiConfig:
                                  "~2.2 mA RMS, peaks of 12 mA)", min=0)
     s_hold_s: float = param(0.1, "s", "adaptive: the widening decays with this time constant after the observer is "
                             "back (its speed error outlasts |i_hat - i|)", gt=0)
+    residual_filter_s: float = param(0.1, "s", "time constant of the first-order low-pass on the signed residual "
+                                     "w_meas - w_hat (and on the current in the adaptive widening) that both "
+                                     "detectors evaluate; the instant alarm keeps the raw residual. The residual's "
+                                     "noise is near white at 500 Hz (~1 rpm RMS), an incipient fault grows over "
+                                     "seconds. 0: the raw residual (the paper)", min=0)
     detector: str = param("cusum", choices=["threshold", "cusum"])
-    cusum_drift_rpm: float = param(3.0, "rpm", "nu: residual allowance per sample (adaptive: plus the threshold's "
-                                   "widening): about the residual's noise peaks (~3.5 rpm)", gt=0)
-    cusum_h_rpm_s: float = param(0.25, "rpm s", "alarm level of the CUSUM sum: a 30 rpm burst alarms in ~10 ms", gt=0)
+    cusum_drift_rpm: float = param(0.75, "rpm", "nu: allowance of the low-passed residual per sample (adaptive: plus "
+                                   "the threshold's widening): about its fault-free peaks on the nominal plant (0.85 "
+                                   "rpm at residual_filter_s 0.1; the raw residual's reach 3.8)", gt=0)
+    cusum_h_rpm_s: float = param(0.12, "rpm s", "alarm level of the CUSUM sum: a residual 1 rpm above the allowance "
+                                 "alarms in 0.12 s", gt=0)
+    fast_drift_rpm: float | None = param(3.0, "rpm", "cusum: a second CUSUM on the raw residual with this allowance "
+                                         "(plus the widening) and alarm level fast_h_rpm_s: a fault faster than the "
+                                         "low-pass (a 30 rpm burst, below the instant alarm) alarms in ~10 ms instead "
+                                         "of ~35 (null: none)", gt=0)
+    fast_h_rpm_s: float = param(0.25, "rpm s", "alarm level of the raw residual's CUSUM", gt=0)
     policy: str = param("robust", choices=["paper", "robust"])
     debounce_s: float = param(0.0, "s", "robust: alarm must persist this long", min=0)
     instant_factor: float | None = param(4.0, "", "a residual above this many thresholds (without the adaptive "
                                          "widening) alarms at once: no debounce (robust policy), no accumulating "
                                          "(cusum); a disconnected sensor. 4: above the 0.07 N m load step's 29 rpm "
                                          "at 100 rpm (null: never)", gt=1)
-    hysteresis: float = param(0.5, "", "robust: re-admission below this fraction of the threshold", gt=0, max=1)
+    hysteresis: float = param(0.5, "", "robust, threshold detector: re-admission below this fraction of the threshold "
+                              "(the CUSUM re-admits below its allowance)", gt=0, max=1)
     readmit_s: float = param(0.1, "s", "robust: residual low this long before the sensor is trusted again", min=0)
     latch: bool = param(False, doc="robust: stay on the estimate until an operator clear")
 

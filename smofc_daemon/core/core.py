@@ -43,7 +43,7 @@ class CoreOutput:
     w_ref: float = _signal("rpm", "speed reference")
     w_meas: float = _signal("rpm", "measured speed")
     w_hat: float = _signal("rpm", "observer estimate")
-    residual: float = _signal("rpm", "|w_meas - w_hat|, as the detector saw it")
+    residual: float = _signal("rpm", "|w_meas - w_hat|, raw (the CUSUM evaluates it low-passed: fdi.residual_filter_s)")
     threshold: float = _signal("rpm", "detection threshold in force")
     mode: int = _signal("", "feedback mode: SENSOR, ESTIMATED (DBC value table CTRL_STATUS.mode)")
     i_ref: float = _signal("A", "current reference")
@@ -79,6 +79,7 @@ class ControlCore:
         self.residual_filtered = 0.0  #: rpm, for the RLS freeze
         self._commissioning = cfg.rls.enabled  #: until the first step says otherwise
         self._last: CoreOutput | None = None
+        self._rpm_per_a = cfg.model.R / cfg.model.Kb * RPM_PER_RAD_S  #: the fixed model's R / Kb, rpm/A
 
     def set_reference(self, reference: Reference) -> None:
         self.reference = reference
@@ -99,9 +100,18 @@ class ControlCore:
         if self._commissioning and not commissioning:
             self.rls.end_commissioning()
         self._commissioning = commissioning
+        rls = self.rls
+        # the estimate's error the in-use model's lag behind the identified one explains
+        if rls is None:
+            gap, rpm_per_a = 0.0, self._rpm_per_a
+        else:
+            # signed, at this operating point: along the direction the data has not split
+            # (one speed and current held) R_ls and Kb_ls move far apart and cancel here
+            gap = abs((rls.Kb - rls.Kb_ls) * w_meas + (rls.R - rls.R_ls) * i_meas) / rls.Kb
+            rpm_per_a = rls.R / rls.Kb * RPM_PER_RAD_S
         ev = self.fdi.update(self.tick, t, self.h, w_meas * RPM_PER_RAD_S, w_hat * RPM_PER_RAD_S,
                              w_ref * RPM_PER_RAD_S, inhibit=self._commissioning, s_obs=self.observer.s,
-                             i_meas=i_meas)
+                             i_meas=i_meas, model_gap_rpm=gap * RPM_PER_RAD_S, rpm_per_a=rpm_per_a)
         mode = self.fdi.mode
         w_c = w_meas if mode == SENSOR else w_hat
         v = self.cascade.output(w_ref, dw_ref, w_c, i_meas)
@@ -113,6 +123,11 @@ class ControlCore:
         self._last = out
         self._w_meas = w_meas
         return out
+
+    def missing_sample_voltage(self, last_v: float) -> float:
+        """The command of a tick whose samples did not come (the daemon, before its
+        missing_limit stops the loop): the last one held, V."""
+        return last_v
 
     def update(self) -> None:
         """Bookkeeping after the command of :meth:`step` has been sent."""
@@ -126,8 +141,11 @@ class ControlCore:
             # a growing fault must.
             a = self.h / (cfg.rls.freeze_filter_s + self.h)
             self.residual_filtered += a * (out.residual - self.residual_filtered)
-            trusted = out.mode == SENSOR and (self._commissioning or
-                                              self.residual_filtered < cfg.rls.freeze_fraction * out.threshold)
+            # ... and while the detector sees any evidence of a fault (the CUSUM charging):
+            # a slow fault learnt into R or Kb would both hide in the estimate and widen
+            # the adaptive threshold through the model gap
+            trusted = out.mode == SENSOR and (self._commissioning or (
+                self.residual_filtered < cfg.rls.freeze_fraction * out.threshold and not self.fdi.evidence))
             d = min(cfg.model.command_delay, self.h) / self.h
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
             if self.rls.update(out.i, v_avg, self._w_meas, trusted):

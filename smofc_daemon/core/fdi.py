@@ -1,12 +1,22 @@
 """Fault detection and feedback switching (paper Sec. III-B, and the robust variant).
 
-Residual r = |w_meas - w_hat| (rpm). Threshold: absolute (the paper's 8 rpm = 8 % of
-100 rpm) or relative to |w_ref| with a floor. Detectors:
+Residual e = w_meas - w_hat (rpm). The detectors evaluate r = |e_f|, e_f the residual
+low-passed with ``residual_filter_s`` (0: r = |e|, the paper): the residual's noise is
+near white at the sample rate, a sensor fault worth detecting slowly is not. Threshold:
+absolute (the paper's 8 rpm = 8 % of 100 rpm), relative to |w_ref| with a floor, or
+adaptive (the base widened by the bound of the model-uncertainty part of the residual:
+the current's transient, the gap between the model in use and the identified one, the
+observer off its sliding set). Detectors:
 
 * ``threshold`` (the paper): alarm while r > threshold.
 * ``cusum``: a one-sided CUSUM g = max(0, g + (r - nu) h), alarm while g > H. A slowly
   growing fault (incipient) raises g long before r reaches a fixed threshold that must
   sit above every fault-free transient; nu and H set the false-alarm rate.
+
+A residual of ``instant_factor`` base thresholds alarms at once on the raw residual (a
+disconnect within a sample, not delayed by the filter); with ``fast_drift_rpm`` a second
+CUSUM on the raw residual catches what is faster than the filter and below that (a
+burst).
 
 Policies: ``paper`` follows the alarm sample by sample (which reproduces the paper's
 back-and-forth switching at a 4 rpm threshold, Fig. 9c); ``robust`` debounces the
@@ -43,6 +53,7 @@ class FaultDetector:
         self.cfg = cfg
         self.mode = SENSOR
         self.g = 0.0  #: CUSUM sum, rpm s
+        self.g_fast = 0.0  #: the raw residual's CUSUM sum (fast_drift_rpm), rpm s
         self.residual_rpm = 0.0
         self.threshold_rpm = cfg.threshold_rpm
         self.s_env = 0.0  #: adaptive: envelope of the observer's current error above its deadband, mA
@@ -51,15 +62,27 @@ class FaultDetector:
         #: on a real bus, and a disconnect is such a step)
         self.threshold_base = cfg.threshold_rpm
         self.i_slow = 0.0  #: adaptive: the current low-passed with current_slow_s, A
+        self.i_fast = 0.0  #: adaptive: the current low-passed with residual_filter_s, A
+        self.e_f = 0.0  #: the signed residual w_meas - w_hat low-passed with residual_filter_s, rpm
         self.alarm = False
         self.alarm_prev = False
+        #: the CUSUM sum is charging (the residual left the allowance): the identification pauses
+        self.evidence = False
         self._alarm_since: float | None = None
         self._low_since: float | None = None
         self.events: list[FdiEvent] = []
 
-    def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0, i_meas: float = 0.0) -> float:
+    def _lowpass(self, y: float, x: float, h: float) -> float:
+        tau = self.cfg.residual_filter_s
+        return x if tau <= 0.0 else y + min(h / tau, 1.0) * (x - y)
+
+    def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0, i_meas: float = 0.0,
+                  model_gap_rpm: float = 0.0, rpm_per_a: float = 0.0) -> float:
         """The threshold in force, rpm. ``s_obs``: the observer's current error i_hat - i
-        (A) after its step, its own measure of being off the sliding set (adaptive mode)."""
+        (A) after its step, its own measure of being off the sliding set (adaptive mode).
+        ``model_gap_rpm``: what the gap between the model in use and the identified one
+        makes of the estimate (rpm, adaptive mode); ``rpm_per_a``: R / Kb of the model in
+        use (rpm/A), what an R error of 100 % makes of the estimate per A."""
         c = self.cfg
         if c.threshold_mode == "absolute":
             self.threshold_base = c.threshold_rpm
@@ -73,37 +96,64 @@ class FaultDetector:
             over = max(0.0, abs(s_obs) * 1e3 - c.s_deadband_ma)
             self.s_env = max(over, self.s_env * (1.0 - h / c.s_hold_s) if h < c.s_hold_s else 0.0)
             self.i_slow += min(h / c.current_slow_s, 1.0) * (i_meas - self.i_slow)
+            # the bound is evaluated on the residual's time scale: the current low-passed
+            # as the residual is (its measurement noise would otherwise widen it always)
+            self.i_fast = self._lowpass(self.i_fast, i_meas, h)
             self.threshold_base = (c.threshold_rpm + c.speed_uncertainty_percent / 100.0 * abs(w_ref_rpm)
-                                   + c.current_transient_rpm_per_a * abs(i_meas - self.i_slow))
+                                   + c.current_transient_rpm_per_a * abs(self.i_fast - self.i_slow)
+                                   + c.model_gap_gain * model_gap_rpm
+                                   + c.resistance_uncertainty_percent / 100.0 * rpm_per_a * abs(self.i_fast))
             return self.threshold_base + c.s_gain_rpm_per_ma * self.s_env
         self.threshold_base = max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
         return self.threshold_base
 
     def update(self, tick: int, t: float, h: float, w_meas_rpm: float, w_hat_rpm: float, w_ref_rpm: float,
-               inhibit: bool = False, s_obs: float = 0.0, i_meas: float = 0.0) -> FdiEvent | None:
+               inhibit: bool = False, s_obs: float = 0.0, i_meas: float = 0.0,
+               model_gap_rpm: float = 0.0, rpm_per_a: float = 0.0) -> FdiEvent | None:
         """One sample; returns the event it caused, if any. ``self.mode`` is the feedback.
         ``inhibit``: residual and threshold are computed, no alarm is raised (the
         commissioning window of the online identification, while the sensor is trusted)."""
         c = self.cfg
-        r = abs(w_meas_rpm - w_hat_rpm)
-        thr = self.threshold(w_ref_rpm, h, s_obs, i_meas)
-        self.residual_rpm, self.threshold_rpm = r, thr
+        e = w_meas_rpm - w_hat_rpm
+        r_raw = abs(e)
+        # the detectors evaluate the low-passed residual: its noise (near white, ~1 rpm
+        # RMS at 500 Hz) drops by ~sqrt(h / 2 tau), a fault growing over seconds does not
+        self.e_f = self._lowpass(self.e_f, e, h)
+        r = abs(self.e_f)
+        thr = self.threshold(w_ref_rpm, h, s_obs, i_meas, model_gap_rpm, rpm_per_a)
+        self.residual_rpm, self.threshold_rpm = r_raw, thr
         if inhibit and self.mode == SENSOR:
             # commissioning: a model error is learnt, not alarmed (one of R +30 % gives
             # ~60 rpm on the start-up ramp, as much as a disconnect: the two cannot be told
             # apart by the residual, so the sensor is trusted for the window)
-            self.g, self.alarm, self.alarm_prev = 0.0, False, False
+            self.g, self.g_fast, self.alarm, self.alarm_prev, self.evidence = 0.0, 0.0, False, False, False
             return None
         if c.detector == "threshold":
             alarm = r > thr
+            readmit_level = c.hysteresis * thr
         else:
             # the allowance grows with the adaptive threshold's widening (0 otherwise)
             nu = c.cusum_drift_rpm + (thr - c.threshold_rpm)
+            # back to the sensor only once the residual is inside the allowance again (no
+            # evidence of a fault): a fraction of the threshold would re-admit a fault the
+            # CUSUM caught at a few rpm, again and again while it grows. Without the
+            # observer-error widening: the switch itself, and a late sample on a real bus,
+            # throw |i_hat - i| up for a moment (measured: 40 rpm of widening, and a 41 rpm
+            # fault re-admitted)
+            readmit_level = c.cusum_drift_rpm + (self.threshold_base - c.threshold_rpm)
             self.g = min(max(0.0, self.g + (r - nu) * h), 2.0 * c.cusum_h_rpm_s)
             # a residual of several thresholds needs no accumulating (a disconnected sensor)
-            instant = c.instant_factor is not None and r > c.instant_factor * self.threshold_base
+            instant = c.instant_factor is not None and r_raw > c.instant_factor * self.threshold_base
             alarm = self.g > c.cusum_h_rpm_s or instant
+            if c.fast_drift_rpm is not None:
+                # the raw residual's own CUSUM: what the low-pass would delay (a burst)
+                nu_fast = c.fast_drift_rpm + (thr - c.threshold_rpm)
+                self.g_fast = min(max(0.0, self.g_fast + (r_raw - nu_fast) * h), 2.0 * c.fast_h_rpm_s)
+                alarm = alarm or self.g_fast > c.fast_h_rpm_s
         self.alarm = alarm
+        # evidence of a fault, however weak (the CUSUM charging): the online identification
+        # must not learn it (the threshold detector has none short of its alarm)
+        self.evidence = c.detector == "cusum" and (self.g > 0.0 or self.g_fast > 0.0)
         ev = None
         if alarm == self.alarm_prev and self.mode == SENSOR and not alarm:
             return None  # the common case, kept cheap: healthy and quiet
@@ -122,22 +172,23 @@ class FaultDetector:
                     if self._alarm_since is None:
                         self._alarm_since = t
                     if t - self._alarm_since >= c.debounce_s - 1e-12 or (c.instant_factor is not None and
-                                                                      r > c.instant_factor * self.threshold_base):
+                                                                      r_raw > c.instant_factor * self.threshold_base):
                         self.mode = ESTIMATED
                         self._low_since = None
                         ev = FdiEvent(tick, t, "detection", r, thr, why + f" for {c.debounce_s * 1e3:.0f} ms")
                 else:
                     self._alarm_since = None
             elif self.mode == ESTIMATED and not c.latch:
-                if r < c.hysteresis * thr:
+                if r < readmit_level:
                     if self._low_since is None:
                         self._low_since = t
                     if t - self._low_since >= c.readmit_s - 1e-12:
                         self.mode = SENSOR
                         self._alarm_since = None
-                        self.g = 0.0
+                        self.g = self.g_fast = 0.0
                         ev = FdiEvent(tick, t, "readmission", r, thr,
-                                      f"residual < {c.hysteresis:g} x threshold for {c.readmit_s:g} s")
+                                      (f"residual < {c.hysteresis:g} x threshold" if c.detector == "threshold" else
+                                       "residual inside the CUSUM allowance") + f" for {c.readmit_s:g} s")
                 else:
                     self._low_since = None
         if ev is not None:
@@ -148,12 +199,14 @@ class FaultDetector:
         c = self.cfg
         if c.detector == "threshold":
             return f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
+        if c.fast_drift_rpm is not None and self.g_fast > c.fast_h_rpm_s:
+            return f"raw-residual CUSUM {self.g_fast:.3f} rpm s > {c.fast_h_rpm_s:g} (residual {r:.2f} rpm)"
         return f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
 
     def clear(self, tick: int, t: float) -> FdiEvent:
         """Operator clear: back to the sensor (a latched detection included)."""
         self.mode = SENSOR
-        self.g = 0.0
+        self.g = self.g_fast = 0.0
         self._alarm_since = self._low_since = None
         ev = FdiEvent(tick, t, "clear", self.residual_rpm, self.threshold_rpm, "operator clear")
         self.events.append(ev)

@@ -16,7 +16,7 @@ PRESETS: dict[str, dict] = {
     "robust": {},
     "paper": {
         "observer": {"load_adaptation": 3.0},
-        "fdi": {"threshold_mode": "absolute", "detector": "threshold", "cusum_drift_rpm": 2.0, "cusum_h_rpm_s": 1.0, "policy": "paper",
+        "fdi": {"threshold_mode": "absolute", "detector": "threshold", "residual_filter_s": 0.0, "fast_drift_rpm": None, "cusum_drift_rpm": 2.0, "cusum_h_rpm_s": 1.0, "policy": "paper",
                 "debounce_s": 0.01, "readmit_s": 1.0, "instant_factor": None},
         "rls": {"enabled": False, "identify_kb": False, "commissioning_s": 0.0, "tracking_forgetting": None,
                 "max_rate_per_s": None},

@@ -78,13 +78,23 @@ class ResistanceIdentifier:
         b = self.cfg.bounds
         self.R_ls = min(max(self.R_ls, self.R0 * (1 - b)), self.R0 * (1 + b))
         self.Kb_ls = min(max(self.Kb_ls, self.Kb0 * (1 - b)), self.Kb0 * (1 + b))
-        if self._max_step is None:
-            self.R, self.Kb = self.R_ls, self.Kb_ls
-        else:
-            # the estimates the observer uses follow the least-squares ones at a bounded
-            # rate: the drift of a warming winding passes, a fault's fast growth does not
-            dr, dk = self._max_step * self.R0, self._max_step * self.Kb0
-            self.R = min(max(self.R_ls, self.R - dr), self.R + dr)
-            self.Kb = min(max(self.Kb_ls, self.Kb - dk), self.Kb + dk)
+        self.follow()
         self.updates += 1
         return True
+
+    def follow(self) -> None:
+        """The estimates the observer uses toward the least-squares ones, at a bounded
+        rate after commissioning: the drift of a warming winding passes, a fault's fast
+        growth does not. Both move by one common fraction of their way, along the line to
+        the LS point: at one operating point the data fixes only R i + Kb w and LS wanders
+        along the other direction; clamped one by one, the parameter with less way to go
+        would arrive first and the estimate would drift (measured: 3 rpm in 60 s at 100 rpm
+        over the bus on a motor whose model was exact)."""
+        if self._max_step is None:
+            self.R, self.Kb = self.R_ls, self.Kb_ls
+            return
+        dr, dk = self.R_ls - self.R, self.Kb_ls - self.Kb
+        need = max(abs(dr) / self.R0, abs(dk) / self.Kb0)
+        f = 1.0 if need <= self._max_step else self._max_step / need
+        self.R += f * dr
+        self.Kb += f * dk
