@@ -20,6 +20,7 @@ SUBCOMMANDS = (
     ("run", "smofc_daemon.daemon.run_cli"),
     ("status/ref/clear/estop", "smofc_daemon.daemon.tools_cli"),
     ("view", "smofc_daemon.telemetry.view_cli"),
+    ("identify", "smofc_daemon.identify.cli"),
     ("experiment", "smofc.experiments.experiment_cli"),
 )
 

@@ -158,15 +158,18 @@ def _build(data: dict) -> Scenario:
     return from_dict(Scenario, deep_merge(SIM_DEFAULTS, canonical(data)))
 
 
-def load_scenario(name_or_file: str, preset: str | None = None) -> Scenario:
+def load_scenario(name_or_file: str, preset: str | None = None, core: dict | None = None) -> Scenario:
     """A built-in or a YAML file; ``preset`` (smofc_daemon/core/presets.py) goes under the
-    core keys the scenario gives (as ``core.preset`` in the file would)."""
+    core keys the scenario gives (as ``core.preset`` in the file would); ``core``: keys of
+    a controller's core section merged over the scenario's (``smofc sim --config``)."""
     if name_or_file in BUILTIN:
         data, where = canonical({"name": name_or_file, **BUILTIN[name_or_file]}), None
     elif name_or_file.endswith((".yaml", ".yml")):
         data, where = canonical(_file_data(name_or_file)), name_or_file
     else:
         raise ConfigError(f"scenario: {name_or_file!r} is not allowed (allowed: {', '.join(BUILTIN)} or a .yaml file)")
+    if core:
+        data["core"] = deep_merge(data.get("core", {}), core)
     if preset is not None:
         data.setdefault("core", {})["preset"] = preset
     try:

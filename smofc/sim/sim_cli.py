@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", required=True, metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key, e.g. fault.at=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
+    p.add_argument("--config", metavar="FILE", help="a daemon config whose core: section (the model, gains, "
+                                                  "detector: e.g. smofc identify's identified.yaml) goes over the "
+                                                  "scenario's, before --preset and --set")
     p.add_argument("--preset", metavar="NAME", help="core preset before the --set keys: robust (the default) or paper")
     p.add_argument("--seed", type=int, help="random seed of the drive's sensors")
     p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
@@ -35,7 +38,14 @@ def add_parser(sub) -> None:
 def build(args) -> "object":
     from smofc.sim.scenario import load_scenario, set_key
 
-    sc = load_scenario(args.scenario, preset=args.preset)
+    core = None
+    if getattr(args, "config", None):
+        from smofc_common.config import load_yaml
+
+        core = load_yaml(args.config).get("core") or {}
+        if not isinstance(core, dict):
+            raise ConfigError(f"{args.config}: core: {core!r} is not allowed (allowed: a mapping)")
+    sc = load_scenario(args.scenario, preset=args.preset, core=core)
     for item in args.set:
         key, eq, raw = item.partition("=")
         if not eq or not key:

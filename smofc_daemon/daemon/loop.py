@@ -44,12 +44,15 @@ FLIGHT = 64
 class Daemon:
     """The real-time shell: ``run()`` until ``stop_requested``; ``node`` holds the logic."""
 
-    def __init__(self, cfg: DaemonConfig, bus: can.BusABC, notifier: Notifier | None = None):
+    def __init__(self, cfg: DaemonConfig, bus: can.BusABC, notifier: Notifier | None = None,
+                 node: ControllerNode | None = None):
         self.cfg = cfg
         self.bus = bus
         self.io = FrameIO(bus)
         self.notifier = notifier or Notifier()
-        self.node = ControllerNode(cfg, on_transition=self._on_transition)
+        #: the logic; smofc identify hands in a node whose core runs its experiments
+        self.node = node or ControllerNode(cfg)
+        self.node.on_transition = self._on_transition
         self.codec = self.node.codec
         self.period_ns = int(round(cfg.core.period * 1e9))
         self.window_ns = int(cfg.loop.collect_window * 1e9)

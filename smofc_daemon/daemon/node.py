@@ -101,15 +101,19 @@ class ControllerNode:
     """Gates, supervision, the core call and the frames to send (module docstring)."""
 
     def __init__(self, cfg: DaemonConfig, codec: Codec | None = None,
-                 on_transition: Callable[[int, int, int], None] | None = None):
+                 on_transition: Callable[[int, int, int], None] | None = None,
+                 core_factory: Callable[..., ControlCore] = ControlCore):
         self.cfg = cfg
+        #: builds what runs each tick from cfg.core: the control core, or another step
+        #: function with its interface (smofc_daemon.identify's experiments)
+        self._core_factory = core_factory
         self.codec = codec or Codec(accept=CONSUMED)
         #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
         self.on_transition = on_transition
         self.period_ns = int(round(cfg.core.period * 1e9))
         self.state = INIT
         self.reason = R_NONE
-        self.core = ControlCore(cfg.core)
+        self.core = core_factory(cfg.core)
         self.counters = Counters()
         self.assembler = Assembler()
         self.throttle = Throttle()
@@ -237,7 +241,7 @@ class ControllerNode:
         first start the reference's time starts now; on a restart after SAFE_STOP it runs
         on (the operator's profile did not stop) and is rejoined from the measured speed."""
         old = self.core
-        self.core = ControlCore(self.cfg.core)
+        self.core = self._core_factory(self.cfg.core)
         w = self.w_meas_rpm * RAD_S_PER_RPM
         self.core.observer.reset(self.i_meas, w)
         self._k_last_sample = None
@@ -453,7 +457,9 @@ class ControllerNode:
                 log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
         self.out = out
         enable = self.state == RUNNING
-        v = 0.0 if not enable else (out.V if out is not None else self._last_v)
+        # a tick without its samples (before missing_limit stops the loop): the core says
+        # what to send (the control core holds the last command)
+        v = 0.0 if not enable else (out.V if out is not None else self.core.missing_sample_voltage(self._last_v))
         self.voltage = v
         self._last_v = v
         # the DBC's range (+-100 V) clips; v is finite here (a non-finite output stopped above)

@@ -1,0 +1,1 @@
+"""Commissioning: measure the motor and its load over the bus (``smofc identify``)."""

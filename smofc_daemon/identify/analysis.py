@@ -1,0 +1,147 @@
+"""From the recording of :class:`~smofc_daemon.identify.experiments.Experiments` to the
+model: L from the standstill steps, Kb = Kt from the steady speeds, B and Tc from the
+steady currents, J from the transients between levels (after the run: the L fit takes
+tens of milliseconds, more than a tick)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from smofc_daemon.identify import fit
+from smofc_daemon.identify.fit import Estimate
+
+
+@dataclass
+class Identified:
+    R: Estimate
+    L: Estimate
+    Kt: Estimate
+    Kb: Estimate
+    J: Estimate
+    B: Estimate
+    Tc: Estimate
+    V0: float  #: the amplifier's offset, V
+    ripple_torque: float  #: p99 of the torque the model leaves at steady speed, N m
+    #: for the report's figures
+    data: dict
+
+
+#: samples the fits skip: lost (no sample; the core's fallback command went out) and the
+#: 50 ms after one
+BAD = ("lost", "disturbed")
+KEYS = ("R", "L", "Kt", "Kb", "J", "B", "Tc")
+UNITS = {"R": "ohm", "L": "H", "Kt": "N m/A", "Kb": "V s/rad", "J": "kg m^2", "B": "N m s/rad", "Tc": "N m"}
+
+
+def _runs(tag: np.ndarray, name: str) -> np.ndarray:
+    return np.flatnonzero(tag == name)
+
+
+def r_holds(a: dict[str, np.ndarray], h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The standstill holds' settled samples: (the command over the step that ends at
+    each, the current, the speed). The speed is not quite 0: a friction model smooth
+    through zero (the emulator's tanh, a real rotor's micro-motion) lets the rotor creep,
+    and its back-emf, ~1 mV at 0.15 A, is 0.5 % of the voltage."""
+    tag = a["tag"]
+    idx = np.concatenate([np.flatnonzero(tag == f"R{k}")[int(0.2 / h):] for k in range(6)])
+    return a["v"][idx - 1], a["i"][idx], a["w"][idx]
+
+
+def _steady_kb(a: dict[str, np.ndarray], levels: list[str], R: Estimate, V0: float) -> float:
+    tag = a["tag"]
+    vs = np.array([np.mean(a["v"][_runs(tag, n) - 1]) for n in levels])
+    is_ = np.array([np.mean(a["i"][_runs(tag, n)]) for n in levels])
+    ws = np.array([np.mean(a["w"][_runs(tag, n)]) for n in levels])
+    return fit.back_emf(vs, is_, ws, R, V0).value
+
+
+def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess: float) -> Identified:
+    tag, v, i, w, d = a["tag"], a["v"], a["i"], a["w"], a["d"]
+    # R again, the creep's back-emf removed with the Kb the steady speeds give (one
+    # iteration: Kb hardly depends on R, dR i / w)
+    levels = sorted({t for t in tag if t.startswith("S") and not t.endswith("-settle")})
+    kb0 = _steady_kb(a, levels, R, V0)
+    rv, ri, rw = r_holds(a, h)
+    R, v0 = fit.resistance(rv - kb0 * rw, ri)
+    V0 = v0.value
+    # -- L: each half-period of the square wave is one segment (the sample before its
+    # first command starts it; the step k -> k+1 has v[k-1] for d[k+1], then v[k])
+    segs = []
+    names = sorted({t for t in tag if t.startswith("L") and t[1:2].isdigit()})
+    d_med = float(np.nanmedian(d))
+    for name in names:
+        idx = _runs(tag, name)
+        s, e = int(idx[0]), int(idx[-1])
+        if e + 2 > len(tag) or np.any(np.isin(tag[s - 1:e + 2], BAD)):
+            continue
+        dd = np.where(np.isfinite(d[s + 1:e + 2]), d[s + 1:e + 2], d_med)
+        segs.append((i[s:e + 2], v[s - 1:e + 1], v[s:e + 1], np.clip(dd, 0.0, h)))
+    tau0 = L_guess / R.value
+    L, l_rms = fit.inductance(segs, R, h, (0.2 * tau0, 5.0 * tau0))
+
+    # -- steady speeds
+    sv, si, sw = [], [], []
+    for name in levels:
+        idx = _runs(tag, name)
+        idx = idx[tag[idx] != "lost"]
+        sv.append(np.mean(v[idx - 1]))  # the command over the step that ends at the sample
+        si.append(np.mean(i[idx]))
+        sw.append(np.mean(w[idx]))
+    sv, si, sw = np.array(sv), np.array(si), np.array(sw)
+    Kb = fit.back_emf(sv, si, sw, R, V0)
+    Kt = Kb  # SI units: the air gap's power balance, Kt i w = Kb w i
+
+    # -- B, Tc, J: the torque balance integrated over each steady window and over each
+    # transient between two levels of one direction (the start from rest and the stops
+    # cross the Stribeck region). A speed at an interval's end: the mean of 10 samples
+    # around it; a window spans whole turns, so the belt's ripple is the same at both ends.
+    n10 = 10
+
+    t = a["t"]
+
+    def interval(ka: int, kb: int):
+        if ka - n10 < 0 or kb + n10 > len(w) or np.any(np.isin(tag[ka - n10 // 2:ka + n10 // 2], BAD)) \
+                or np.any(np.isin(tag[kb - n10 // 2:kb + n10 // 2], BAD)):
+            return None  # an end's speed would carry a lost tick's disturbance
+        seg = slice(ka, kb + 1)
+        dw = float(np.mean(w[kb - n10 // 2:kb + n10 // 2]) - np.mean(w[ka - n10 // 2:ka + n10 // 2]))
+        # on the samples' own times: a lost tick has no row, its current is interpolated
+        # (its fallback command's effect on the current is measured in the rows after it)
+        return [float(np.trapezoid(x, t[seg])) for x in (i[seg], w[seg], np.sign(w[seg]))] + [dw]
+
+    rows, trans = [], []
+    for name in levels:
+        idx = _runs(tag, name)
+        r = interval(int(idx[0]), int(idx[-1]))
+        if r is not None:
+            rows.append(r)
+    for sgn in "+-":
+        for n in range(3):
+            a_idx, b_idx = _runs(tag, f"S{sgn}{n}"), _runs(tag, f"S{sgn}{n + 1}")
+            if len(a_idx) and len(b_idx):
+                r = interval(int(a_idx[-1]), int(b_idx[0]))
+                if r is not None:
+                    rows.append(r)
+                    trans.append(r)
+    if len(trans) < 2 or len(rows) < 6:
+        raise ValueError(f"lost samples left {len(trans)} of 6 speed transients and {len(rows) - len(trans)} of 8 "
+                         "steady windows: B, Tc and J cannot be fitted")
+    B, Tc, J = fit.mechanics(np.array(rows), Kt)
+    trans = np.array(trans)
+    dw = trans[:, 3]
+    ti = Kt.value * trans[:, 0] - B.value * trans[:, 1] - Tc.value * trans[:, 2]  # the torque integrals, for the figure
+
+    # -- what the model leaves at steady speed (belt ripple, the rest): the torque
+    # balance with J dw/dt over 40 ms differences (quantisation: 0.08 rad/s / 40 ms)
+    res = []
+    for name in levels:
+        idx = _runs(tag, name)
+        k = idx[10:-10]
+        dwdt = (w[k + 10] - w[k - 10]) / (20 * h)
+        res.append(Kt.value * i[k] - B.value * w[k] - Tc.value * np.sign(w[k]) - J.value * dwdt)
+    ripple = float(np.percentile(np.abs(np.concatenate(res)), 99)) if res else 0.0
+    return Identified(R, L, Kt, Kb, J, B, Tc, V0, ripple,
+                      {"steady": {"V": sv, "i": si, "w": sw}, "J": {"dw": np.array(dw), "torque_integral": np.array(ti)},
+                       "L_segments": segs, "L_rms": l_rms, "tau": L.value / R.value})

@@ -1,0 +1,225 @@
+"""`smofc identify` against `smofc drive` as a real process on the local bus (issue 15).
+
+The drive's plant is scaled by factors drawn within +-30 % (R, L, Kt = Kb, J, B and the
+Coulomb/static friction together); the identification must find them within the issue's
+bounds (R, Kt, Kb 3 %; J 5 %; L, B, Tc 15 %), each true value inside its reported
+interval, within the limits it was given; the configuration it writes must run the loop
+over the bus as well as one holding the true parameters."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import time
+
+import pytest
+import yaml
+
+from hw.plant import FrictionParams, MotorParams
+from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
+from tests.drive_fixture import start_drive
+from tests.test_daemon import start_daemon, wait_running
+
+NOMINAL, FRICTION = MotorParams(), FrictionParams()
+#: the issue's accuracy, relative
+BOUNDS = {"R": 0.03, "Kt": 0.03, "Kb": 0.03, "J": 0.05, "L": 0.15, "B": 0.15, "Tc": 0.15}
+
+
+def draw(seed: int) -> dict[str, float]:
+    rng = random.Random(seed)
+    return {k: rng.uniform(0.7, 1.3) for k in ("r", "l", "k", "j", "b", "c")}
+
+
+def plant_config(f: dict[str, float]) -> dict:
+    return {"plant": {"scale": {"r_scale": f["r"], "l_scale": f["l"], "k_scale": f["k"], "j_scale": f["j"],
+                                "b_scale": f["b"]},
+                      "friction": {"Tc": FRICTION.Tc * f["c"], "Ts": FRICTION.Ts * f["c"]}}}
+
+
+def truth(f: dict[str, float]) -> dict[str, float]:
+    return {"R": NOMINAL.R * f["r"], "L": NOMINAL.L * f["l"], "Kt": NOMINAL.Kt * f["k"], "Kb": NOMINAL.Kb * f["k"],
+            "J": NOMINAL.J * f["j"], "B": NOMINAL.B * f["b"], "Tc": FRICTION.Tc * f["c"]}
+
+
+def identify(procs, node, tmp_path, channel, args=(), name="identify", timeout=120.0, extra=None):
+    """Run `smofc identify` while the test's node records the drive's frames; return
+    (exit code, stderr text, out dir). ``extra``: more of the config it is given."""
+    cfg = write_config(tmp_path, f"{name}.yaml", {"can": {"interface": "localbus", "channel": channel}, **(extra or {})})
+    out = tmp_path / name
+    p = procs.start(SMOFC + ["identify", "--config", str(cfg), "--out", str(out), *args], name=name)
+    deadline = time.monotonic() + timeout
+    while p.poll() is None and time.monotonic() < deadline:
+        node.pump(time.monotonic() + 0.2)
+    assert p.poll() is not None, "identify did not finish"
+    node.pump(time.monotonic() + 0.3)
+    return p.returncode, open(p.log_path).read(), out
+
+
+def check_limits(node, max_current: float, max_voltage: float, max_speed: float = 1500.0) -> None:
+    """What the drive reported (its measured current and speed, the voltage it applied)."""
+    cur = [v for _, v in node.seen["DRIVE_CURRENT"]]
+    assert cur, "no DRIVE_CURRENT seen"
+    assert max(abs(v["current"]) for v in cur) <= max_current
+    assert max(abs(v["voltage_applied"]) for v in cur) <= max_voltage + 1e-3
+    assert max(abs(v["speed_meas"]) for _, v in node.seen["DRIVE_ENCODER"]) <= max_speed
+
+
+def check_accuracy(res: dict, f: dict[str, float]) -> None:
+    true = truth(f)
+    bad = {}
+    for k, tol in BOUNDS.items():
+        est, (lo, hi) = res["params"][k], res["intervals"][k]
+        err = est / true[k] - 1.0
+        if abs(err) > tol or not lo <= true[k] <= hi:
+            bad[k] = f"{est:.6g} vs true {true[k]:.6g} ({err * 100:+.2f} %, bound {tol * 100:g} %) in [{lo:.6g}, {hi:.6g}]"
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_identify_finds_a_motor_within_the_bounds(bus_env, channel, procs, tmp_path, seed):
+    f = draw(seed)
+    drive, node = start_drive(procs, tmp_path, channel, plant_config(f))
+    with node:
+        args = ("--dry-run",) if seed == 3 else ()
+        code, log, out = identify(procs, node, tmp_path, channel, args)
+        assert code == 0, log[-3000:]
+        check_limits(node, 2.0, 12.0)
+    res = json.loads((out / "identification.json").read_text())
+    check_accuracy(res, f)
+    assert res["duration_s"] <= 60.0
+    assert set(res["limits"]) >= {"max_current_a", "max_voltage_v", "max_speed_rpm"}
+    assert {"observer", "controller_pi", "fdi"} <= set(res["derived"])
+    assert (out / "report.md").exists() and (out / "fig_fits.png").read_bytes()[:4] == b"\x89PNG"
+    # --dry-run measures and reports but writes no configuration
+    assert (out / "identified.yaml").exists() == (seed != 3)
+
+
+def _closed_loop(node, seconds: float) -> tuple[float, set, int]:
+    """Record ``seconds`` of a running loop: (estimate RMS against the drive's true speed
+    after the first 6 s, rpm; the modes seen; switches to the estimate)."""
+    node.clear()
+    node.pump(time.monotonic() + seconds)
+    status = {v["counter"]: v for _, v in node.seen["CTRL_STATUS"]}
+    truth_by_k = {v["counter"]: v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]}
+    ks = sorted(k for k in status if k in truth_by_k)[int(6.0 / 0.002):]
+    err = [status[k]["omega_hat"] - truth_by_k[k] for k in ks]
+    modes = [status[k]["mode"] for k in sorted(status)]
+    switches = sum(1 for a, b in zip(modes, modes[1:]) if a == 0 and b == 1)
+    rms = (sum(e * e for e in err) / len(err)) ** 0.5
+    return rms, set(modes), switches
+
+
+def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, channel, procs, tmp_path):
+    """Seed 1's motor: identify it, then 60 s of the loop on identified.yaml and 60 s on a
+    configuration holding the true parameters (same drive): zero false alarms, the
+    estimate's RMS at most 1.2x the true configuration's; then a disconnect is detected
+    within 2 samples."""
+    f = draw(1)
+    drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout": 0.1}})
+    with node:
+        # the config given to identify (the rig's loop settings: tests/test_daemon.py ROOMY)
+        # goes into identified.yaml under the identified core keys
+        code, log, out = identify(procs, node, tmp_path, channel, extra={"loop": {"missing_limit": 10}})
+        assert code == 0, log[-3000:]
+        check_limits(node, 2.0, 12.0)
+        res = json.loads((out / "identification.json").read_text())
+        check_accuracy(res, f)
+        ident = yaml.safe_load((out / "identified.yaml").read_text())
+        assert ident["can"]["channel"] == channel and ident["loop"]["missing_limit"] == 10
+        assert ident["core"]["model"]["R"] == pytest.approx(res["params"]["R"], rel=1e-5)
+        true_cfg = write_config(tmp_path, "true.yaml", {"can": ident["can"], "loop": ident["loop"],
+                                                         "core": {"model": truth(f)}})
+        rms = {}
+        for name, path in (("true", true_cfg), ("identified", out / "identified.yaml")):
+            daemon = procs.start(SMOFC + ["run", "--config", str(path)], name=name)  # the file as it is
+            wait_running(node, daemon)
+            rms[name], modes, switches = _closed_loop(node, 60.0)
+            assert switches == 0 and modes == {0}, (name, switches, modes)
+            if name == "identified":
+                node.clear()
+                inj = subprocess.Popen(SMOFC + ["inject", "abrupt", "--can-channel", channel, "--no-confirm"],
+                                       env=os.environ.copy())
+                procs.procs.append(inj)
+                node.pump(time.monotonic() + 2.0)
+                assert inj.wait(10) == 0
+                syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+                pos = {c: n for n, c in enumerate(syncs)}
+                enc = [(v["counter"], v["speed_meas"]) for _, v in node.seen["DRIVE_ENCODER"] if v["counter"] in pos]
+                first_bad = next(pos[c] for c, w in enc if w == 0.0)
+                switched = [pos[v["counter"]] for _, v in node.seen["CTRL_STATUS"]
+                            if v["counter"] in pos and v["mode"] == 1 and pos[v["counter"]] >= first_bad]
+                assert switched and switched[0] - first_bad <= 2
+            assert procs.stop(daemon) == 0
+            node.pump(time.monotonic() + 0.5)
+    print(f"estimate RMS over the bus, rpm: {rms}")
+    assert rms["identified"] <= 1.2 * rms["true"], rms
+
+
+def test_identify_with_the_daemon_running_is_refused_and_sends_nothing(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    daemon = start_daemon(procs, tmp_path, channel, {"loop": {"missing_limit": 10}})
+    with node:
+        wait_running(node, daemon)
+        node.clear()
+        cfg = write_config(tmp_path, "id.yaml", {"can": {"interface": "localbus", "channel": channel}})
+        p = procs.start(SMOFC + ["identify", "--config", str(cfg), "--out", str(tmp_path / "o")], name="identify")
+        while p.poll() is None:
+            node.pump(time.monotonic() + 0.1)
+        node.pump(time.monotonic() + 0.2)
+        r = subprocess.CompletedProcess(p.args, p.returncode, "", open(p.log_path).read())
+        assert_one_line_error(r, "another SYNC master is on the bus")
+        # one master throughout: SYNC counters consecutive, one VOLTAGE_CMD per SYNC
+        syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+        assert len(syncs) > 100 and all((b - a) % 65536 >= 1 for a, b in zip(syncs, syncs[1:]))
+        assert len(set(syncs)) == len(syncs)
+        assert len(node.seen["VOLTAGE_CMD"]) <= len(syncs) + 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_limit_too_low_ends_with_a_reason_exit_1_and_0_v(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel)
+    with node:
+        for args, needle in ((["--max-current", "0.05"], "--max-current 0.05 A is too low"),
+                             (["--max-speed", "100"], "--max-speed 100 rpm is too low")):
+            node.clear()
+            code, log, _out = identify(procs, node, tmp_path, channel, args, name="id" + args[1].replace(".", ""))
+            lines = [ln for ln in log.strip().splitlines() if "error" in ln]
+            assert code == 1 and len(lines) == 1 and needle in lines[0], log
+            cmds = [v for _, v in node.seen["VOLTAGE_CMD"]]
+            assert cmds and cmds[-1]["voltage"] == 0.0 and cmds[-1]["enable"] == 0
+            check_limits(node, float(args[1]) if args[0] == "--max-current" else 2.0, 12.0)
+    for args, needle in ((["--max-current", "-1"], "--max-current: -1 is out of range"),
+                         (["--max-voltage", "30"], "--max-voltage: 30 is out of range")):
+        r = run_cli(["identify", "--can-channel", channel, *args])
+        assert_one_line_error(r, needle)
+
+
+def test_sigterm_mid_run_stops_at_0_v_enable_off(bus_env, channel, procs, tmp_path):
+    drive, node = start_drive(procs, tmp_path, channel)
+    with node:
+        cfg = write_config(tmp_path, "id.yaml", {"can": {"interface": "localbus", "channel": channel}})
+        p = procs.start(SMOFC + ["identify", "--config", str(cfg), "--out", str(tmp_path / "o")], name="identify")
+        assert node.wait_for("VOLTAGE_CMD", 10.0, pred=lambda v: v["enable"] == 1 and v["voltage"] != 0.0)
+        node.pump(time.monotonic() + 1.0)
+        os.kill(p.pid, signal.SIGTERM)
+        assert wait_for(lambda: p.poll() is not None, 5.0)
+        node.pump(time.monotonic() + 0.3)
+        assert p.returncode == 1 and "interrupted by SIGTERM" in open(p.log_path).read()
+        cmds = [v for _, v in node.seen["VOLTAGE_CMD"]]
+        assert cmds[-1]["voltage"] == 0.0 and cmds[-1]["enable"] == 0
+
+
+def test_sim_accepts_the_identified_configuration(tmp_path):
+    """`smofc sim --config identified.yaml` runs the scenario on that core section."""
+    from smofc.sim.scenario import load_scenario
+
+    core = {"model": {"R": 1.2, "L": 0.012, "Kt": 0.07, "Kb": 0.07, "J": 7e-4, "B": 1.2e-4, "Tc": 0.022},
+            "observer": {"k1": 9.0, "k2": 90.0, "max_unmodelled_accel": 22.0}, "fdi": {"cusum_drift_rpm": 0.9}}
+    cfg = write_config(tmp_path, "identified.yaml", {"can": {"interface": "localbus", "channel": "x"}, "core": core})
+    sc = load_scenario("fault-free", core=core)
+    assert sc.core.model.R == 1.2 and sc.core.fdi.cusum_drift_rpm == 0.9 and sc.core.observer.k2 == 90.0
+    r = run_cli(["sim", "--scenario", "fault-free", "--duration", "2", "--config", str(cfg), "--out", str(tmp_path / "s")])
+    assert r.returncode == 0, r.stderr
