@@ -13,10 +13,11 @@ import numpy as np
 from smofc_daemon.identify import fit
 from smofc_daemon.identify.analysis import Identified
 
-#: the unmodelled torque the observer must dominate beyond what the identification
-#: measured (belt ripple, the parameters' intervals): a load's transient, N m (the
-#: default's C = 20 rad/s^2 is 0.013 N m on the nominal J)
-LOAD_ALLOWANCE_NM = 0.01
+#: margin on the unmodelled torque the identification measured (belt ripple, the
+#: parameters' intervals). A persistent load is not in it: the observer's load adaptation
+#: learns it into its feed-forward; a load step's transient is what the detector's
+#: observer-error widening is for
+TORQUE_MARGIN = 1.5
 #: stated closed-loop bandwidths of the PI cascade (the default's, tuned on the nominal plant)
 CURRENT_BANDWIDTH = 300.0  #: rad/s
 SPEED_BANDWIDTH = 47.0  #: rad/s
@@ -26,10 +27,12 @@ TARGET_FALSE_ALARMS_PER_S = 1.0 / (1000 * 3600.0)
 
 
 def observer_gains(m: Identified, w_max: float, i_max: float) -> dict:
-    """Super-twisting observer: C bounds |dw/dt - a_ff|; k2 = 4 C (alp = k2/2 = 2 C) and k1
-    10 % above the Davila-Fridman-Levant bound for it (core/observer.py's check)."""
+    """Super-twisting observer: C bounds |dw/dt - a_ff| by the identified bounds (1.5 x the
+    measured ripple torque and the intervals of Tc, B w and Kt i, over the interval's
+    lowest J); k2 = 4 C (alp = k2/2 = 2 C) and k1 10 % above the Davila-Fridman-Levant
+    bound for it (core/observer.py's check)."""
     half = {k: fit.Z * getattr(m, k).se for k in ("Kt", "B", "Tc")}
-    torque = m.ripple_torque + half["Tc"] + half["B"] * w_max + half["Kt"] * i_max + LOAD_ALLOWANCE_NM
+    torque = TORQUE_MARGIN * (m.ripple_torque + half["Tc"] + half["B"] * w_max + half["Kt"] * i_max)
     J_low = m.J.value - fit.Z * m.J.se
     C = torque / J_low
     k2 = 4.0 * C

@@ -119,7 +119,7 @@ def write(out_dir: str, config_path: str | None, cfg, m: Identified, obs: dict, 
         "derived": {"observer": obs, "controller_pi": pi, "fdi": fdi,
                     "stated": {"current_bandwidth_rad_s": derive.CURRENT_BANDWIDTH,
                                "speed_bandwidth_rad_s": derive.SPEED_BANDWIDTH,
-                               "load_allowance_nm": derive.LOAD_ALLOWANCE_NM,
+                               "torque_margin": derive.TORQUE_MARGIN,
                                "target_false_alarms_per_hour": fdi["target_false_alarms_per_hour"]}},
         "limits": {"max_current_a": limits.max_current, "max_voltage_v": limits.max_voltage,
                    "max_speed_rpm": limits.max_speed_rpm,
@@ -154,8 +154,9 @@ def write(out_dir: str, config_path: str | None, cfg, m: Identified, obs: dict, 
         f"model leaves at steady speed (belt ripple and the rest), p99: {m.ripple_torque * 1e3:.2f} mN m.", "",
         "## Derived", "",
         f"- Observer (super-twisting): C = {obs['max_unmodelled_accel']:g} rad/s^2 from {obs['bound_torque_nm'] * 1e3:.1f} "
-        f"mN m (ripple, the intervals of Tc, B w and Kt i, {derive.LOAD_ALLOWANCE_NM * 1e3:g} mN m of load allowance) "
-        f"over the interval's lowest J; k2 = 4 C = {obs['k2']:g}, k1 = 1.1 x the sufficient bound = {obs['k1']:g}.",
+        f"mN m ({derive.TORQUE_MARGIN:g} x the ripple and the intervals of Tc, B w and Kt i; a persistent load is learnt "
+        f"by the observer's load adaptation) over the interval's lowest J; k2 = 4 C = {obs['k2']:g}, k1 = 1.1 x the "
+        f"sufficient bound = {obs['k1']:g}.",
         f"- PI cascade for {derive.CURRENT_BANDWIDTH:g} rad/s (current) and {derive.SPEED_BANDWIDTH:g} rad/s (speed): "
         f"kp_i {pi['kp_i']:g} V/A, ki_i {pi['ki_i']:g} V/(A s), kp_w {pi['kp_w']:g} A s/rad, ki_w {pi['ki_w']:g} A/rad. "
         "The ITSM law carries the identified J/Kt, B, L, R, Kb; its normalised gains are the design's.",
