@@ -32,9 +32,6 @@ from smofc_daemon.core.core import CoreOutput
 from smofc_daemon.core.fdi import SENSOR
 from smofc_daemon.identify import fit
 
-#: phases, in order (the recording's tags)
-PHASES = ("R", "L", "speed", "done")
-
 
 @dataclass(frozen=True)
 class Limits:
