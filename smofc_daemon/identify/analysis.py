@@ -49,20 +49,17 @@ def r_holds(a: dict[str, np.ndarray], h: float) -> tuple[np.ndarray, np.ndarray,
     return a["v"][idx - 1], a["i"][idx], a["w"][idx]
 
 
-def _steady_kb(a: dict[str, np.ndarray], levels: list[str], R: Estimate, V0: float) -> float:
-    tag = a["tag"]
-    vs = np.array([np.mean(a["v"][_runs(tag, n) - 1]) for n in levels])
-    is_ = np.array([np.mean(a["i"][_runs(tag, n)]) for n in levels])
-    ws = np.array([np.mean(a["w"][_runs(tag, n)]) for n in levels])
-    return fit.back_emf(vs, is_, ws, R, V0).value
-
-
 def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess: float) -> Identified:
     tag, v, i, w, d = a["tag"], a["v"], a["i"], a["w"], a["d"]
     # R again, the creep's back-emf removed with the Kb the steady speeds give (one
     # iteration: Kb hardly depends on R, dR i / w)
     levels = sorted({t for t in tag if t.startswith("S") and not t.endswith("-settle")})
-    kb0 = _steady_kb(a, levels, R, V0)
+    # the steady windows' means (a window's runs hold no lost or disturbed sample: tagged apart)
+    runs = [_runs(tag, name) for name in levels]
+    sv = np.array([np.mean(v[idx - 1]) for idx in runs])  # the command over the step that ends at the sample
+    si = np.array([np.mean(i[idx]) for idx in runs])
+    sw = np.array([np.mean(w[idx]) for idx in runs])
+    kb0 = fit.back_emf(sv, si, sw, R, V0).value
     rv, ri, rw = r_holds(a, h)
     R, v0 = fit.resistance(rv - kb0 * rw, ri)
     V0 = v0.value
@@ -81,15 +78,7 @@ def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess:
     tau0 = L_guess / R.value
     L, l_rms = fit.inductance(segs, R, h, (0.2 * tau0, 5.0 * tau0))
 
-    # -- steady speeds
-    sv, si, sw = [], [], []
-    for name in levels:
-        idx = _runs(tag, name)
-        idx = idx[tag[idx] != "lost"]
-        sv.append(np.mean(v[idx - 1]))  # the command over the step that ends at the sample
-        si.append(np.mean(i[idx]))
-        sw.append(np.mean(w[idx]))
-    sv, si, sw = np.array(sv), np.array(si), np.array(sw)
+    # -- steady speeds, with the R refitted
     Kb = fit.back_emf(sv, si, sw, R, V0)
     Kt = Kb  # SI units: the air gap's power balance, Kt i w = Kb w i
 

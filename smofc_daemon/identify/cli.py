@@ -11,14 +11,11 @@ the drive disabled.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import signal
 import sys
 import time
 
 from smofc_common.cli import add_can_overrides, fail, load_with_can
-
-log = logging.getLogger("smofc.identify")
 
 PROG = "smofc identify"
 #: how long the bus is listened to for another SYNC master before anything is sent, s

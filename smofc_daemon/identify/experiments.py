@@ -31,6 +31,7 @@ from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import CoreOutput
 from smofc_daemon.core.fdi import SENSOR
 from smofc_daemon.identify import fit
+from smofc_daemon.identify.analysis import r_holds
 
 
 @dataclass(frozen=True)
@@ -221,8 +222,6 @@ class Experiments:
                 raise IdentificationError("the rotor turns at 20 mA: cannot hold it at standstill to measure R")
         else:
             raise IdentificationError("the rotor kept turning at standstill currents")
-        from smofc_daemon.identify.analysis import r_holds
-
         v, i, w = r_holds(self.rec.arrays(), self.h)
         # the creep's back-emf with the configured Kb (the analysis redoes it with the measured one)
         self.R, v0 = fit.resistance(v - self.model.Kb * w, i)
