@@ -28,6 +28,19 @@ from smofc.sim.scenario import Scenario
 #: the plant's true speed (rpm)
 SIGNALS = ("t", *RECORD, "w_true")
 
+#: every key of a run's summary (summary.json without its events, a row of ``smofc sweep``'s
+#: table), in order; a key that does not apply to a run (no fault, no detection, no online
+#: identification) is None, so every run has the same columns
+SUMMARY_KEYS = (
+    "scenario", "fault_kind", "fault_at_s", "detected_at_s", "detection_delay_s", "detections", "readmissions",
+    "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm", "max_speed_error_rpm", "sim_seconds", "wall_seconds",
+    "realtime_factor", "finite", "post_fault_peak_deviation_rpm", "post_fault_min_true_over_ref",
+    "tracking_rms_after_detection_rpm", "recovery_time_s", "rls_R_final", "rls_Kb_final",
+)
+#: the summary keys that measure the machine rather than the run (they differ between two
+#: runs of the same parameters)
+TIMING_KEYS = ("wall_seconds", "realtime_factor")
+
 
 @dataclass
 class Result:
@@ -104,7 +117,8 @@ def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> di
     healthy_end = fault_at if fault_at is not None else float("inf")
     est = [sig["w_hat"][k] - sig["w_true"][k] for k in settled if t[k] < healthy_end]
     trk = [sig["w_true"][k] - sig["w_ref"][k] for k in settled]
-    out = {
+    out = dict.fromkeys(SUMMARY_KEYS)
+    out |= {
         "scenario": sc.name,
         "fault_kind": sc.fault.kind,
         "fault_at_s": fault_at,
@@ -146,6 +160,7 @@ def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> di
                     rec = (n + 1) * sc.period if n + 1 < len(means) else None
                     break
             out["recovery_time_s"] = rec
+    assert len(out) == len(SUMMARY_KEYS), sorted(set(out) - set(SUMMARY_KEYS))  # a new key goes into SUMMARY_KEYS
     return out
 
 
