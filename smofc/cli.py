@@ -22,6 +22,7 @@ SUBCOMMANDS = (
     ("view", "smofc_daemon.telemetry.view_cli"),
     ("identify", "smofc_daemon.identify.cli"),
     ("experiment", "smofc.experiments.experiment_cli"),
+    ("sweep", "smofc.sweep.sweep_cli"),
 )
 
 
