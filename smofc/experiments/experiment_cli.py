@@ -8,7 +8,7 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     p = sub.add_parser("experiment", help="reproduce the paper's experiments (report, figures, results.json)",
-                       description="Run an experiment set in lockstep on every core. paper: the paper's Sec. IV, writing "
+                       description="Run an experiment set in lockstep on a Dask LocalCluster of every core (or --scheduler ADDRESS). paper: the paper's Sec. IV, writing "
                                    "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd; robustness: "
                                    "DIR/robustness.md, heat maps, the trade-off figure and DIR/robustness.json.")
     p.add_argument("which", choices=["paper", "robustness"],
@@ -17,7 +17,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quick", action="store_true", help="a reduced sweep (3 slopes x 2 seeds, 72 s of false-alarm "
                                                         "run, no recordings): for tests, not for the numbers")
-    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes of the Dask LocalCluster (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://HOST:8786 "
+                                                          "(as smofc sweep does)")
     p.set_defaults(func=_run)
 
 
@@ -29,11 +31,11 @@ def _run(args) -> int:
     if args.which == "robustness":
         from smofc.experiments import robustness as R
 
-        r = R.run(Path(args.out), R.QUICK if args.quick else R.Plan(), args.jobs)
+        r = R.run(Path(args.out), R.QUICK if args.quick else R.Plan(), args.jobs, args.scheduler)
         print(json.dumps({"out": args.out, "totals": r["totals"], "wall_seconds": r["wall_seconds"]}))
         return 0
     from smofc.experiments.paper import QUICK, Plan, run
 
-    r = run(Path(args.out), QUICK if args.quick else Plan(), args.jobs)
+    r = run(Path(args.out), QUICK if args.quick else Plan(), args.jobs, args.scheduler)
     print(json.dumps({"out": args.out, "u_rpm_s": r["calibration"]["u_rpm_s"], "wall_seconds": r["wall_seconds"]}))
     return 0

@@ -13,6 +13,7 @@ from smofc_common.units import RPM_PER_RAD_S
 from smofc.experiments import analysis as A
 from smofc.experiments import catalog as C
 from smofc.experiments.runner import run_all
+from smofc.sweep.engine import Engine
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,7 @@ class Plan:
 QUICK = Plan(slopes=(0.3, 0.8, 1.3), seeds=(1, 2), far_hours=0.02, cal_iterations=3, cal_seeds=(1, 2), recordings=False)
 
 
-def calibrate_u(plan: Plan, workers: int | None) -> dict:
+def calibrate_u(plan: Plan, engine: Engine) -> dict:
     """U such that the paper detector's mean Dd(Sf 0.3, 8 rpm) is 4.2 s: bisection on
     log U (Dd falls as U grows). Returns U and the delays of every step."""
     lo, hi = C.U_BRACKET
@@ -36,7 +37,7 @@ def calibrate_u(plan: Plan, workers: int | None) -> dict:
     best = None
     for it in range(plan.cal_iterations):
         u = math.sqrt(lo * hi)
-        outs = run_all(C.calibration_jobs(u, plan.cal_seeds), f"calibrating U ({it + 1}/{plan.cal_iterations})", workers)
+        outs = run_all(C.calibration_jobs(u, plan.cal_seeds), f"calibrating U ({it + 1}/{plan.cal_iterations})", engine)
         d = [o.summary["detection_delay_s"] for o in outs.values()]
         dd = statistics.fmean(x if x is not None else math.inf for x in d)
         steps.append({"u_rpm_s": u, "mean_dd_s": dd})
@@ -49,15 +50,18 @@ def calibrate_u(plan: Plan, workers: int | None) -> dict:
     return {"u_rpm_s": best[0], "mean_dd_s": best[1], "target_s": C.PAPER["dd_sf03_thr8_s"], "steps": steps}
 
 
-def run(out: Path, plan: Plan = Plan(), workers: int | None = None) -> dict:
+def run(out: Path, plan: Plan = Plan(), workers: int | None = None, scheduler: str | None = None) -> dict:
+    """Everything on one Dask LocalCluster of ``workers`` processes (default: every core),
+    or on the cluster at ``scheduler``."""
     t0 = time.monotonic()
-    out.mkdir(parents=True, exist_ok=True)
-    cal = calibrate_u(plan, workers)
-    u = cal["u_rpm_s"]
-    exps = run_all(C.experiment_jobs(u), "experiments 1-6", workers)
-    sweep = run_all(C.sweep_jobs(u, plan.slopes, plan.seeds), "delay vs slope (exp. 7)", workers)
-    far = run_all(C.false_alarm_jobs(plan.far_hours, chunk_s=min(900.0, plan.far_hours * 3600.0 / 2)),
-                  "false alarms, fault-free", workers)
+    with Engine(workers=workers, scheduler=scheduler) as engine:
+        out.mkdir(parents=True, exist_ok=True)
+        cal = calibrate_u(plan, engine)
+        u = cal["u_rpm_s"]
+        exps = run_all(C.experiment_jobs(u), "experiments 1-6", engine)
+        sweep = run_all(C.sweep_jobs(u, plan.slopes, plan.seeds), "delay vs slope (exp. 7)", engine)
+        far = run_all(C.false_alarm_jobs(plan.far_hours, chunk_s=min(900.0, plan.far_hours * 3600.0 / 2)),
+                      "false alarms, fault-free", engine)
     t_sim = time.monotonic() - t0
 
     delays = A.delay_rows(sweep, C.DETECTORS, plan.slopes, plan.seeds)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from smofc.experiments.runner import Job, run_all
+from smofc.sweep.engine import Engine
 
 #: issue 14 section 1: one plant error at a time (the grid tests/test_robust_default.py runs)
 PLANT_ERRORS: dict[str, dict[str, object]] = {
@@ -271,11 +272,14 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
     return "\n".join(lines)
 
 
-def run(out: Path, plan: Plan = Plan(), workers: int | None = None) -> dict:
+def run(out: Path, plan: Plan = Plan(), workers: int | None = None, scheduler: str | None = None) -> dict:
+    """Both sweeps on one Dask LocalCluster of ``workers`` processes (default: every core),
+    or on the cluster at ``scheduler``."""
     t0 = time.monotonic()
-    out.mkdir(parents=True, exist_ok=True)
-    grid = run_all(grid_jobs(plan), "robustness grid", workers)
-    sweep = run_all(sweep_jobs(plan), "detector trade-off", workers)
+    with Engine(workers=workers, scheduler=scheduler) as engine:
+        out.mkdir(parents=True, exist_ok=True)
+        grid = run_all(grid_jobs(plan), "robustness grid", engine)
+        sweep = run_all(sweep_jobs(plan), "detector trade-off", engine)
     res = analyse(plan, grid, sweep)
     figs = figures(out, plan, res)
     wall = time.monotonic() - t0
