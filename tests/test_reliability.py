@@ -108,19 +108,32 @@ def start_stack(procs, tmp_path, channel, drive_extra, daemon_extra):
 def real_truth(seen) -> list[float]:
     """True speeds of the real drive: DRIVE_TRUTH frames heard within 3 ms after the SYNC
     of their counter, where that SYNC continues the daemon's rising counter chain (a
-    fuzzed SYNC or DRIVE_TRUTH carries a random counter at a random time)."""
+    fuzzed SYNC or DRIVE_TRUTH carries a random counter at a random time), one per SYNC."""
     chain, last, t_last = {}, None, -1.0
     for t, v in seen["SYNC"]:
         c = v["counter"]
         # a chain that a fuzzed SYNC started dies out: restart after 50 ms without a link
         if last is None or 0 < c - last <= 50 or t - t_last > 0.05:
             chain[c], last, t_last = t, c, t
-    out = []
+    linked: dict[int, list[float]] = {}
     for t, v in seen["DRIVE_TRUTH"]:
         ts = chain.get(v["counter"])
         if ts is not None and 0 <= t - ts < 0.003:
-            out.append(v["speed_true"])
-    return out
+            linked.setdefault(v["counter"], []).append(v["speed_true"])
+    # a fuzzed DRIVE_TRUTH whose random counter and time happen to fit the chain (about one
+    # in 30,000; seen once at 77,104 rpm) sits beside the real one of that SYNC: a counter
+    # heard twice is ambiguous and left out
+    return [vs[0] for vs in linked.values() if len(vs) == 1]
+
+
+def test_real_truth_keeps_the_drives_frames_and_drops_an_impostor():
+    """The filter of the fuzz test below: a fuzzed DRIVE_TRUTH with a fitting counter and
+    time (seen once: 77,104 rpm in a run at 100 rpm) must not count as the motor's speed."""
+    seen = {"SYNC": [(0.002 * k, {"counter": 10 + k}) for k in range(5)],
+            "DRIVE_TRUTH": [(0.002 * k + 0.0005, {"counter": 10 + k, "speed_true": 100.0 + k}) for k in range(5)]}
+    seen["DRIVE_TRUTH"].append((0.0045, {"counter": 12, "speed_true": 77103.9}))  # the impostor, beside SYNC 12's
+    seen["DRIVE_TRUTH"].append((0.0030, {"counter": 999, "speed_true": 5.0}))  # off the chain
+    assert sorted(real_truth(seen)) == [100.0, 101.0, 103.0, 104.0]
 
 
 def test_live_fuzz_of_every_id_loses_nothing_and_obeys_nothing(bus_env, channel, procs, tmp_path):
