@@ -149,6 +149,8 @@ BAD = [
     ({"base": "incipient", "seeds": [1, -2]}, "seeds: [1, -2]"),
     ({"base": "incipient", "preset": "fast"}, "preset: 'fast'"),
     ({"base": "incipient", "metrics": ["speed"]}, "metrics: 'speed'"),
+    # gains that fail the observer's start-up check are refused as smofc sim refuses them
+    ({"base": "incipient", "axes": {"observer.k2": [80, 1]}}, "axes: at observer.k2=1: "),
 ]
 
 
@@ -195,6 +197,24 @@ def test_the_store_keeps_finished_runs_and_skips_a_cut_line(tmp_path):
     s.close()
     s = Store(tmp_path)
     assert st.runs[1].digest in s and s.lines == 2 and s.cut == 1  # the new line did not join the cut one
+
+
+def test_a_stop_that_comes_while_a_run_is_filed_waits_until_it_is_filed(tmp_path):
+    """SIGTERM between the line's fsync and the store's memory once left a run in
+    runs.jsonl that the interrupted table lacked: the stop now waits for the filing."""
+    from smofc.sweep import sweep_cli
+
+    st = parse({"base": "fault-free", "duration": 0.5, "seeds": 1})
+    s = Store(tmp_path)
+    with pytest.raises(sweep_cli._Stop, match="SIGTERM"):
+        with sweep_cli._filing_run():
+            sweep_cli._on_stop(signal.SIGTERM, None)  # the signal arrives mid-filing
+            s.add(st.runs[0], {"digest": st.runs[0].digest, "summary": {}, "events": "[]", "run_seconds": 0.1,
+                               "code": "x"})
+    s.close()
+    assert st.runs[0].digest in s and Store(tmp_path).lines == 1  # filed, in memory and on disk
+    with pytest.raises(sweep_cli._Stop):  # outside a filing a stop is at once
+        sweep_cli._on_stop(signal.SIGTERM, None)
 
 
 # -- the sweep on Dask -------------------------------------------------------------------------

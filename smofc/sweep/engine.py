@@ -134,7 +134,11 @@ class Engine:
         bar = Progress(len(items), label, skipped=skipped) if progress else None
         if self.serial:
             for i, item in enumerate(items):
-                yield i, fn(item)
+                try:
+                    result = fn(item)
+                except Exception as exc:  # noqa: BLE001 - named and passed on as the study's failure
+                    raise EngineError(f"{label}: run {i} raised {type(exc).__name__}: {exc}") from exc
+                yield i, result
                 if bar:
                     bar.step()
             return
@@ -152,6 +156,8 @@ class Engine:
                     result = fut.result()
                 except KilledWorker as exc:
                     raise EngineError(f"{label}: run {index[fut.key]} killed every worker it was tried on ({exc})") from None
+                except Exception as exc:  # noqa: BLE001 - the run's own error, re-raised by Dask here
+                    raise EngineError(f"{label}: run {index[fut.key]} raised {type(exc).__name__}: {exc}") from exc
                 yield index[fut.key], result
                 fut.release()
                 if bar:

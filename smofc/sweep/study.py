@@ -35,6 +35,7 @@ from typing import Any
 from smofc.sim.lockstep import SUMMARY_KEYS, TIMING_KEYS
 from smofc.sim.scenario import BUILTIN, Scenario, load_scenario, set_key, to_plain
 from smofc_common.config import ConfigError, load_yaml
+from smofc_daemon.core.observer import check_gains
 from smofc_daemon.core.presets import PRESETS
 
 KEYS = ("name", "base", "preset", "duration", "set", "axes", "seeds", "metrics")
@@ -198,8 +199,10 @@ def _mapping(data: dict, key: str) -> dict:
     return v
 
 
-def parse(data: dict, source: str = "study", where: Path | None = None) -> Study:
-    """A study from its mapping; every error is a ConfigError naming the key."""
+def parse(data: dict, source: str = "study", where: Path | None = None, force: bool = False) -> Study:
+    """A study from its mapping; every error is a ConfigError naming the key. A point whose
+    observer gains fail their start-up check is refused as ``smofc sim`` refuses it,
+    unless ``force``."""
     for k in data:
         if k not in KEYS:
             raise ConfigError(f"{k}: unknown key (allowed: {', '.join(KEYS)})")
@@ -249,6 +252,10 @@ def parse(data: dict, source: str = "study", where: Path | None = None) -> Study
         for a, v in zip(axes, vals):
             pt = _set(pt, "axes.", a.key, v)
         point = tuple((a.key, v) for a, v in zip(axes, vals))
+        problems = [] if force else check_gains(pt.core.model, pt.core.observer)
+        if problems:
+            at = ", ".join(f"{k}={v}" for k, v in point) or "every run"
+            raise ConfigError(f"axes: at {at}: {problems[0]} (use --force to run anyway)")
         for seed in seeds:
             run = dataclasses.replace(pt, seed=seed)
             run.validate("")
@@ -256,10 +263,10 @@ def parse(data: dict, source: str = "study", where: Path | None = None) -> Study
     return Study(name, source, base, preset, sc.duration, sets, axes, seeds, tuple(metrics), tuple(runs))
 
 
-def load_study(path: str) -> Study:
+def load_study(path: str, force: bool = False) -> Study:
     """The study file at ``path``; a ConfigError says ``path: key: ...``."""
     data = load_yaml(path)
     try:
-        return parse(data, path, Path(path).parent)
+        return parse(data, path, Path(path).parent, force)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None

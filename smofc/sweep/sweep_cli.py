@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import sys
@@ -29,6 +30,8 @@ def add_parser(sub) -> None:
     p.add_argument("--serial", action="store_true", help="run in this process, one run after the other (no Dask)")
     p.add_argument("--resume", action="store_true", help="keep the runs DIR already has (by the hash of their "
                                                          "full parameters) and do only the missing ones")
+    p.add_argument("--force", action="store_true", help="run points whose observer gains fail their start-up "
+                                                        "check (as smofc sim --force)")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="how long --scheduler may take to answer (default 10 s)")
     p.set_defaults(func=_run)
@@ -38,8 +41,32 @@ class _Stop(Exception):
     pass
 
 
-def _on_term(signum, frame):
-    raise _Stop(signal.Signals(signum).name)
+#: while a finished run is being filed the stop waits: a run is then either in runs.jsonl
+#: and the table or in neither (a SIGTERM between the line's fsync and the store's memory
+#: once left a run on disk that the interrupted table lacked). A flag, not a signal mask:
+#: Dask's threads would take a masked signal and Python runs the handler here anyway
+_filing = {"active": False, "pending": None}
+_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _on_stop(signum, frame):
+    name = signal.Signals(signum).name
+    if _filing["active"]:
+        _filing["pending"] = name
+        return
+    raise _Stop(name)
+
+
+@contextlib.contextmanager
+def _filing_run():
+    _filing["active"] = True
+    try:
+        yield
+    finally:
+        _filing["active"] = False
+        pending, _filing["pending"] = _filing["pending"], None
+        if pending:
+            raise _Stop(pending)
 
 
 def _run(args) -> int:
@@ -52,7 +79,7 @@ def _run(args) -> int:
         fail("smofc sweep", f"--connect-timeout: {args.connect_timeout} is out of range (allowed: > 0)")
     engine = Engine(workers=args.workers, scheduler=args.scheduler, serial=args.serial,
                     connect_timeout_s=args.connect_timeout)  # a bad combination: ConfigError, exit 2
-    study = load_study(args.study)
+    study = load_study(args.study, force=args.force)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         fail("smofc sweep", f"--out: {out} is not a directory")
@@ -61,7 +88,7 @@ def _run(args) -> int:
                             "do only the missing ones, or another --out")
     t0 = time.monotonic()
     stopped, error, store, todo = None, None, None, []
-    old = {s: signal.signal(s, _on_term) for s in (signal.SIGTERM, signal.SIGHUP)}
+    old = {s: signal.signal(s, _on_stop) for s in _STOPS}
     try:
         engine.__enter__()  # an unreachable scheduler: one line, exit 2, before DIR is touched
         out.mkdir(parents=True, exist_ok=True)
@@ -75,7 +102,8 @@ def _run(args) -> int:
             if res["code"] != CODE:
                 raise EngineError(f"a worker runs other smofc code (its hash {res['code']}, here {CODE}): install "
                                   "the same version on every worker")
-            store.add(todo[i], res)
+            with _filing_run():
+                store.add(todo[i], res)
     except (KeyboardInterrupt, _Stop) as exc:
         stopped = str(exc) or "SIGINT"
     except EngineError as exc:
