@@ -316,8 +316,9 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path):
 
 
 def test_a_killed_worker_loses_no_run_and_doubles_none(tmp_path):
-    """A cluster started with Dask's own commands: a scheduler and two workers. One worker
-    is killed (SIGKILL) in the middle of the study; Dask gives its runs to the other."""
+    """A cluster started with Dask's own commands: a scheduler and, once the study waits
+    on it, two workers. One worker is killed (SIGKILL) in the middle of the study; Dask
+    gives its runs to the other."""
     port = free_port()
     addr = f"tcp://127.0.0.1:{port}"
     started: list[subprocess.Popen] = []
@@ -331,12 +332,16 @@ def test_a_killed_worker_loses_no_run_and_doubles_none(tmp_path):
     try:
         start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], "scheduler")
         assert wait_for(lambda: _listening(port), 30, 0.1), (tmp_path / "scheduler.log").read_text()
-        w1 = start(["worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], "w1")
-        w2 = start(["worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], "w2")
         f = study_file(tmp_path, LONG)
         out = tmp_path / "out"
+        # submitted before any worker exists: the command says so and waits
         sweep = start_sweep([str(f), "--out", str(out), "--scheduler", addr], tmp_path / "sweep.log")
         started.append(sweep)
+        assert wait_for(lambda: "has no workers yet" in (tmp_path / "sweep.log").read_text(), 30, 0.1), \
+            (tmp_path / "sweep.log").read_text()
+        assert sweep.poll() is None and not store_lines(out)
+        w1 = start(["worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], "w1")
+        w2 = start(["worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], "w2")
         # both workers have done a run (so each is in the study), then one dies mid-run
         assert wait_for(lambda: {x["worker"].rsplit(":", 1)[1] for x in store_lines(out)} >= {str(w1.pid), str(w2.pid)}
                         or sweep.poll() is not None, 120, 0.02), (tmp_path / "sweep.log").read_text()

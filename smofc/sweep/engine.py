@@ -175,9 +175,14 @@ def _connect(address: str, timeout_s: float):
     if "://" not in address and ":" not in address:
         raise ConfigError(f"--scheduler: {address!r} is not allowed (allowed: an address like tcp://HOST:8786)")
     try:
-        return Client(address, timeout=timeout_s)
+        client = Client(address, timeout=timeout_s)
     except (OSError, TimeoutError) as exc:
         raise ConfigError(f"--scheduler: {address} does not answer within {timeout_s:g} s "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no reply'})") from None
     except ValueError as exc:
         raise ConfigError(f"--scheduler: {address!r} is not allowed ({exc}; allowed: an address like tcp://HOST:8786)") from None
+    if not client.scheduler_info().get("workers"):
+        # the runs wait in the scheduler until a worker joins: say so, or it looks like a hang
+        sys.stderr.write(f"smofc: the scheduler at {address} has no workers yet; the runs start when one joins "
+                         f"(dask worker {address} --nthreads 1)\n")
+    return client
