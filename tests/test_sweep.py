@@ -70,6 +70,25 @@ def children(pid: int) -> set[int]:
     return out
 
 
+def assert_gone(pids: set[int]) -> None:
+    """The command's own processes (LocalCluster workers, multiprocessing's resource
+    tracker) end by themselves once it has exited: the tracker on its pipe's EOF, a worker
+    on its nanny's terminate, which can take a moment on a busy machine (as conftest's
+    Procs.stop_all allows 10 s). One still there after that is left running: killed, and
+    the test fails naming it."""
+    if wait_for(lambda: not [q for q in pids if _alive(q)], 10.0, 0.02):
+        return
+    left = {}
+    for q in pids:
+        if _alive(q):
+            try:
+                left[q] = Path(f"/proc/{q}/cmdline").read_text().replace("\0", " ")[:100]
+                os.kill(q, signal.SIGKILL)
+            except OSError:
+                pass
+    assert not left, f"processes left running: {left}"
+
+
 def start_sweep(args: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen(SMOFC + ["sweep", *args], stdout=subprocess.PIPE, stderr=open(log, "w"), text=True,
                             cwd=ROOT, env=os.environ.copy())
@@ -239,7 +258,8 @@ def test_a_sweep_on_two_workers_gives_exactly_the_serial_table(tmp_path):
     assert p.returncode == 0, log.read_text()
     info = json.loads(stdout)
     assert info["engine"] == "dask-local" and info["workers"] == 2 and info["ran"] == 12
-    assert workers and not [w for w in workers if _alive(w)], "LocalCluster processes left running"
+    assert workers
+    assert_gone(workers)
 
     a, b = table(tmp_path / "serial"), table(tmp_path / "cluster")
     # one row per run; a column per axis named by its key, seed, every summary key, run time
@@ -286,7 +306,7 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path):
     first = store_lines(out)
     assert p.returncode == 1 and "--resume" in log.read_text(), log.read_text()
     assert 3 <= len(first) < 16, "the interruption came too late to test anything"
-    assert not [k for k in kids if _alive(k)], "LocalCluster processes left running after SIGTERM"
+    assert_gone(kids)
     assert len(table(out)["seed"]) == len(first)  # the table has what was done
 
     # without --resume the directory's runs are not overwritten
