@@ -10,7 +10,8 @@ import numpy as np
 COL = {"ref": "0.45", "meas": "tab:blue", "true": "tab:green", "hat": "tab:red", "res": "tab:purple", "thr": "tab:orange"}
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no screen): every figure of smofc/ draws with it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,13 +52,13 @@ def _residual(ax, o):
 def _save(fig, path: Path) -> str:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    _plt().close(fig)
+    pyplot().close(fig)
     return path.name
 
 
 def pair(out: Path, name: str, cases: list[tuple[str, object]], current: bool = False, ylim=None) -> str:
     """Columns of speed-over-residual (and current) panels, one per case."""
-    plt = _plt()
+    plt = pyplot()
     rows = 3 if current else 2
     fig, axes = plt.subplots(rows, len(cases), figsize=(4.2 * len(cases) + 0.6, 2.4 * rows + 0.4), sharex="col",
                              squeeze=False)
@@ -82,7 +83,7 @@ def pair(out: Path, name: str, cases: list[tuple[str, object]], current: bool = 
 
 
 def controllers(out: Path, exps: dict) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
     for ax, scen in zip(axes, ("abrupt", "incipient")):
         for kind, c in (("itsm", "tab:red"), ("pi", "tab:blue"), ("smc", "tab:gray")):
@@ -100,7 +101,7 @@ def controllers(out: Path, exps: dict) -> str:
 
 
 def delay(out: Path, delays: list, fits: dict, paper_fit: dict) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     sf = np.linspace(0.3, 1.3, 101)
     ax.plot(sf, paper_fit["a"] * sf ** 2 + paper_fit["b"] * sf + paper_fit["c"], color="k", lw=1.5,

@@ -184,11 +184,11 @@ def at_zero(curves: dict) -> dict:
 
 
 def figures(out: Path, plan: Plan, res: dict) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+
+    from smofc.experiments.figures import pyplot
+
+    plt = pyplot()
 
     names = []
     for metric, label, fname in (("false_alarms_per_hour", "false alarms per hour", "fig_robustness_false_alarms.png"),

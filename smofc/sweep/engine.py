@@ -172,7 +172,7 @@ def _connect(address: str, timeout_s: float):
     """A Client on ``address``, or one line saying why not."""
     from distributed import Client
 
-    if "://" not in address and ":" not in address:
+    if ":" not in address:
         raise ConfigError(f"--scheduler: {address!r} is not allowed (allowed: an address like tcp://HOST:8786)")
     try:
         client = Client(address, timeout=timeout_s)

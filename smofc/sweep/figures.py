@@ -7,16 +7,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from smofc.experiments.figures import pyplot
 from smofc.sweep.study import Study
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _label(v) -> str:
@@ -31,7 +23,7 @@ def figures(study: Study, points: list[dict], out: Path) -> list[str]:
     """The PNG files written in ``out`` (names relative to it)."""
     if not study.axes or len(study.axes) > 2:
         return []
-    plt = _plt()
+    plt = pyplot()
     files = []
     for m in study.metrics:
         if len(study.axes) == 1:
@@ -45,6 +37,21 @@ def figures(study: Study, points: list[dict], out: Path) -> list[str]:
     return files
 
 
+def _series(xs, entries, m: str):
+    """x, mean and the interval's two arms of ``m`` at each point that has a mean."""
+    mx, my, lo, hi = [], [], [], []
+    for x, p in zip(xs, entries):
+        s = p["metrics"][m]
+        if s.get("mean") is None:
+            continue
+        ci = s.get("ci95") or [s["mean"], s["mean"]]
+        mx.append(x)
+        my.append(s["mean"])
+        lo.append(s["mean"] - ci[0])
+        hi.append(ci[1] - s["mean"])
+    return mx, my, [lo, hi]
+
+
 def _title(study: Study, m: str, interval: bool = True) -> str:
     return f"{study.name}: {m} ({len(study.seeds)} seeds a point, mean" + (" and 95 % interval)" if interval else ")")
 
@@ -54,19 +61,10 @@ def _one_axis(plt, study: Study, points: list[dict], m: str):
     vals = list(study.axes[0].values)
     xs = vals if _numeric(vals) else list(range(len(vals)))
     fig, ax = plt.subplots(figsize=(6.4, 3.8), layout="constrained")
-    mx, my, lo, hi, notes = [], [], [], [], []
-    for x, p in zip(xs, points):
-        s = p["metrics"][m]
-        if s.get("mean") is None:
-            continue
-        mx.append(x)
-        my.append(s["mean"])
-        ci = s.get("ci95") or [s["mean"], s["mean"]]
-        lo.append(s["mean"] - ci[0])
-        hi.append(ci[1] - s["mean"])
-        if s.get("missing"):
-            notes.append((x, s["mean"], f"{s['missing']}/{p['runs']} none"))
-    ax.errorbar(mx, my, yerr=[lo, hi], marker="o", capsize=3, lw=1.2)
+    mx, my, err = _series(xs, points, m)
+    notes = [(x, p["metrics"][m]["mean"], f"{p['metrics'][m]['missing']}/{p['runs']} none")
+             for x, p in zip(xs, points) if p["metrics"][m].get("missing") and p["metrics"][m].get("mean") is not None]
+    ax.errorbar(mx, my, yerr=err, marker="o", capsize=3, lw=1.2)
     for x, y, t in notes:
         ax.annotate(t, (x, y), textcoords="offset points", xytext=(4, 6), fontsize=7, color="tab:red")
     if not _numeric(vals):
@@ -109,18 +107,9 @@ def _two_axes(plt, study: Study, points: list[dict], m: str):
 
     xs = list(b.values) if _numeric(b.values) else list(range(len(b.values)))
     for va in a.values:
-        mx, my, lo, hi = [], [], [], []
-        for x, vb in zip(xs, b.values):
-            p = next(q for q in points if q["point"][a.key] == va and q["point"][b.key] == vb)
-            s = p["metrics"][m]
-            if s.get("mean") is None:
-                continue
-            ci = s.get("ci95") or [s["mean"], s["mean"]]
-            mx.append(x)
-            my.append(s["mean"])
-            lo.append(s["mean"] - ci[0])
-            hi.append(ci[1] - s["mean"])
-        ax2.errorbar(mx, my, yerr=[lo, hi], marker="o", ms=3, capsize=2, lw=1.0, label=f"{a.key} = {_label(va)}")
+        row = [p for p in points if p["point"][a.key] == va]  # in the second axis's order (study order)
+        mx, my, err = _series(xs, row, m)
+        ax2.errorbar(mx, my, yerr=err, marker="o", ms=3, capsize=2, lw=1.0, label=f"{a.key} = {_label(va)}")
     if not _numeric(b.values):
         ax2.set_xticks(xs, [_label(v) for v in b.values])
     ax2.set_xlabel(b.key)

@@ -70,7 +70,7 @@ class Study:
     source: str
     base: str
     preset: str
-    duration: float | None
+    duration: float
     sets: tuple[tuple[str, Any], ...]
     axes: tuple[Axis, ...]
     seeds: tuple[int, ...]
