@@ -504,6 +504,10 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
                     continue
             node.advance_idle(now)
             io.maintain()  # who joined the bus: between frames, never inside an answer
+            change = io.state_change()
+            if change is not None:
+                # the drive needs no cause of its own: without commands its watchdog acts
+                (log.info if change == "ok" else log.warning)("CAN bus: %s (%s)", change, io.counters())
             hb_due = now >= node.next_heartbeat
             out = node.poll(now)
             if hb_due:
@@ -528,7 +532,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
             import json
 
             with open(stats_json, "w") as f:
-                json.dump({**node.stats(), "bus": bus_counters(bus),
+                json.dump({**node.stats(), "bus": {**bus_counters(bus), **io.counters()},
                            "timing": {"sync_read": latency.read.summary(), "sync_to_answers": latency.exec.summary()}},
                           f, indent=2)
     return 0

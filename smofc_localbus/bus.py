@@ -6,7 +6,10 @@ Semantics, chosen to match Linux vcan:
   arrive in the order they were sent, frames of several senders read in one go are
   merged by send time;
 * ``receive_own_messages`` is honoured; ``can_filters`` are honoured (in Python, by
-  :class:`can.BusABC`); a frame's timestamp is the time it entered the bus
+  :class:`can.BusABC`); error frames pass every id filter and reach every node unless
+  it was opened with ``ignore_rx_error_frames=True`` (SocketCAN's error mask is apart
+  from its id filters, and python-can's SocketCAN bus asks for every error class);
+  a frame's timestamp is the time it entered the bus
   (CLOCK_REALTIME), like SocketCAN's kernel receive stamps on vcan: it does not move
   when the receiving process is late to read it;
 * nodes join and leave at any time; there is no broker: a channel is a directory
@@ -168,6 +171,7 @@ class LocalBus(BusABC):
         bus_dir: str | os.PathLike | None = None,
         group: str | int | None = None,
         fd: bool = False,
+        ignore_rx_error_frames: bool = False,
         **kwargs: Any,
     ) -> None:
         channel = str(channel if channel is not None else "imdu")
@@ -187,6 +191,7 @@ class LocalBus(BusABC):
         self.channel_info = f"localbus channel {channel!r} in {self._dir}"
         self._receive_own = bool(receive_own_messages)
         self._fd_allowed = bool(fd)
+        self._rx_errors = not ignore_rx_error_frames
         self._name = f"{os.getpid()}-{secrets.token_hex(4)}"
         self._path = self._dir / f"{self._name}.sock"
 
@@ -336,7 +341,7 @@ class LocalBus(BusABC):
         flags = message_flags(msg)
         dlc = len(data) if not msg.is_remote_frame else (msg.dlc or 0)
         self._send_wire(WIRE_HEADER.pack(time.time(), msg.arbitration_id, flags, dlc) + data, msg.arbitration_id,
-                        bool(msg.is_extended_id), timeout)
+                        bool(msg.is_extended_id), timeout, error=bool(msg.is_error_frame))
 
     def send_frame(self, arbitration_id: int, data: bytes, timeout: float | None = None) -> None:
         """A standard (11-bit) data frame of at most 8 bytes: the real-time path's send."""
@@ -429,11 +434,12 @@ class LocalBus(BusABC):
         self._next_stat = now + _STAT_S
         return os.fstat(self._dir_fd).st_mtime_ns != self._dir_mtime
 
-    def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None) -> None:
+    def _send_wire(self, wire: bytes, arb: int, ext: bool, timeout: float | None, error: bool = False) -> None:
         now = time.monotonic()
         self._membership_in_send(now)
         dead = None
-        for name, s in self._receivers(arb, ext):
+        # an error frame's id is its error classes: no id filter applies to it
+        for name, s in (list(self._peers.items()) if error else self._receivers(arb, ext)):
             if not self._put(s, wire, 1, timeout):
                 dead = dead or []
                 dead.append(name)
@@ -667,6 +673,10 @@ class LocalBus(BusABC):
         while True:
             while rx:
                 fr = rx.popleft()
+                if fr[2] & _F_ERR:
+                    if self._rx_errors:
+                        return fr
+                    continue
                 if flt is None or (not fr[2] & _F_EXT and fr[1] in flt[0]) or (flt[1] and matches(
                         flt, fr[1], bool(fr[2] & _F_EXT))):
                     return fr

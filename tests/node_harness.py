@@ -42,9 +42,10 @@ class NodeHarness:
             self.sent.append((n, v))
 
     def tick(self, speed: float | None | str = "plant", current: float | None = None, heartbeat: bool | None = None,
-             extra=()) -> dict:
+             extra=(), bus_lost: bool = False) -> dict:
         """One tick; ``speed``: "plant" (the sample), a value in rpm (replacing the
-        sample's), or None (the answers are missing). Returns the VOLTAGE_CMD."""
+        sample's), or None (the answers are missing); ``bus_lost``: what the shell's
+        transport says (bus-off, link down). Returns the VOLTAGE_CMD."""
         node, k = self.node, self.k
         sm = self.io.sample()
         if speed == "plant":
@@ -61,7 +62,7 @@ class NodeHarness:
             self.feed("DRIVE_ENCODER", position=0, speed_meas=speed, counter=k & 0xFFFF)
             self.feed("DRIVE_CURRENT", current=current, voltage_applied=0.0, counter=k & 0xFFFF, current_limited=0,
                       voltage_saturated=0)
-        cmd = node.end(k, self.t_ns + 1_000_000)
+        cmd = node.end(k, self.t_ns + 1_000_000, bus_lost)
         self._out([cmd])
         self._out(node.after(k, 0.0006))
         self._out(node.periodic(self.t_ns + 1_100_000, _NoTiming()))

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.node import (INIT, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
+from smofc_daemon.daemon.node import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
                                       R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
 from tests.node_harness import C, NodeHarness, _NoTiming
 
@@ -175,6 +175,34 @@ def test_a_transient_stop_recovers_by_itself_start_ticks_after_it_and_a_second_o
     assert h.run_until(lambda node: node.state == RUNNING, 500) < 500
 
 
+@pytest.mark.parametrize("auto_recover", [True, False])
+def test_a_lost_bus_stops_the_motor_on_the_tick_it_is_reported_and_is_a_transient_cause(auto_recover, caplog):
+    """Bus-off or a link that is down (the shell's word) stops at once, before
+    missing_limit ticks of missing samples could; it names the bus, not the samples. It
+    is transient: auto_recover restarts start_ticks good ticks after the bus is back, and
+    a CLEAR while it is still lost is refused."""
+    cfg = DaemonConfig()
+    cfg.loop.auto_recover = auto_recover
+    h = NodeHarness(cfg)
+    _running(h)
+    cmd = h.tick(speed=None, bus_lost=True)
+    assert h.node.state == SAFE_STOP and h.node.reason == R_BUS_LOST and h.node.latched == (not auto_recover)
+    assert cmd["enable"] == 0 and cmd["voltage"] == 0.0
+    # samples may even come while the controller reports bus-off: nothing restarts
+    caplog.clear()
+    for _ in range(3 * cfg.loop.start_ticks):
+        h.tick(bus_lost=True, extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+    assert h.node.state == SAFE_STOP and h.node.reason == R_BUS_LOST
+    assert any("clear refused" in r.getMessage() for r in caplog.records)
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    if auto_recover:
+        assert n == cfg.loop.start_ticks + 1
+    else:
+        assert h.node.state == SAFE_STOP
+        h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+        assert h.run_until(lambda node: node.state == RUNNING, 10) <= 1  # good ticks since the bus came back
+
+
 def test_a_clear_while_the_cause_persists_is_refused_and_not_kept(caplog):
     cfg = DaemonConfig()
     h = NodeHarness(cfg)
@@ -274,6 +302,8 @@ def test_every_safe_stop_reason_of_the_dbc_is_reachable_and_reported(reason):
     elif reason == "implausible_samples":
         for _ in range(cfg.loop.missing_limit):
             h.tick(current=30.0)  # beyond max_current_a (the ADC's range)
+    elif reason == "bus_lost":
+        h.tick(speed=None, bus_lost=True)  # at once: not after missing_limit ticks
     if reason == "shutdown":
         frames = h.node.shutdown_frames()
         h._out(frames)

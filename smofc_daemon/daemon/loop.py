@@ -119,7 +119,7 @@ class Daemon:
 
     def stats(self) -> dict:
         """Everything counted (``--timing-json``): the node's, the transport's."""
-        return {**self.node.stats(), "bus": bus_counters(self.bus)}
+        return {**self.node.stats(), "bus": {**bus_counters(self.bus), **self.io.counters()}}
 
     # ------------------------------------------------------------------ tick
     def tick(self, k: int, deadline_ns: int) -> None:
@@ -148,7 +148,7 @@ class Daemon:
             if on_frame(fr[1], fr[3], fr[2], mono()):
                 break
         t_read = mono()
-        a, d = node.end(k, t_read)
+        a, d = node.end(k, t_read, self.io.lost)
         t_cmd = mono()
         send(a, d)
         # the command reached the bus this long after the tick's sample instant (the
@@ -222,6 +222,9 @@ class Daemon:
         """Heartbeat, timing report, systemd watchdog and status, the transport's upkeep
         (who joined the bus): after the tick's write, never inside it."""
         self.io.maintain()
+        change = self.io.state_change()
+        if change is not None:
+            (log.info if change == "ok" else log.warning)("CAN bus: %s (%s)", change, self.io.counters())
         frames = self.node.periodic(now_ns, self.timing)
         if frames:
             for a, d in frames:

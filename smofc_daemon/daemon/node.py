@@ -16,12 +16,14 @@ a socket, so every supervision rule can be tested in exact time with no bus.
 States INIT -> WAIT_DRIVE -> RUNNING, and SAFE_STOP (0 V, enable 0, reason reported) on a
 lost drive heartbeat, ``missing_limit`` consecutive missing or stale samples (the reason
 names the run: implausible if any tick of it refused an implausible sample), a
-non-finite value, an ESTOP, or a latched drive (its watchdog or ESTOP: not fought).
+non-finite value, an ESTOP, a latched drive (its watchdog or ESTOP: not fought), or a
+lost bus (the shell's word: the CAN controller is bus-off or the link is down; it is
+judged first, since it explains the missing samples that follow).
 
 Leaving SAFE_STOP takes ``start_ticks`` good ticks (both samples, a live drive heartbeat)
 counted from the stop and, for an operator's cause, from the CLEAR that removed it; and
 either an operator CLEAR, or ``auto_recover`` for a transient cause (samples missing,
-heartbeat lost, the drive's watchdog). ESTOP, non-finite output, implausible samples and
+heartbeat lost, the drive's watchdog, the bus lost). ESTOP, non-finite output, implausible samples and
 a drive in ESTOP/FAULT latch (``latched``) until a CLEAR whatever ``auto_recover`` says,
 and so does any stop within ``recover_holdoff`` of an automatic recovery (no flapping).
 A CLEAR while the cause is present is refused, not kept for later. The core restarts
@@ -51,9 +53,9 @@ STATE_NAMES = choice_names("CTRL_HEARTBEAT", "state")
 INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = enum_codes("CTRL_HEARTBEAT", "state", "INIT", "WAIT_DRIVE", "RUNNING",
                                                   "SAFE_STOP")
 REASONS = choice_names("CTRL_HEARTBEAT", "reason")
-R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE = enum_codes(
-    "CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
-    "drive_latched", "shutdown", "implausible_samples")
+R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE, R_BUS_LOST = \
+    enum_codes("CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
+               "drive_latched", "shutdown", "implausible_samples", "bus_lost")
 DRIVE_OK_STATES = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED")  # WATCHDOG, ESTOP, FAULT latch
 DRIVE_WATCHDOG, = enum_codes("DRIVE_HEARTBEAT", "state", "WATCHDOG")  #: acknowledged by our enable = 0 commands
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
@@ -370,9 +372,10 @@ class ControllerNode:
         log.info("reference: %s %s", profile, dict(zip(names, params)))
 
     # ------------------------------------------------------------------ tick
-    def end(self, k: int, now_ns: int) -> Frame:
+    def end(self, k: int, now_ns: int, bus_lost: bool = False) -> Frame:
         """The window of tick k is over at ``now_ns``: supervision and the core step; the
-        VOLTAGE_CMD to send at once (0 V, enable 0 unless RUNNING)."""
+        VOLTAGE_CMD to send at once (0 V, enable 0 unless RUNNING). ``bus_lost``: the
+        shell's transport cannot carry frames now (bus-off, link down)."""
         self._now_ns = now_ns
         if self._t_first_ns is None:
             self._t_first_ns = now_ns
@@ -398,10 +401,12 @@ class ControllerNode:
             self._implausible_in_row += implausible
             c.missed_samples += 1
         hb_live = hb_age is not None and hb_age <= lp.drive_heartbeat_timeout
-        good = have and hb_live
+        good = have and hb_live and not bus_lost
         self._good_in_row = self._good_in_row + 1 if good else 0
         if self.state == RUNNING:
-            if self._missing_in_row >= lp.missing_limit:
+            if bus_lost:
+                self._enter(SAFE_STOP, R_BUS_LOST)
+            elif self._missing_in_row >= lp.missing_limit:
                 # The reason names the run of bad ticks, not its last tick: on a loaded
                 # host some ticks of a run of implausible samples are merely late, and
                 # "samples_missing" would hide the broken frame source.
