@@ -1,6 +1,12 @@
 #!/usr/bin/env bash
-# Set up (.venv, the project with its test extras, Debian packages) and run every test.
-# Extra arguments go to pytest, e.g. scripts/test.sh -k localbus
+# Set up (.venv, the project with its test extras, Debian packages) and run every test:
+# the suite here, then the SocketCAN tests (-m vcan) on vcan0: natively where this
+# kernel has it, else inside an emulated guest with Debian's stock kernel
+# (scripts/vm/run.sh, set up from the package registries on first use); then the
+# systemd tests (-m systemd): the install recipe's venv step here, the rest under
+# systemd as PID 1 in the guest (scripts/vm/run.sh --systemd).
+# Extra arguments go to the native pytest run, e.g. scripts/test.sh -k localbus
+# (with arguments, the guest part is left out: SMOFC_GUEST_TESTS=1 keeps it).
 set -euo pipefail
 SMOFC_EXTRAS=test
 # chromium + node: the browser check of the Rerun web viewer (tests/test_telemetry.py)
@@ -10,5 +16,23 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
   command -v npm >/dev/null || apt_install npm
   (cd tests/browser && npm ci --no-audit --no-fund --silent)
 fi
-# Tests start their own processes on a private bus directory each; none needs a service.
-exec .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
+has_vcan() { .venv/bin/python -c "from tests.conftest import vcan0_up; raise SystemExit(not vcan0_up())" 2>/dev/null; }
+guest="${SMOFC_GUEST_TESTS:-$([ $# -eq 0 ] && echo 1 || echo 0)}"
+rc=0
+if has_vcan; then
+  # Tests start their own processes on a private bus directory each; none needs a service.
+  .venv/bin/python -m pytest -q -p no:cacheprovider -m "not systemd" "$@" || rc=$?
+else
+  .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
+  if [ "$guest" = 1 ]; then
+    echo "== the SocketCAN tests (-m vcan) in the guest (scripts/vm/run.sh) =="
+    bash scripts/vm/run.sh .venv/bin/python -m pytest -q -p no:cacheprovider -m vcan || rc=$?
+  fi
+fi
+if [ "$guest" = 1 ]; then
+  echo "== the systemd tests (-m systemd) under systemd as PID 1 in the guest (scripts/vm/run.sh --systemd) =="
+  bash scripts/install-service.sh venv || rc=$?
+  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider -m systemd \
+    tests/test_systemd_guest.py || rc=$?
+fi
+exit $rc

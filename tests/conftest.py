@@ -15,6 +15,39 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOFC = [sys.executable, "-m", "smofc.cli"]
+#: inside the emulated SocketCAN guest (scripts/vm/run.sh sets it): Python runs ~17x and
+#: imports ~40x slower there (measurements.md), so a process takes that much longer to
+#: come up. Only start-up waits use this; no bound on behaviour does.
+GUEST = os.environ.get("SMOFC_GUEST") == "1"
+#: how long a started process may take to be up (heard on the bus), s
+START_S = 240.0 if GUEST else 20.0
+
+
+def vcan0_up() -> bool:
+    """AF_CAN in this kernel and vcan0 up (or at least present)."""
+    import socket as _s
+
+    try:
+        with _s.socket(_s.AF_CAN, _s.SOCK_RAW, _s.CAN_RAW) as s:
+            s.bind(("vcan0",))
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "vcan: needs SocketCAN with vcan0 up; scripts/test.sh runs these in the guest "
+                                       "(scripts/vm/run.sh) where this kernel has none")
+    config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")
+
+
+@pytest.fixture
+def vcan0():
+    """vcan0, or a failure saying where these tests run: never a skip (an untested promise)."""
+    if not vcan0_up():
+        pytest.fail("vcan0 is not up in this kernel: scripts/test.sh runs the vcan tests in the guest "
+                    "(scripts/vm/run.sh .venv/bin/python -m pytest -m vcan)", pytrace=False)
+    return "vcan0"
 
 
 @pytest.fixture

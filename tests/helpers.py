@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import can
 
+from smofc_common.frameio import FrameIO
+
 from smofc_protocol.protocol import Codec
 
 
@@ -19,8 +21,11 @@ class Sample:
 
 
 class BusNode:
-    def __init__(self, channel: str, **kw):
-        self.bus = can.Bus(interface="localbus", channel=channel, **kw)
+    def __init__(self, channel: str, interface: str = "localbus", raw: bool = False, **kw):
+        """``raw``: read through the loops' own frame path (FrameIO: no can.Message per
+        frame), for a tap that must keep up where Python is slow (the SocketCAN guest)."""
+        self.bus = can.Bus(interface=interface, channel=channel, **kw)
+        self.io = FrameIO(self.bus) if raw else None
         self.codec = Codec()
         self.seen: dict[str, list] = defaultdict(list)
         #: the bus time of each frame in ``seen`` (its sender's stamp, CLOCK_REALTIME s)
@@ -46,10 +51,30 @@ class BusNode:
     def pump(self, until: float) -> None:
         """Receive and record everything until monotonic time ``until``."""
         while (left := until - time.monotonic()) > 0:
-            msg = self.bus.recv(timeout=left)
-            if msg is None:
+            if self._next(left) is False:
                 return
-            self._record(msg)
+
+    def _next(self, timeout: float):
+        """The next frame recorded: its decoding, None (refused), False (none came)."""
+        if self.io is not None:
+            end = time.monotonic() + timeout
+            fr = self.io.recv(timeout)
+            while fr is None and (left := end - time.monotonic()) > 0:
+                fr = self.io.recv(left)  # a link error returns at once: wait the rest
+            if fr is None:
+                return False
+            d = self.codec.decode_frame(fr[1], fr[3], fr[2])
+            stamp = fr[0]
+        else:
+            msg = self.bus.recv(timeout=timeout)
+            if msg is None:
+                return False
+            d = self.codec.decode(msg)
+            stamp = msg.timestamp
+        if d is not None:
+            self.seen[d[0]].append((time.monotonic(), d[1]))
+            self.stamps[d[0]].append(stamp)
+        return d
 
     def _record(self, msg: can.Message):
         d = self.codec.decode(msg)
@@ -61,10 +86,9 @@ class BusNode:
     def wait_for(self, name: str, timeout: float, pred=lambda v: True):
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
-            msg = self.bus.recv(timeout=left)
-            if msg is None:
+            d = self._next(left)
+            if d is False:
                 break
-            d = self._record(msg)
             if d is not None and d[0] == name and pred(d[1]):
                 return d[1]
         return None

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import statistics
 import struct
 import sys
@@ -353,35 +352,22 @@ def test_shipped_config_is_the_builtin_default():
     assert load(DriveConfig, "configs/drive.yaml") == load(DriveConfig, None)
 
 
-def _have_af_can() -> bool:
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (OSError, AttributeError):
-        return False
-    return os.path.exists("/sys/class/net/vcan0")
-
-
-@pytest.mark.skipif(not _have_af_can(), reason="no SocketCAN here: AF_CAN is missing from this kernel (errno 97) or vcan0 is not up")
-def test_drive_over_socketcan_vcan0(procs, tmp_path):
-    """The production path: the same drive with the can: section of configs/can-socketcan.yaml."""
+@pytest.mark.vcan
+def test_drive_over_socketcan_vcan0(vcan0, procs, tmp_path):
+    """The production path: the same drive with the can: section of configs/can-socketcan.yaml
+    answers every SYNC (it answered none: every frame on vcan0 was taken as its own)."""
+    from tests.conftest import GUEST, START_S
     from tests.helpers import BusNode
 
-    cfg = write_config(tmp_path, "drive.yaml", {"can": {"interface": "socketcan", "channel": "vcan0"}})
+    cfg = write_config(tmp_path, "drive.yaml", {"can": {"interface": "socketcan", "channel": vcan0}})
     procs.start(SMOFC + ["drive", "--config", str(cfg)], name="drive")
-    node = BusNode.__new__(BusNode)
-    node.bus = can.Bus(interface="socketcan", channel="vcan0")
-    from collections import defaultdict
-
-    from smofc_protocol.protocol import Codec
-
-    node.codec, node.seen = Codec(), defaultdict(list)
-    try:
-        assert node.wait_for("DRIVE_HEARTBEAT", 10.0) is not None
-        samples = node.run_sync(1.0, voltage=lambda k, s: 2.0)
+    with BusNode(vcan0, interface="socketcan") as node:
+        assert node.wait_for("DRIVE_HEARTBEAT", START_S) is not None
+        # the guest's Python is ~17x slower: this test's own SYNC master runs at 10 ms there
+        samples = node.run_sync(1.0 if not GUEST else 3.0, voltage=lambda k, s: 2.0,
+                                period=0.01 if GUEST else 0.002)
         missing_enc, missing_cur = _answered(node, samples)
-        assert not missing_enc and not missing_cur
-    finally:
-        node.close()
+        assert samples and not missing_enc and not missing_cur, (len(samples), len(missing_enc), len(missing_cur))
 
 
 def test_multiframe_helper_matches_the_cli_framing():

@@ -1,0 +1,94 @@
+"""Which control period does this host hold on vcan0? The stack (drive + daemon) at each
+candidate period, with a tap reading every frame as the tests do, for ``--seconds``.
+
+Made to choose the SocketCAN guest's period (tests/test_socketcan.py, GUEST_TIMING):
+
+    scripts/vm/run.sh .venv/bin/python scripts/bench/guest_period.py --out '$SMOFC_VM_OUT/period.json'
+
+Per candidate: the true speed's mean and range, the ticks run against the nominal
+count, overruns, missed samples, detections (fault-free: any is a false alarm), and the
+daemon's read / exec / wake-up p99. Prints JSON lines, one per candidate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from tests.helpers import BusNode  # noqa: E402
+
+SMOFC = [sys.executable, "-m", "smofc.cli"]
+CAN = {"interface": "socketcan", "channel": "vcan0"}
+
+
+def candidate(period: float, window: float, seconds: float, d: Path) -> dict:
+    drive_cfg, ctrl_cfg = d / "drive.yaml", d / "default.yaml"
+    drive_cfg.write_text(yaml.safe_dump({"can": CAN, "drive": {"cmd_timeout": 0.2, "realtime_priority": 70},
+                                         "plant": {"substep_us": 200}}))
+    ctrl_cfg.write_text(yaml.safe_dump({"can": CAN, "core": {"period": period},
+                                        "loop": {"collect_window": window, "missing_limit": 10},
+                                        "realtime": {"priority": 80}}))
+    drive = subprocess.Popen(SMOFC + ["drive", "--config", str(drive_cfg)], stdout=open(d / "drive.log", "w"),
+                             stderr=subprocess.STDOUT, cwd=ROOT)
+    ctrl = None
+    try:
+        with BusNode(CAN["channel"], interface=CAN["interface"], raw=True) as node:
+            node.wait_for("DRIVE_HEARTBEAT", 300)
+            ctrl = subprocess.Popen(SMOFC + ["run", "--config", str(ctrl_cfg), "--timing-json", str(d / "t.json")],
+                                    stdout=open(d / "run.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT)
+            node.wait_for("CTRL_HEARTBEAT", 300, pred=lambda v: v["state"] == 2)
+            node.pump(time.monotonic() + 6.0)  # past the ramp
+            node.clear()
+            node.pump(time.monotonic() + seconds)
+            truth = [v["speed_true"] for _, v in node.seen["DRIVE_TRUTH"]]
+            states = sorted({v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]})
+    finally:
+        for p in (ctrl, drive):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(60)
+    t = json.loads((d / "t.json").read_text())
+    tm = t["timing"]
+    return {"period_s": period, "collect_window_s": window, "truth_mean_rpm": statistics.mean(truth),
+            "truth_min_rpm": min(truth), "truth_max_rpm": max(truth), "samples": len(truth),
+            "nominal": round(seconds / period), "states": states, "overruns": tm["overruns"],
+            "missed_cycles": tm["missed_cycles"], "missed_samples": t["counters"]["missed_samples"],
+            "detections": t["counters"]["detections"], "read_p99_us": tm["read"]["p99_us"],
+            "exec_p99_us": tm["exec"]["p99_us"], "wake_p99_us": tm["wake"]["p99_us"]}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--candidates", default="0.01:0.008,0.01:0.006,0.02:0.012",
+                    help="PERIOD:WINDOW pairs, s (default %(default)s)")
+    ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--out", help="also write the JSON lines here ($VARS expanded)")
+    a = ap.parse_args()
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, pair in enumerate(a.candidates.split(",")):
+            period, window = (float(x) for x in pair.split(":"))
+            d = Path(tmp) / str(i)
+            d.mkdir()
+            lines.append(json.dumps(candidate(period, window, a.seconds, d)))
+            print(lines[-1], flush=True)
+    if a.out:
+        Path(os.path.expandvars(a.out)).write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Set up the SocketCAN guest (idempotent; sourced by run.sh, or run on its own):
+#   Debian's qemu-system-x86 (emulation: this host's /dev/kvm does not boot a stock kernel),
+#   kmod and busybox-static (virtme-ng's guest tools), can-utils (candump in the tests);
+#   virtme-ng in a venv of its own (.vm/vng); the kernel of Debian's linux-image-amd64,
+#   downloaded with apt-get and unpacked under .vm/kernel (it ships vcan.ko).
+# Exports VNG (the vng command) and KERNEL (the vmlinuz to boot).
+set -euo pipefail
+VM_HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+VM_ROOT="$(cd "$VM_HERE/../.." && pwd)"
+VM_DIR="$VM_ROOT/.vm"
+mkdir -p "$VM_DIR"
+# shellcheck source=../_env.sh
+# udev: the guest boots this file system with systemd as PID 1, and device units (the
+# units' After=sys-subsystem-net-devices-vcan0.device) come from udev
+SMOFC_APT="qemu-system-x86 kmod busybox-static can-utils udev" source "$VM_ROOT/scripts/_env.sh"
+
+if [ ! -x "$VM_DIR/vng/bin/vng" ] || [ "$VM_HERE/requirements.txt" -nt "$VM_DIR/vng/.installed" ]; then
+  python3 -m venv "$VM_DIR/vng"
+  "$VM_DIR/vng/bin/pip" install -q --disable-pip-version-check -r "$VM_HERE/requirements.txt"
+  touch "$VM_DIR/vng/.installed"
+fi
+VNG="$VM_DIR/vng/bin/vng"
+export PATH="$VM_DIR/vng/bin:$PATH"  # vng runs virtme-run from PATH
+
+if ! ls "$VM_DIR"/kernel/boot/vmlinuz-* >/dev/null 2>&1; then
+  pkg=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-/ {print $2; exit}')
+  if [ -z "$pkg" ]; then
+    DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null
+    pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-/ {print $2; exit}')
+  fi
+  tmp=$(mktemp -d "$VM_DIR/dl.XXXXXX")
+  (cd "$tmp" && apt-get download -q "$pkg" >/dev/null 2>&1 && dpkg-deb -x ./*.deb "$tmp/x")
+  rm -rf "$VM_DIR/kernel" && mv "$tmp/x" "$VM_DIR/kernel" && rm -rf "$tmp"
+  echo "guest kernel: $pkg" >&2
+fi
+KERNEL=$(ls "$VM_DIR"/kernel/boot/vmlinuz-* | head -n 1)
+export VNG KERNEL
