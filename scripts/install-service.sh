@@ -29,9 +29,24 @@ case "$step" in venv|system|all) ;; *) echo "install-service.sh: step $step (all
 [ "$(id -u)" -eq 0 ] || { echo "install-service.sh: run as root" >&2; exit 1; }
 PREFIX=/opt/smofc
 VENV=$PREFIX/.venv
+# The venv's interpreter must be one the service user can reach under the units'
+# ProtectHome=yes: the system's, not one under /root or /home (pyenv, conda). The first
+# real run under systemd failed exactly so: 203/EXEC, Permission denied.
+PY=${SMOFC_PYTHON:-/usr/bin/python3}
 
 if [ "$step" != system ]; then
-  [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+  real=$(readlink -f "$PY" 2>/dev/null || true)
+  case "$real" in
+    ""|/root/*|/home/*) echo "install-service.sh: the interpreter ${real:-$PY} is not one user smofc can run under ProtectHome=yes (set SMOFC_PYTHON to a system python3 >= 3.11)" >&2; exit 2 ;;
+  esac
+  if ! "$PY" -c "import ensurepip, venv" 2>/dev/null; then
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv >/dev/null
+  fi
+  # a venv made from another interpreter (an older recipe) is made again
+  if [ -f "$VENV/pyvenv.cfg" ] && ! grep -qx "executable = $real" "$VENV/pyvenv.cfg"; then
+    rm -rf "$VENV"
+  fi
+  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
   "$VENV/bin/pip" install -q --disable-pip-version-check "$SRC"
   # the project itself from this checkout, even when its version did not change
   "$VENV/bin/pip" install -q --disable-pip-version-check --no-deps --force-reinstall "$SRC"

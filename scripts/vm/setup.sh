@@ -35,4 +35,11 @@ if ! ls "$VM_DIR"/kernel/boot/vmlinuz-* >/dev/null 2>&1; then
   echo "guest kernel: $pkg" >&2
 fi
 KERNEL=$(ls "$VM_DIR"/kernel/boot/vmlinuz-* | head -n 1)
+# run.sh --systemd: the unit that runs its command in the guest (see the unit's comment)
+unit=/etc/systemd/system/smofc-vm-run.service
+if ! cmp -s "$VM_HERE/smofc-vm-run.service" "$unit"; then
+  install -m 0644 "$VM_HERE/smofc-vm-run.service" "$unit"
+  mkdir -p /etc/systemd/system/multi-user.target.wants
+  ln -sfn "$unit" /etc/systemd/system/multi-user.target.wants/smofc-vm-run.service
+fi
 export VNG KERNEL
