@@ -128,11 +128,14 @@ def test_a_stopped_daemon_is_killed_by_its_watchdog_and_restarted(installed):
 
 def test_systemctl_stop_leaves_the_drive_at_0_v_with_enable_off(installed):
     sh("systemctl", "stop", CTRL)
+    t_stopped = time.time()  # bus stamps are CLOCK_REALTIME
     assert prop(CTRL, "ActiveState") == "inactive"
-    # the daemon's last commands: 0 V, enable 0; the drive is DISABLED (not its watchdog)
+    # the daemon's last commands: 0 V, enable 0; the drive is DISABLED (not its watchdog).
+    # Only heartbeats stamped after the stop: the tap's socket still holds older ones.
     installed.clear()
-    installed.pump(time.monotonic() + 1.0)
-    states = {v["state"] for _, v in installed.seen["DRIVE_HEARTBEAT"]}
+    installed.pump(time.monotonic() + 1.5)
+    states = {v["state"] for (_, v), stamp in zip(installed.seen["DRIVE_HEARTBEAT"], installed.stamps["DRIVE_HEARTBEAT"])
+              if stamp >= t_stopped}
     assert states == {DRIVE_DISABLED}, states
     assert "stopped: last command 0 V, enable off" in journal(CTRL)
     sh("systemctl", "stop", DRIVE)
