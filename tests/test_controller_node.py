@@ -203,6 +203,36 @@ def test_a_lost_bus_stops_the_motor_on_the_tick_it_is_reported_and_is_a_transien
         assert h.run_until(lambda node: node.state == RUNNING, 10) <= 1  # good ticks since the bus came back
 
 
+def test_a_clear_to_all_after_an_estop_to_all_is_not_undone_by_the_drives_last_heartbeat():
+    """ESTOP to all latches the controller and the drive (state ESTOP in its heartbeat).
+    The CLEAR to all releases both; the drive's heartbeat comes at 10 Hz, so for up to
+    100 ms its last one still says ESTOP. That stale state must not re-latch the
+    controller (it did: `smofc estop` then `smofc clear --target all` left it stopped,
+    found on vcan0); a heartbeat that still says ESTOP after the CLEAR does."""
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
+    _running(h)
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=0))])
+    h.drive_state = 3  # the drive latched its own ESTOP
+    h.tick(heartbeat=True)
+    assert h.node.state == SAFE_STOP
+    h.tick(heartbeat=False, extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+    for _ in range(20):  # the drive's next heartbeat is up to 100 ms away
+        h.tick(heartbeat=False)
+    assert h.node.state == SAFE_STOP and not h.node.latched, (h.node.reason, h.node.latched)
+    h.drive_state = 0  # its next heartbeat: released (DISABLED)
+    h.tick(heartbeat=True)
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    assert h.node.state == RUNNING and n <= cfg.loop.start_ticks + 1, n
+    # a drive that is still latched after the CLEAR re-latches us, as before
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=0))])
+    h.drive_state = 3
+    h.tick(heartbeat=True)
+    h.tick(heartbeat=False, extra=[("CTRL_COMMAND", dict(command=1, target=0))])
+    h.tick(heartbeat=True)  # still ESTOP: the drive did not take the CLEAR
+    assert h.node.state == SAFE_STOP and h.node.latched and h.node.reason == R_DRIVE_LATCHED
+
+
 def test_a_clear_while_the_cause_persists_is_refused_and_not_kept(caplog):
     cfg = DaemonConfig()
     h = NodeHarness(cfg)

@@ -123,6 +123,9 @@ class ControllerNode:
         self.drive_hb_ns: int | None = None
         self._drive_uptime: float | None = None
         self._clear_target: int | None = None  #: a CLEAR of this tick (its CTRL_COMMAND target)
+        #: when a CLEAR to all was accepted: the drive's state is stale until a heartbeat
+        #: newer than this (ns), since the same CLEAR released the drive's own latch
+        self._drive_cleared_ns: int | None = None
         self._good_in_row = 0  #: good ticks in a row (samples and a live heartbeat), this one included
         #: the SAFE_STOP waits for an operator CLEAR (CTRL_HEARTBEAT latched)
         self.latched = False
@@ -345,9 +348,22 @@ class ControllerNode:
         if self.reason in OPERATOR_REASONS:
             # the cause was removed only now: the good ticks count from here
             self._good_in_row = 0
+        if target == 0:
+            self._drive_cleared_ns = self._now_ns
         self.latched = False
         self._operator_cleared = True
         log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.loop.start_ticks)
+
+    def _drive_state_stale(self) -> bool:
+        """A CLEAR to all released the drive's latch too, and no drive heartbeat came since:
+        its last state (latched) is not the drive's state now. Judged again at the next."""
+        t = self._drive_cleared_ns
+        if t is None:
+            return False
+        if self.drive_hb_ns is not None and self.drive_hb_ns > t:
+            self._drive_cleared_ns = None
+            return False
+        return True
 
     def _on_speed_ref(self, done, k: int) -> None:
         header, params = done
@@ -416,7 +432,8 @@ class ControllerNode:
             elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
                 self._enter(SAFE_STOP, R_DRIVE_LATCHED)
         elif (self.state == SAFE_STOP and self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES
-              and self.drive_state != DRIVE_WATCHDOG and not (self.reason == R_DRIVE_LATCHED and self.latched)):
+              and self.drive_state != DRIVE_WATCHDOG and not (self.reason == R_DRIVE_LATCHED and self.latched)
+              and not self._drive_state_stale()):
             # the drive latched itself (ESTOP, FAULT) while we were stopped: that needs an
             # operator whatever stopped us first
             self._stop(R_DRIVE_LATCHED)
