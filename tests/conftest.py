@@ -41,13 +41,17 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")
 
 
-@pytest.fixture
-def vcan0():
+def require_vcan0() -> str:
     """vcan0, or a failure saying where these tests run: never a skip (an untested promise)."""
     if not vcan0_up():
         pytest.fail("vcan0 is not up in this kernel: scripts/test.sh runs the vcan tests in the guest "
                     "(scripts/vm/run.sh .venv/bin/python -m pytest -m vcan)", pytrace=False)
     return "vcan0"
+
+
+@pytest.fixture
+def vcan0():
+    return require_vcan0()
 
 
 @pytest.fixture

@@ -32,7 +32,7 @@ import pytest
 import yaml
 
 from smofc_common.config import deep_merge
-from tests.conftest import GUEST, ROOT, SMOFC, START_S, Procs, vcan0_up, wait_for
+from tests.conftest import GUEST, ROOT, SMOFC, START_S, Procs, require_vcan0, wait_for
 from tests.helpers import BusNode
 
 pytestmark = pytest.mark.vcan
@@ -130,9 +130,7 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    if not vcan0_up():
-        pytest.fail("vcan0 is not up in this kernel: scripts/test.sh runs the vcan tests in the guest "
-                    "(scripts/vm/run.sh .venv/bin/python -m pytest -m vcan)", pytrace=False)
+    require_vcan0()
     keep = os.environ.get("SMOFC_VM_OUT")  # the guest's run directory: the logs outlive the guest
     tmp = Path(keep) / "socketcan" if keep else tmp_path_factory.mktemp("socketcan")
     tmp.mkdir(parents=True, exist_ok=True)
