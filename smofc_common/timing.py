@@ -4,19 +4,27 @@ from __future__ import annotations
 
 BIN_US = 10
 BINS = 2000  # 0 .. 20 ms; the last bin holds everything beyond
+#: bins per block: a quantile walks the block totals, then one block (at most 20 + 100
+#: steps), not up to 2,000 bins. The loop reads two p99s every heartbeat (CTRL_TIMING);
+#: walked bin by bin, a p99 of 8 ms cost 800 steps, 6.6 ms a call in the emulated guest,
+#: on the tick that sends the heartbeat
+BLOCK = 100
 
 
 class Histogram:
-    __slots__ = ("bins", "n", "max_us")
+    __slots__ = ("bins", "blocks", "n", "max_us")
 
     def __init__(self) -> None:
         self.bins = [0] * BINS
+        self.blocks = [0] * (BINS // BLOCK)
         self.n = 0
         self.max_us = 0.0
 
     def add(self, us: float) -> None:
         k = int(us) // BIN_US
-        self.bins[k if 0 <= k < BINS else (BINS - 1 if k >= BINS else 0)] += 1
+        k = k if 0 <= k < BINS else (BINS - 1 if k >= BINS else 0)
+        self.bins[k] += 1
+        self.blocks[k // BLOCK] += 1
         self.n += 1
         if us > self.max_us:
             self.max_us = us
@@ -26,11 +34,16 @@ class Histogram:
         if self.n == 0:
             return 0.0
         target = q * self.n
+        if target <= 0:
+            return float(BIN_US)
         acc = 0
-        for k, c in enumerate(self.bins):
+        for b, c in enumerate(self.blocks):
+            if acc + c >= target:
+                for k in range(b * BLOCK, (b + 1) * BLOCK):
+                    acc += self.bins[k]
+                    if acc >= target:
+                        return float((k + 1) * BIN_US)
             acc += c
-            if acc >= target:
-                return float((k + 1) * BIN_US)
         return float(BINS * BIN_US)
 
     def summary(self) -> dict:
