@@ -450,8 +450,10 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
     wd_every = notifier.watchdog_usec / 2e6 if notifier.watchdog_usec else 0.0
     next_wd = 0.0
     pending = None  #: a frame read by the last look before judging the watchdog
+    wakeups = 0  #: turns of the loop: frames and deadlines (what the drive's CPU goes on)
     try:
         while not stop:
+            wakeups += 1
             now = mono() - t0
             wait = min(node.next_deadline() - now, MAX_SLEEP_S)
             if spin > 0:
@@ -533,6 +535,7 @@ def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None 
 
             with open(stats_json, "w") as f:
                 json.dump({**node.stats(), "bus": {**bus_counters(bus), **io.counters()},
-                           "timing": {"sync_read": latency.read.summary(), "sync_to_answers": latency.exec.summary()}},
+                           "timing": {"sync_read": latency.read.summary(), "sync_to_answers": latency.exec.summary(),
+                                      "wakeups": wakeups, "run_s": round(mono() - t0, 3)}},
                           f, indent=2)
     return 0
