@@ -27,6 +27,7 @@ for d in /etc /var /tmp /usr/local /root; do
   mkdir -p "$w/upper" "$w/work"
   mount -t overlay overlay -o "lowerdir=$d,upperdir=$w/upper,workdir=$w/work" "$d"
 done
+bash "$HERE/guest-cache.sh" "$out"
 export SMOFC_GUEST=1 SMOFC_GUEST_SYSTEMD=1 PYTHONDONTWRITEBYTECODE=1 SMOFC_VM_OUT=/run/smofc-vm-out
 mkdir -p "$SMOFC_VM_OUT"
 cd "$(cd "$HERE/../.." && pwd)"

@@ -18,11 +18,26 @@ out=$(mktemp -d "$VM_DIR/run.XXXXXX")
 printf '%q ' "$@" > "$out/cmd"
 : > "$out/log"
 opts=(--disable-kvm --run "$KERNEL" --user root --cpus 2 --memory 3G --rwdir="$out" --cwd "$VM_ROOT")
+# What Python reads on every start, exported once more read-only for guest-cache.sh to
+# mount with the guest's page cache; their tags and places in $out/cache (a device per
+# directory, not vng's --rodir: its kernel arguments overflow the command line's 2 KiB)
+qopts="" i=0
+: > "$out/cache"
+while read -r dir subdirs; do
+  qopts+=" -fsdev local,id=smofcc$i,path=$dir,security_model=none,readonly=on"
+  qopts+=" -device virtio-9p-pci,fsdev=smofcc$i,mount_tag=smofc.c$i"
+  echo "smofc.c$i $dir $subdirs" >> "$out/cache"
+  i=$((i + 1))
+done < <([ "${SMOFC_VM_CACHE:-1}" = 1 ] && vm_cached_dirs)  # SMOFC_VM_CACHE=0: none, to compare
+# byte-compiled here (this host's environment may say PYTHONDONTWRITEBYTECODE): the
+# guest's Python, ~17x slower, would compile the project's modules on every start
+(cd "$VM_ROOT" && PYTHONDONTWRITEBYTECODE= .venv/bin/python -m compileall -q $VM_PACKAGES >/dev/null) || true
 if [ "$mode" = exec ]; then
   opts+=(--exec "bash $HERE/guest-exec.sh $out")
 else
   opts+=(--systemd --append "$(bash "$HERE/guest-systemd.sh" --cmdline "$out")")
 fi
+opts+=(--qemu-opts "$qopts")  # vng wants it last
 t0=$(date +%s)
 timeout "${SMOFC_VM_TIMEOUT:-1500}" "$VNG" "${opts[@]}" </dev/null >"$out/console.log" 2>&1 &
 vm=$!

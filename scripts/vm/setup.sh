@@ -43,3 +43,17 @@ if ! cmp -s "$VM_HERE/smofc-vm-run.service" "$unit"; then
   ln -sfn "$unit" /etc/systemd/system/multi-user.target.wants/smofc-vm-run.service
 fi
 export VNG KERNEL
+
+# What Python reads on every start, for guest-cache.sh, one "DIR [SUBDIR...]" a line:
+# the project's packages (its root, but only these below it: scripts/ runs the guest and
+# .vm/ holds its run directory), its venv and its interpreter's prefix, the install
+# recipe's venv and the system Python's library.
+VM_PACKAGES="smofc smofc_daemon smofc_common smofc_protocol hw tests configs"
+vm_cached_dirs() {
+  local d
+  echo "$VM_ROOT $VM_PACKAGES"
+  for d in "$VM_ROOT/.venv" "$("$VM_ROOT/.venv/bin/python" -c 'import sys; print(sys.base_prefix)')" \
+           /opt/smofc/.venv /usr/lib/python3.11; do
+    [ -d "$d" ] && echo "$d"
+  done
+}
