@@ -13,8 +13,9 @@ nothing (emulated, Python ~17x slower) but whose ratio does:
     scripts/vm/run.sh .venv/bin/python scripts/bench/transport_guest.py \\
         --out '$SMOFC_VM_OUT/transport.json'
 
-``--period`` defaults to 10 ms in the guest (``SMOFC_GUEST=1``), the period it holds,
-and to the shipped 2 ms elsewhere. Prints JSON.
+``--period`` defaults to 20 ms in the guest (``SMOFC_GUEST=1``), the period it holds,
+with the guest's settings of tests/test_socketcan.py (``GUEST_TIMING``), and to the
+shipped 2 ms elsewhere. Prints JSON.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.config import deep_merge  # noqa: E402
+from tests.test_socketcan import GUEST_TIMING  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 TRANSPORTS = {
@@ -47,8 +49,10 @@ TRANSPORTS = {
 def one_run(name: str, period: float, seconds: float, tmp: Path) -> dict:
     d = tmp / f"{name}-{time.monotonic_ns()}"
     d.mkdir()
-    guest = {"drive": {"drive": {"cmd_timeout": max(0.02, 20 * period)}},
-             "daemon": {"core": {"period": period}, "loop": {"collect_window": 0.6 * period}}}
+    # at the guest's period, the guest's settings (tests/test_socketcan.py GUEST_TIMING)
+    guest = deep_merge(GUEST_TIMING, {"drive": {"drive": {"cmd_timeout": max(0.02, 10 * period)}},
+                                      "daemon": {"core": {"period": period},
+                                                 "loop": {"collect_window": 0.6 * period}}})
     paths = {}
     for shipped, role in (("drive.yaml", "drive"), ("default.yaml", "daemon")):
         data = yaml.safe_load((ROOT / "configs" / shipped).read_text())
@@ -93,7 +97,7 @@ def one_run(name: str, period: float, seconds: float, tmp: Path) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     guest = os.environ.get("SMOFC_GUEST") == "1"
-    ap.add_argument("--period", type=float, default=0.01 if guest else 0.002)
+    ap.add_argument("--period", type=float, default=0.02 if guest else 0.002)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--out", help="also write the JSON here ($VARS expanded)")
