@@ -358,14 +358,16 @@ def test_drive_over_socketcan_vcan0(vcan0, procs, tmp_path):
     answers every SYNC (it answered none: every frame on vcan0 was taken as its own)."""
     from tests.conftest import GUEST, START_S
     from tests.helpers import BusNode
+    from tests.test_socketcan import GUEST_TIMING, PERIOD
 
-    cfg = write_config(tmp_path, "drive.yaml", {"can": {"interface": "socketcan", "channel": vcan0}})
+    # in the guest (Python 17-25x slower) the drive runs as in the stack there, and this
+    # test's own SYNC master at the stack's period there (tests/test_socketcan.py)
+    extra = GUEST_TIMING["drive"] if GUEST else {}
+    cfg = write_config(tmp_path, "drive.yaml", {"can": {"interface": "socketcan", "channel": vcan0}, **extra})
     procs.start(SMOFC + ["drive", "--config", str(cfg)], name="drive")
     with BusNode(vcan0, interface="socketcan") as node:
         assert node.wait_for("DRIVE_HEARTBEAT", START_S) is not None
-        # the guest's Python is ~17x slower: this test's own SYNC master runs at 10 ms there
-        samples = node.run_sync(1.0 if not GUEST else 3.0, voltage=lambda k, s: 2.0,
-                                period=0.01 if GUEST else 0.002)
+        samples = node.run_sync(1.0 if not GUEST else 6.0, voltage=lambda k, s: 2.0, period=PERIOD)
         missing_enc, missing_cur = _answered(node, samples)
         assert samples and not missing_enc and not missing_cur, (len(samples), len(missing_enc), len(missing_cur))
 

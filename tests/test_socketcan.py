@@ -10,9 +10,13 @@ watchdog (10 periods), and the room the local-bus stack tests give for the test 
 reading every frame (10 missing samples before SAFE_STOP, ``tests/test_daemon.py``
 ROOMY); the drive and the daemon run under SCHED_FIFO at the shipped units' priorities
 (70, 80), since a tool starting beside the loop otherwise takes the guest's CPU from it
-for over 100 ms (measured: `smofc status` stopped the loop on missing samples); and the
-plant's sub-step is 200 us, not 50 (the simulator: same results, 2.5x less CPU). The
-speed bounds there are the lockstep simulator's at that period. On a kernel with vcan0
+for over 100 ms (measured: `smofc status` stopped the loop on missing samples); the
+plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms before the
+SYNC, not 2 (measured side by side in one guest, scripts/bench/guest_period.py: 1
+overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms, the drive at 0.46 of a CPU, against
+10 overruns, 10.8 ms and 0.71 at 200 us and 2 ms; the guest's Python runs 17-25x
+slower than here, from day to day). The speed bounds there are the lockstep
+simulator's at that period and sub-step. On a kernel with vcan0
 the shipped configs run unchanged at 2 ms with the local-bus tests' bounds. The loop's
 timing claims are those of the native benchmarks; these tests are about function.
 
@@ -43,7 +47,8 @@ RUNNING, SAFE_STOP = 2, 3
 DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
 #: the guest's period and what scales with it (module docstring); none natively
 GUEST_TIMING = {
-    "drive": {"drive": {"cmd_timeout": 0.2, "realtime_priority": 70}, "plant": {"substep_us": 200}},
+    "drive": {"drive": {"cmd_timeout": 0.2, "realtime_priority": 70, "presync_us": 5000},
+              "plant": {"substep_us": 1000}},
     "daemon": {"core": {"period": 0.02}, "loop": {"collect_window": 0.012, "missing_limit": 10},
                "realtime": {"priority": 80}},
 }
@@ -52,12 +57,13 @@ PERIOD = 0.02 if GUEST else 0.002
 TOOL_S = 120.0 if GUEST else 30.0
 #: the true speed's bound, fault-free on the sensor: 10 % of the reference at 2 ms (the
 #: local-bus stack test, tests/test_daemon.py); at the guest's 20 ms 1.5x the simulator's
-#: worst error over seeds 1-3, 10.9 rpm (smofc sim --scenario fault-free --seed N
-#: --set core.period=0.02 --set plant.substep_us=200)
-TRACK_BOUND_RPM = 16.5 if GUEST else 10.0
+#: worst error over seeds 1-3, 12.8 rpm (smofc sim --scenario fault-free --seed N
+#: --set core.period=0.02 --set plant.substep_us=1000)
+TRACK_BOUND_RPM = 19.2 if GUEST else 10.0
 #: on the estimate after an abrupt fault: 5 % at 2 ms (tests/test_daemon.py; the
-#: simulator's dip is 2.4 %); at 20 ms 1.5x the simulator's worst dip, 13.2 rpm
-ABRUPT_BOUND_RPM = 20.0 if GUEST else 5.0
+#: simulator's dip is 2.4 %); at 20 ms 1.5x the simulator's worst error, 12.6 rpm
+#: (--scenario abrupt, same settings)
+ABRUPT_BOUND_RPM = 18.9 if GUEST else 5.0
 #: the incipient fault's growth rate: F = U/Sf (e^(Sf t) - 1) must stay under
 #: loop.max_speed_rpm (6,000) until `smofc inject clear` arrives, which a tool's start
 #: delays by ~25 s in the guest: Sf 0.1 gives 1,600 rpm at 35 s (Sf 1.0 passed 6,000 in 9 s)
@@ -250,21 +256,29 @@ def _decoded_names(log_text: str) -> str:
 def test_candump_and_the_python_can_logger_record_the_stack_and_cantools_decodes_both(stack):
     stack.ensure_running()
     out = stack.tmp
-    dump = subprocess.Popen(["candump", "-L", CAN["channel"]], stdout=open(out / "candump.log", "w"),
-                            stderr=subprocess.STDOUT)
     logger = subprocess.Popen([str(ROOT / ".venv" / "bin" / "python"), "-m", "can.logger", "-i", CAN["interface"],
                                "-c", CAN["channel"], "-f", str(out / "can-logger.log")], stdout=subprocess.DEVNULL,
                               stderr=subprocess.STDOUT)
-    stack.procs.procs += [dump, logger]
-    # the logger is up once it writes; then both record the same stretch
+    stack.procs.procs.append(logger)
+    # the logger is up once it writes; then candump (C: up at once) joins and both record
+    # the same stretch
     deadline = time.monotonic() + START_S
     while time.monotonic() < deadline and (not (out / "can-logger.log").exists()
                                            or (out / "can-logger.log").stat().st_size == 0):
         time.sleep(0.2)
+    dump = subprocess.Popen(["candump", "-L", CAN["channel"]], stdout=open(out / "candump.log", "w"),
+                            stderr=subprocess.STDOUT)
+    stack.procs.procs.append(dump)
     time.sleep(3.0)
     stack.procs.stop(logger, signal.SIGINT)
     stack.procs.stop(dump, signal.SIGINT)
     texts = {"candump": (out / "candump.log").read_text(), "can.logger": (out / "can-logger.log").read_text()}
+    # decoded: the stretch both recorded, from candump's first frame (the same kernel
+    # stamps, CLOCK_REALTIME). The logger's file fills only after its buffer: it held ~30 s
+    # of the guest's bus by then, and cantools took minutes to decode it there
+    first = float(re.match(r"\((\d+\.\d+)\)", texts["candump"]).group(1))
+    texts["can.logger"] = "".join(ln for ln in texts["can.logger"].splitlines(keepends=True)
+                                  if (m := re.match(r"\((\d+\.\d+)\)", ln)) and float(m.group(1)) >= first)
     counters = {}
     for who, text in texts.items():
         decoded = _decoded_names(text)
