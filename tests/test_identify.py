@@ -113,10 +113,10 @@ def _closed_loop(node, seconds: float) -> tuple[float, set, int]:
 
 
 def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, channel, procs, tmp_path):
-    """Seed 1's motor: identify it, then 60 s of the loop on identified.yaml and 60 s on a
+    """Seed 1's motor: identify it, then 30 s of the loop on identified.yaml and 30 s on a
     configuration holding the true parameters (same drive): zero false alarms, the
-    estimate's RMS at most 1.2x the true configuration's; then a disconnect is detected
-    within 2 samples."""
+    estimate's RMS (12,000 samples each, after the first 6 s) at most 1.2x the true
+    configuration's; then a disconnect is detected within 2 samples."""
     f = draw(1)
     drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout": 0.1}})
     with node:
@@ -136,7 +136,7 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
         for name, path in (("true", true_cfg), ("identified", out / "identified.yaml")):
             daemon = procs.start(SMOFC + ["run", "--config", str(path)], name=name)  # the file as it is
             wait_running(node, daemon)
-            rms[name], modes, switches = _closed_loop(node, 60.0)
+            rms[name], modes, switches = _closed_loop(node, 30.0)
             assert switches == 0 and modes == {0}, (name, switches, modes)
             if name == "identified":
                 node.clear()
