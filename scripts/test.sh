@@ -19,14 +19,20 @@ fi
 has_vcan() { .venv/bin/python -c "from tests.conftest import vcan0_up; raise SystemExit(not vcan0_up())" 2>/dev/null; }
 guest="${SMOFC_GUEST_TESTS:-$([ $# -eq 0 ] && echo 1 || echo 0)}"
 rc=0
+t0=0  # SECONDS counts from the start: the set-up above
+took() { echo "== $1: $((SECONDS - t0)) s ==" >&2; t0=$SECONDS; }
+took "set-up"
 if has_vcan; then
   # Tests start their own processes on a private bus directory each; none needs a service.
   .venv/bin/python -m pytest -q -p no:cacheprovider -m "not systemd" "$@" || rc=$?
+  took "the tests here, the SocketCAN tests on this kernel's vcan0"
 else
   .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
+  took "the tests here"
   if [ "$guest" = 1 ]; then
     echo "== the SocketCAN tests (-m vcan) in the guest (scripts/vm/run.sh) =="
     bash scripts/vm/run.sh .venv/bin/python -m pytest -q -p no:cacheprovider -m vcan || rc=$?
+    took "the SocketCAN tests in the guest"
   fi
 fi
 if [ "$guest" = 1 ]; then
@@ -34,5 +40,6 @@ if [ "$guest" = 1 ]; then
   bash scripts/install-service.sh venv || rc=$?
   bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider -m systemd \
     tests/test_systemd_guest.py || rc=$?
+  took "the systemd tests in the guest"
 fi
 exit $rc
