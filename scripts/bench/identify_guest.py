@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -32,7 +31,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from benchout import emit  # noqa: E402  (this directory: sys.path[0] when run as a script)
 from smofc_common.config import deep_merge  # noqa: E402
+from smofc_common.procs import terminate  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 
@@ -73,13 +74,7 @@ def one_period(period: float, can: dict, tmp: Path, timeout: float) -> dict:
             rc, text = None, f"timed out after {timeout:g} s: {exc.stderr!s:.2000}"
         wall = time.monotonic() - t0
     finally:
-        if drive.poll() is None:
-            drive.send_signal(signal.SIGTERM)
-            try:
-                drive.wait(60)
-            except subprocess.TimeoutExpired:
-                drive.kill()
-                drive.wait()
+        terminate(drive, 60.0)
     stats = json.loads((d / "drive-stats.json").read_text()) if (d / "drive-stats.json").exists() else None
     return {"period_s": period, "rc": rc, "wall_s": round(wall, 1), "lines": text.strip().splitlines()[-30:],
             "identified_yaml": (d / "ident" / "identified.yaml").exists(), "drive_stats": stats,
@@ -99,11 +94,7 @@ def main() -> int:
             runs.append(one_period(p, can, Path(tmp), a.timeout))
     out = {"where": "guest (emulated)" if os.environ.get("SMOFC_GUEST") == "1" else "native", "can": can,
            "runs": runs}
-    text = json.dumps(out, indent=2)
-    print(text)
-    if a.out:
-        Path(os.path.expandvars(a.out)).write_text(text + "\n")
-    return 0
+    return emit(out, a.out)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -36,7 +35,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from benchout import emit  # noqa: E402  (this directory: sys.path[0] when run as a script)
 from smofc_common.config import deep_merge  # noqa: E402
+from smofc_common.procs import terminate  # noqa: E402
 from tests.test_socketcan import GUEST_TIMING  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
@@ -78,13 +79,7 @@ def one_run(name: str, period: float, seconds: float, tmp: Path) -> dict:
         time.sleep(seconds)
     finally:
         for p in (daemon, drive):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(60)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            terminate(p, 60.0)
     t = json.loads((d / "timing.json").read_text())
     tm = t["timing"]
     return {"read_p50_us": tm["read"]["p50_us"], "read_p99_us": tm["read"]["p99_us"],
@@ -111,11 +106,7 @@ def main() -> int:
              for k in ("read_p50_us", "read_p99_us", "sync_to_cmd_p50_us", "sync_to_cmd_p99_us")}
     out = {"where": "guest (emulated)" if guest else "native", "period_s": a.period, "seconds": a.seconds,
            "rounds": rounds, "vcan0_over_localbus_median": ratio}
-    text = json.dumps(out, indent=2)
-    print(text)
-    if a.out:
-        Path(os.path.expandvars(a.out)).write_text(text + "\n")
-    return 0
+    return emit(out, a.out)
 
 
 if __name__ == "__main__":
