@@ -316,6 +316,12 @@ def test_bus_off_reported_by_the_controller_stops_and_its_restart_allows_a_clear
         # refused: still bus-off
         assert stack.node.wait_for("CTRL_HEARTBEAT", 3.0, pred=lambda v: v["state"] == RUNNING) is None
         bus.send(can.Message(arbitration_id=0x100, is_error_frame=True, is_extended_id=False, data=bytes(8)))
+    # the clear is judged on what the daemon has read since: good samples and the drive's
+    # heartbeat (10 Hz). A CLEAR sent at once after the restart was refused in the guest
+    # (cause still present), rightly; then one the daemon's heartbeat has followed
+    stack.node.clear()
+    assert stack.node.wait_for("DRIVE_HEARTBEAT", 5.0) is not None
+    assert stack.node.wait_for("CTRL_HEARTBEAT", 5.0) is not None
     stack.clear_all()
     stack.wait_state(RUNNING, 20.0)
 
