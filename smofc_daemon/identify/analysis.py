@@ -28,9 +28,9 @@ class Identified:
     data: dict
 
 
-#: samples the fits skip: lost (no sample; the core's fallback command went out) and the
-#: 50 ms after one
-BAD = ("lost", "disturbed")
+#: samples the fits at a fixed step skip: the first after a gap (ticks without samples, on
+#: which the last command was held)
+BAD = ("lost",)
 KEYS = ("R", "L", "Kt", "Kb", "J", "B", "Tc")
 UNITS = {"R": "ohm", "L": "H", "Kt": "N m/A", "Kb": "V s/rad", "J": "kg m^2", "B": "N m s/rad", "Tc": "N m"}
 
@@ -54,7 +54,7 @@ def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess:
     # R again, the creep's back-emf removed with the Kb the steady speeds give (one
     # iteration: Kb hardly depends on R, dR i / w)
     levels = sorted({t for t in tag if t.startswith("S") and not t.endswith("-settle")})
-    # the steady windows' means (a window's runs hold no lost or disturbed sample: tagged apart)
+    # the steady windows' means (a window's runs hold no sample after a gap: tagged apart)
     runs = [_runs(tag, name) for name in levels]
     sv = np.array([np.mean(v[idx - 1]) for idx in runs])  # the command over the step that ends at the sample
     si = np.array([np.mean(i[idx]) for idx in runs])
@@ -84,21 +84,29 @@ def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess:
 
     # -- B, Tc, J: the torque balance integrated over each steady window and over each
     # transient between two levels of one direction (the start from rest and the stops
-    # cross the Stribeck region). A speed at an interval's end: the mean of 10 samples
-    # around it; a window spans whole turns, so the belt's ripple is the same at both ends.
+    # cross the Stribeck region). A speed at an interval's end: the mean of the good
+    # samples among the 10 around it (at least 5); a window spans whole turns, so the
+    # belt's ripple is the same at both ends.
     n10 = 10
 
     t = a["t"]
+    good = ~np.isin(tag, BAD)
+
+    def end_speed(k: int) -> float | None:
+        sl = slice(k - n10 // 2, k + n10 // 2)
+        ok = good[sl]
+        return float(np.mean(w[sl][ok])) if ok.sum() >= n10 // 2 else None
 
     def interval(ka: int, kb: int):
-        if ka - n10 < 0 or kb + n10 > len(w) or np.any(np.isin(tag[ka - n10 // 2:ka + n10 // 2], BAD)) \
-                or np.any(np.isin(tag[kb - n10 // 2:kb + n10 // 2], BAD)):
-            return None  # an end's speed would carry a lost tick's disturbance
+        if ka - n10 < 0 or kb + n10 > len(w):
+            return None
+        wa, wb = end_speed(ka), end_speed(kb)
+        if wa is None or wb is None:
+            return None  # an end's speed rests on too few samples
         seg = slice(ka, kb + 1)
-        dw = float(np.mean(w[kb - n10 // 2:kb + n10 // 2]) - np.mean(w[ka - n10 // 2:ka + n10 // 2]))
-        # on the samples' own times: a lost tick has no row, its current is interpolated
-        # (its fallback command's effect on the current is measured in the rows after it)
-        return [float(np.trapezoid(x, t[seg])) for x in (i[seg], w[seg], np.sign(w[seg]))] + [dw]
+        # on the samples' own times: a tick without samples has no row, the integrands
+        # are interpolated across it (the command was held on it)
+        return [float(np.trapezoid(x, t[seg])) for x in (i[seg], w[seg], np.sign(w[seg]))] + [wb - wa]
 
     rows, trans = [], []
     for name in levels:

@@ -2,8 +2,8 @@
 
 :class:`Experiments` has the control core's interface (``step`` -> CoreOutput,
 ``update``), so the daemon's real-time shell and node run it unchanged: SYNC, the
-samples, supervision, 0 V on a lost sample and SAFE_STOP all stay theirs. Inside, a
-generator plays the sequence, one command per sample:
+samples, supervision, the command held on a lost sample and SAFE_STOP all stay theirs.
+Inside, a generator plays the sequence, one command per sample:
 
 1. **R**, at standstill: a PI current loop holds +-1/3, 2/3, 1 of ``i_R`` (below
    break-away; halved and retried if the rotor moves), V = R i + V0 over the holds.
@@ -32,6 +32,10 @@ from smofc_daemon.core.core import CoreOutput
 from smofc_daemon.core.fdi import SENSOR
 from smofc_daemon.identify import fit
 from smofc_daemon.identify.analysis import r_holds
+
+
+#: the L phase: square-wave halves free of lost samples it plays for, and its most cycles
+L_HALVES, L_CYCLES = 12, 40
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,6 @@ class Experiments:
         self.V0 = 0.0
         self.Kb_guess: float | None = None
         self._t0: float | None = None
-        self._disturbed = 0  #: samples still to tag "disturbed" after a lost one
         self._gen = self._sequence()
         self._sample = None
         next(self._gen)
@@ -116,7 +119,7 @@ class Experiments:
                                f"{lim.max_speed_rpm:g} rpm")
         v = 0.0
         if self.failed is None and not self.finished:
-            # periods > 1: samples were lost; the node sent 0 V on them, the fits skip them
+            # periods > 1: samples were lost; the command was held on them, the fits skip them
             self._sample = (t - self._t0, w_meas, i_meas, periods)
             try:
                 v = self._gen.send(self._sample)
@@ -134,10 +137,7 @@ class Experiments:
         r.v.append(v)
         r.d.append(math.nan if command_delay is None else command_delay)
         if periods != 1:
-            r.tag.append("lost")
-        elif self._disturbed > 0:
-            self._disturbed -= 1
-            r.tag.append("disturbed")
+            r.tag.append("lost")  # the first sample after a gap: the fits at a fixed step skip it
         else:
             r.tag.append(self._tag)
         w_rpm = w_meas * RPM_PER_RAD_S
@@ -147,22 +147,28 @@ class Experiments:
         pass
 
     def missing_sample_voltage(self, last_v: float) -> float:
-        """A tick without its samples: toward 0 V as far as the current limit allows (0 V
-        at speed would brake through the winding at Kb w / R, past --max-current); the
-        fits skip what follows (``lost``, then ``disturbed`` for 50 ms)."""
+        """A tick without its samples: the last command held, as the control core does,
+        within what the governor allows from the last samples (V). The sequence is open
+        loop on the levels, so a held command is the one the plan wanted: the tick is
+        tagged ``lost`` and the fits do without its row, nothing after it is disturbed.
+        (0 V here braked the rotor at speed: every lost tick spoiled 50 ms, and on a
+        VM that loses a sample in 30 ms the transients could not be fitted.)"""
         if self.failed is not None or self.finished or not self.rec.w:
             return 0.0
-        self._disturbed = int(0.05 / self.h)
-        return round(self._governed(self.V0, self.rec.w[-1], self.rec.i[-1]), 3)
+        return round(self._governed(last_v, self.rec.w[-1], self.rec.i[-1]), 3)
 
     # ------------------------------------------------------------- helpers
     def _governed(self, v_target: float, w: float, i: float) -> float:
         """``v_target`` limited so the current heads for no more than 0.9 max_current:
-        V - e = R i_inf with e the back-emf the last step measured."""
+        V - e = R i_inf with e the back-emf the last step measured. The last step is as
+        long as the ticks it spans: after lost samples L di/dt over one period would be
+        that many times too large, and a falling current would let the command drive it
+        past the limit (tests/test_identify_lost_samples.py)."""
         R = self.R.value if self.R is not None else self.model.R
         r = self.rec
         if len(r.v) >= 2:
-            e = r.v[-1] - self.V0 - R * i - self.model.L * (i - r.i[-1]) / self.h
+            periods = self._sample[3] if self._sample is not None else 1
+            e = r.v[-1] - self.V0 - R * i - self.model.L * (i - r.i[-1]) / (periods * self.h)
         else:
             e = 0.0
         i_lim = 0.9 * self.limits.max_current
@@ -229,15 +235,26 @@ class Experiments:
         self.progress(f"R = {self.R.value:.4f} ohm +- {fit.Z * self.R.se:.4f} (V0 {self.V0 * 1e3:+.1f} mV)")
 
     def _phase_l(self):
-        """A square wave at standstill: +-V_L for 60 ms each (> 3 L/R of the +-30 % family)."""
+        """A square wave at standstill: +-V_L for 60 ms each (> 3 L/R of the +-30 % family),
+        played until ``L_HALVES`` halves are free of lost samples (the fit steps at a
+        fixed period), at most ``L_CYCLES`` cycles."""
         self.progress("L: voltage steps at standstill")
         v_l = round(self.R.value * 0.8 * self.i_R, 3)
         half = int(round(0.06 / self.h))
-        for cyc in range(6):
-            for sgn in (1.0, -1.0):
-                self._tag = f"L{cyc}{'+' if sgn > 0 else '-'}"
+        clean, cyc = 0, 0
+        while clean < L_HALVES and cyc < L_CYCLES:
+            names = (f"L{cyc}+", f"L{cyc}-")
+            for name, sgn in zip(names, (1.0, -1.0)):
+                self._tag = name
                 for _ in range(half):
                     yield self.V0 + sgn * v_l
+            # judged as the analysis will: a gap in a half or next to it spoils it
+            tags = self.rec.tag[-(2 * half + 2):]
+            for name in names:
+                idx = [j for j, t in enumerate(tags) if t == name]
+                if idx and "lost" not in tags[max(idx[0] - 1, 0):idx[-1] + 2]:
+                    clean += 1
+            cyc += 1
         self._tag = "L-end"
         for _ in range(half):
             yield self.V0
@@ -290,7 +307,7 @@ class Experiments:
             yield v_cmd
             t, w, i, p = self._sample
             angle += abs(w) * h * p
-            if p == 1 and self._disturbed == 0:
+            if p == 1:
                 vs.append(v_cmd)
                 is_.append(i)
                 ws.append(w)
