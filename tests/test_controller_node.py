@@ -203,6 +203,33 @@ def test_a_lost_bus_stops_the_motor_on_the_tick_it_is_reported_and_is_a_transien
         assert h.run_until(lambda node: node.state == RUNNING, 10) <= 1  # good ticks since the bus came back
 
 
+def test_a_clear_landing_on_a_tick_that_missed_its_window_is_taken_while_the_samples_flow(caplog):
+    """The CLEAR is judged as a running loop is: samples within missing_limit ticks and a
+    live drive heartbeat, not on the one tick it lands on. In a loaded guest the CLEAR's
+    tick missed its answers while they flowed: refused, and the operator's second CLEAR
+    was held back by the log's throttle (tests/test_socketcan.py's bus-off test waited
+    20 s for RUNNING). A CLEAR after missing_limit ticks without samples is still refused."""
+    cfg = DaemonConfig()
+    h = NodeHarness(cfg)
+    _running(h)
+    h.tick(extra=[("CTRL_COMMAND", dict(command=2, target=1))])  # ESTOP (CTRL)
+    for _ in range(20):
+        h.tick()
+    caplog.clear()
+    h.tick(speed=None, extra=[("CTRL_COMMAND", dict(command=1, target=1))])  # CLEAR, its tick's answers late
+    assert not any("clear refused" in r.getMessage() for r in caplog.records)
+    assert not h.node.latched
+    n = h.run_until(lambda node: node.state == RUNNING, 500)
+    assert h.node.state == RUNNING and n <= cfg.loop.start_ticks + 1, n
+    # the samples gone for missing_limit ticks: the cause of a samples_missing stop is present
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert h.node.state == SAFE_STOP and h.node.reason == R_MISSING
+    caplog.clear()
+    h.tick(speed=None, extra=[("CTRL_COMMAND", dict(command=1, target=1))])
+    assert any("clear refused" in r.getMessage() for r in caplog.records)
+
+
 def test_a_clear_to_all_after_an_estop_to_all_is_not_undone_by_the_drives_last_heartbeat():
     """ESTOP to all latches the controller and the drive (state ESTOP in its heartbeat).
     The CLEAR to all releases both; the drive's heartbeat comes at 10 Hz, so for up to

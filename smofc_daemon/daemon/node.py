@@ -332,14 +332,16 @@ class ControllerNode:
             elif cmd == "CLEAR":
                 self._clear_target = int(v["target"])  # judged at the end of the window
 
-    def _on_clear(self, target: int, good: bool) -> None:
+    def _on_clear(self, target: int, flowing: bool) -> None:
         """An operator CLEAR (``target`` ALL or CTRL) at the end of this tick's window:
-        accepted if the cause of the SAFE_STOP is gone, else refused (and not kept)."""
+        accepted if the cause of the SAFE_STOP is gone, else refused (and not kept).
+        ``flowing``: samples within ``missing_limit`` ticks, a live drive heartbeat, the
+        bus up."""
         if self.state != SAFE_STOP:
             return
         present = ""
-        if not good:
-            present = "no good samples with a live drive heartbeat"
+        if not flowing:
+            present = f"no samples in the last {self.cfg.loop.missing_limit} ticks with a live drive heartbeat"
         elif self.drive_state not in DRIVE_OK_STATES + (DRIVE_WATCHDOG,) and target != 0:
             present = f"the drive is latched (state {self.drive_state}): clear it too (--target all)"
         if present:
@@ -438,7 +440,12 @@ class ControllerNode:
             # operator whatever stopped us first
             self._stop(R_DRIVE_LATCHED)
         if self._clear_target is not None:
-            self._on_clear(self._clear_target, good)
+            # judged as the supervision judges a running loop: samples within
+            # missing_limit ticks, not on this very tick (on a loaded host the tick a
+            # CLEAR lands on can miss its window while the samples flow: refused, and the
+            # operator's second CLEAR was not even logged)
+            flowing = self._missing_in_row < lp.missing_limit and hb_live and not bus_lost
+            self._on_clear(self._clear_target, flowing)
             self._clear_target = None
         ready = self._good_in_row > lp.start_ticks
         if self.state in (INIT, WAIT_DRIVE):
