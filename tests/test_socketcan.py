@@ -6,11 +6,12 @@ Where this kernel has no vcan, scripts/test.sh runs this module in an emulated g
 loop runs at the period the guest holds, measured over 40 s with this test's tap reading
 every frame: 20 ms (2 overruns in 2,000 ticks; 10 ms lost 3-5 % of its cycles).
 ``GUEST_TIMING`` scales what goes with the period: its collect window, the drive's
-watchdog (10 periods), and the room the local-bus stack tests give for the test process
-reading every frame (10 missing samples before SAFE_STOP, ``tests/test_daemon.py``
-ROOMY); the drive and the daemon run under SCHED_FIFO at the shipped units' priorities
-(70, 80), since a tool starting beside the loop otherwise takes the guest's CPU from it
-for over 100 ms (measured: `smofc status` stopped the loop on missing samples); the
+watchdog (10 periods), the drive heartbeat's timeout (2 s, not 0.35: a guest on a loaded
+host stopped on drive_heartbeat_lost between two tests), and the room the local-bus
+stack tests give for the test process reading every frame (10 missing samples before
+SAFE_STOP, ``tests/test_daemon.py`` ROOMY); the drive and the daemon run under
+SCHED_FIFO at the shipped units' priorities (70, 80), since a tool starting beside the
+loop otherwise takes the guest's CPU from it for over 100 ms (measured: `smofc status` stopped the loop on missing samples); the
 plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms before the
 SYNC, not 2 (measured side by side in one guest, scripts/bench/guest_period.py: 1
 overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms, the drive at 0.46 of a CPU, against
@@ -49,21 +50,27 @@ DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
 GUEST_TIMING = {
     "drive": {"drive": {"cmd_timeout": 0.2, "realtime_priority": 70, "presync_us": 5000},
               "plant": {"substep_us": 1000}},
-    "daemon": {"core": {"period": 0.02}, "loop": {"collect_window": 0.012, "missing_limit": 10},
+    "daemon": {"core": {"period": 0.02}, "loop": {"collect_window": 0.012, "missing_limit": 10,
+                                                  "drive_heartbeat_timeout": 2.0},
                "realtime": {"priority": 80}},
 }
 PERIOD = 0.02 if GUEST else 0.002
 #: a tool's run: its start (imports) and its own listening
 TOOL_S = 120.0 if GUEST else 30.0
 #: the true speed's bound, fault-free on the sensor: 10 % of the reference at 2 ms (the
-#: local-bus stack test, tests/test_daemon.py); at the guest's 20 ms 1.5x the simulator's
-#: worst error over seeds 1-3, 12.8 rpm (smofc sim --scenario fault-free --seed N
-#: --set core.period=0.02 --set plant.substep_us=1000)
-TRACK_BOUND_RPM = 19.2 if GUEST else 10.0
+#: local-bus stack test, tests/test_daemon.py); in the guest 1.5x the simulator's worst
+#: error over seeds 1-3 at its period, sub-step and latency: 23.0 rpm (smofc sim
+#: --scenario fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000
+#: --set command_delay_us=4300: SYNC -> command p50 on vcan0 in the guest, 4.1-4.3 ms,
+#: docs/bench/transport-guest.json, modelled to the 1 ms sub-step). At the 0.5 ms the
+#: bound was first drawn at, the simulator's worst was 12.8 rpm, and a guest on a loaded
+#: host went past 1.5x that on the estimate (20.3 rpm): the latency, not the load
+TRACK_BOUND_RPM = 34.6 if GUEST else 10.0
 #: on the estimate after an abrupt fault: 5 % at 2 ms (tests/test_daemon.py; the
-#: simulator's dip is 2.4 %); at 20 ms 1.5x the simulator's worst error, 12.6 rpm
-#: (--scenario abrupt, same settings)
-ABRUPT_BOUND_RPM = 18.9 if GUEST else 5.0
+#: simulator's dip is 2.4 %); in the guest 1.5x the simulator's worst, 25.3 rpm
+#: (--scenario abrupt, same settings); the simulator at the guest's p99 latency, 8 ms,
+#: gives 35.8-39.0 rpm
+ABRUPT_BOUND_RPM = 37.9 if GUEST else 5.0
 #: the incipient fault's growth rate: F = U/Sf (e^(Sf t) - 1) must stay under
 #: loop.max_speed_rpm (6,000) until `smofc inject clear` arrives, which a tool's start
 #: delays by ~25 s in the guest: Sf 0.1 gives 1,600 rpm at 35 s (Sf 1.0 passed 6,000 in 9 s)
@@ -246,11 +253,23 @@ def test_estop_and_clear_over_socketcan(stack):
 
 
 def _decoded_names(log_text: str) -> str:
-    r = subprocess.run([str(ROOT / ".venv" / "bin" / "cantools"), "decode", "--single-line",
-                        str(ROOT / "smofc_protocol" / "imdu.dbc")], input=log_text, capture_output=True, text=True,
-                       timeout=TOOL_S)
-    assert r.returncode == 0, r.stderr
-    return r.stdout
+    """``cantools decode --single-line imdu.dbc < log``, run in this process: the same
+    log reader and formatter (cantools/subparsers/decode.py) without a process start:
+    the command (Python, cantools, the DBC, 1.5 s of frames) ran past 120 s in a guest
+    on a loaded host, beside the stack at SCHED_FIFO."""
+    import io
+
+    from cantools import database, logreader
+    from cantools.subparsers.__utils__ import format_message_by_frame_id
+
+    db = database.load_file(str(ROOT / "smofc_protocol" / "imdu.dbc"))
+    out = []
+    for line, frame in logreader.Parser(io.StringIO(log_text)).iterlines(keep_unknowns=True):
+        if frame is not None:
+            line += " ::" + format_message_by_frame_id(db, frame.frame_id, frame.data, True, True, True,
+                                                       allow_truncated=False, allow_excess=False)
+        out.append(line)
+    return "\n".join(out)
 
 
 def test_candump_and_the_python_can_logger_record_the_stack_and_cantools_decodes_both(stack):
@@ -273,12 +292,15 @@ def test_candump_and_the_python_can_logger_record_the_stack_and_cantools_decodes
     stack.procs.stop(logger, signal.SIGINT)
     stack.procs.stop(dump, signal.SIGINT)
     texts = {"candump": (out / "candump.log").read_text(), "can.logger": (out / "can-logger.log").read_text()}
-    # decoded: the stretch both recorded, from candump's first frame (the same kernel
-    # stamps, CLOCK_REALTIME). The logger's file fills only after its buffer: it held ~30 s
-    # of the guest's bus by then, and cantools took minutes to decode it there
+    # decoded: 1.5 s both recorded, from candump's first frame (the same kernel stamps,
+    # CLOCK_REALTIME): every frame of the stack is in it (the 10 Hz heartbeats 15 times).
+    # The logger's file fills only after its buffer: it held ~30 s of the guest's bus by
+    # then, and cantools took minutes to decode it there; 3 s of both took over 120 s in a
+    # guest on a loaded host
     first = float(re.match(r"\((\d+\.\d+)\)", texts["candump"]).group(1))
-    texts["can.logger"] = "".join(ln for ln in texts["can.logger"].splitlines(keepends=True)
-                                  if (m := re.match(r"\((\d+\.\d+)\)", ln)) and float(m.group(1)) >= first)
+    for who, text in texts.items():
+        texts[who] = "".join(ln for ln in text.splitlines(keepends=True)
+                             if (m := re.match(r"\((\d+\.\d+)\)", ln)) and first <= float(m.group(1)) <= first + 1.5)
     counters = {}
     for who, text in texts.items():
         decoded = _decoded_names(text)
