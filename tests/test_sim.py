@@ -164,8 +164,8 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         (["--scenario", "abrupt", "--set", "noequals"], "--set: 'noequals' is not allowed"),
         (["--scenario", "abrupt", "--set", "observer.k2=10"], "observer.k2: 10 is too small"),
         (["--scenario", "abrupt", "--set", "reference.speed_rpm=fast"], "reference.speed_rpm: 'fast' is not allowed"),
-        (["--scenario", "abrupt", "--set", "command_delay_us=2000"],
-         "command_delay_us: 2000 is out of range (allowed: >= 0 and < the period, 2000 us)"),
+        (["--scenario", "abrupt", "--set", "command_delay_us=2500"],
+         "command_delay_us: 2500 is out of range (allowed: >= 0 and <= the period, 2000 us)"),
     ],
 )
 def test_bad_scenario_values_are_one_line_exit_2(tmp_path, args, needle):

@@ -67,7 +67,7 @@ class Scenario:
     seed: int = param(1, "", "seed of the drive's sensors (sets drive.sensors.seed)", min=0)
     settle_s: float = param(3.0, "s", "metrics ignore the start-up before this", min=0)
     command_delay_us: float = param(500.0, "us", "sample -> VOLTAGE_CMD latency modelled (rounded to plant sub-steps; "
-                                    "less than the period)", min=0, max=1_000_000)
+                                    "at most the period)", min=0, max=1_000_000)
     r_drift: float = param(0.0, "", "the true R changes linearly by this fraction over the run", min=-0.9, max=5)
     drive: DriveConfig = field(default_factory=DriveConfig)
     core: CoreConfig = field(default_factory=CoreConfig)
@@ -83,10 +83,11 @@ class Scenario:
         if abs(n - round(n)) > 1e-6:
             raise ConfigError(f"drive.plant.substep_us: {self.drive.plant.substep_us!r} is not allowed "
                               f"(allowed: a divisor of the period {self.period * 1e6:g} us)")
-        if self.command_delay_us >= self.period * 1e6:
-            # the lockstep applies each command within its own period
+        if self.command_delay_us > self.period * 1e6 + 1e-6:
+            # the lockstep applies each command within a period of its sample (at most at
+            # the next sample: the default 500 us at 2 kHz)
             raise ConfigError(f"command_delay_us: {self.command_delay_us:g} is out of range "
-                              f"(allowed: >= 0 and < the period, {self.period * 1e6:g} us)")
+                              f"(allowed: >= 0 and <= the period, {self.period * 1e6:g} us)")
 
     def drive_config(self) -> DriveConfig:
         """The drive as simulated: the scenario's seed, and the encoder's speed window
