@@ -22,7 +22,7 @@ from hw.plant import FrictionParams, MotorParams
 from smofc_common.config import deep_merge
 from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.drive_fixture import start_drive
-from tests.test_daemon import ROOMY, start_daemon, wait_running
+from tests.test_daemon import start_daemon, wait_running
 
 NOMINAL, FRICTION = MotorParams(), FrictionParams()
 #: the issue's accuracy, relative
@@ -47,12 +47,14 @@ def truth(f: dict[str, float]) -> dict[str, float]:
 
 def identify(procs, node, tmp_path, channel, args=(), name="identify", timeout=120.0, extra=None):
     """Run `smofc identify` while the test's node records the drive's frames; return
-    (exit code, stderr text, out dir). The config it is given holds the rig's loop
-    settings (tests/test_daemon.py ROOMY: this VM stalls for several periods now and
-    then) and 10 good samples in a row to start on, not 50 (through a stretch of this VM
-    losing a sample in 20, 50 in a row can take longer than identify's 3 s wait for the
-    drive); ``extra``: more of it."""
-    loop = {**ROOMY["loop"], "start_ticks": 10}
+    (exit code, stderr text, out dir). The config it is given gives the loop room for
+    this VM's bad stretches, which are not what is tested: 50 missing samples (100 ms,
+    under the test drive's watchdog) before SAFE_STOP, where tests/test_daemon.py ROOMY's
+    10 (20 ms) stopped a run on a 26 ms stall in a fresh-clone CI run, and 10 good
+    samples in a row to start on, not 50 (through a stretch of this VM losing a sample
+    in 20, 50 in a row can take longer than identify's 3 s wait for the drive);
+    ``extra``: more of it."""
+    loop = {"missing_limit": 50, "start_ticks": 10}
     cfg = write_config(tmp_path, f"{name}.yaml", deep_merge({"can": {"interface": "localbus", "channel": channel},
                                                              "loop": loop}, extra or {}))
     out = tmp_path / name
@@ -128,10 +130,9 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
     drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout": 0.1}})
     with node:
         # the config given to identify goes into identified.yaml under the identified core
-        # keys: here 50 missing samples (100 ms, the drive's watchdog) before SAFE_STOP, as
-        # the two 30 s runs must ride out this VM's stalls (25 ms without an answer seen
-        # in a bad stretch), which are not what is compared
-        code, log, out = identify(procs, node, tmp_path, channel, extra={"loop": {"missing_limit": 50}})
+        # keys: its 50 missing samples (100 ms, the drive's watchdog) let the two 30 s runs
+        # ride out this VM's stalls, which are not what is compared
+        code, log, out = identify(procs, node, tmp_path, channel)
         assert code == 0, log[-3000:]
         check_limits(node, 2.0, 12.0)
         res = json.loads((out / "identification.json").read_text())
