@@ -415,7 +415,13 @@ def test_identify_as_the_sync_master_over_socketcan_ends_with_its_reason_at_0_v(
     stack.procs.stop(stack.daemon)
     stack.start_drive()
     stack.node.clear()
-    p = stack.procs.start(SMOFC + ["identify", "--config", stack.daemon_cfg, "--out", str(stack.tmp / "ident"),
+    # 10 good samples in a row to start on, as the local-bus identify tests: a guest on a
+    # loaded host did not see 50 in a row within identify's 3 s wait for the drive
+    cfg = yaml.safe_load(Path(stack.daemon_cfg).read_text())
+    cfg["loop"]["start_ticks"] = 10
+    cfg_path = stack.tmp / "identify.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    p = stack.procs.start(SMOFC + ["identify", "--config", str(cfg_path), "--out", str(stack.tmp / "ident"),
                                    "--max-current", "0.05"], name="identify")
     deadline = time.monotonic() + TOOL_S + 60
     while p.poll() is None and time.monotonic() < deadline:
