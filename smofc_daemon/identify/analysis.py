@@ -35,6 +35,12 @@ KEYS = ("R", "L", "Kt", "Kb", "J", "B", "Tc")
 UNITS = {"R": "ohm", "L": "H", "Kt": "N m/A", "Kb": "V s/rad", "J": "kg m^2", "B": "N m s/rad", "Tc": "N m"}
 
 
+def l_segment_clean(tag, s: int, e: int) -> bool:
+    """An L segment, samples ``s``..``e``, holds no gap, nor does the sample on either
+    side (the fit steps at a fixed period from one to the other). ``tag``: any sequence."""
+    return not any(t in BAD for t in tag[max(s - 1, 0):e + 2])
+
+
 def _runs(tag: np.ndarray, name: str) -> np.ndarray:
     return np.flatnonzero(tag == name)
 
@@ -71,7 +77,7 @@ def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess:
     for name in names:
         idx = _runs(tag, name)
         s, e = int(idx[0]), int(idx[-1])
-        if e + 2 > len(tag) or np.any(np.isin(tag[s - 1:e + 2], BAD)):
+        if e + 2 > len(tag) or not l_segment_clean(tag, s, e):
             continue
         dd = np.where(np.isfinite(d[s + 1:e + 2]), d[s + 1:e + 2], d_med)
         segs.append((i[s:e + 2], v[s - 1:e + 1], v[s:e + 1], np.clip(dd, 0.0, h)))

@@ -31,7 +31,7 @@ from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import CoreOutput
 from smofc_daemon.core.fdi import SENSOR
 from smofc_daemon.identify import fit
-from smofc_daemon.identify.analysis import r_holds
+from smofc_daemon.identify.analysis import l_segment_clean, r_holds
 
 
 #: the L phase: square-wave halves free of lost samples it plays for, and its most cycles
@@ -248,11 +248,11 @@ class Experiments:
                 self._tag = name
                 for _ in range(half):
                     yield self.V0 + sgn * v_l
-            # judged as the analysis will: a gap in a half or next to it spoils it
+            # judged by the analysis' own rule
             tags = self.rec.tag[-(2 * half + 2):]
             for name in names:
                 idx = [j for j, t in enumerate(tags) if t == name]
-                if idx and "lost" not in tags[max(idx[0] - 1, 0):idx[-1] + 2]:
+                if idx and l_segment_clean(tags, idx[0], idx[-1]):
                     clean += 1
             cyc += 1
         self._tag = "L-end"
