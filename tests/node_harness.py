@@ -42,14 +42,14 @@ class NodeHarness:
             self.sent.append((n, v))
 
     def tick(self, speed: float | None | str = "plant", current: float | None = None, heartbeat: bool | None = None,
-             extra=(), bus_lost: bool = False) -> dict:
-        """One tick; ``speed``: "plant" (the sample), a value in rpm (replacing the
-        sample's), or None (the answers are missing); ``bus_lost``: what the shell's
+             extra=(), bus_lost: bool = False, offset_rpm: float = 0.0) -> dict:
+        """One tick; ``speed``: "plant" (the sample, plus ``offset_rpm``: a sensor fault),
+        a value in rpm (replacing the sample's), or None (the answers are missing); ``bus_lost``: what the shell's
         transport says (bus-off, link down). Returns the VOLTAGE_CMD."""
         node, k = self.node, self.k
         sm = self.io.sample()
         if speed == "plant":
-            speed = sm.speed_meas
+            speed = sm.speed_meas + offset_rpm
         if current is None:
             current = sm.current
         self._out([node.begin(k)])

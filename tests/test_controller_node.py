@@ -9,6 +9,8 @@ import pytest
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
                                       R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
+from smofc_common.config import from_dict
+from smofc_daemon.core.fdi import ESTIMATED, SENSOR as SENSOR_MODE
 from tests.node_harness import C, NodeHarness, _NoTiming
 
 
@@ -276,6 +278,36 @@ def test_a_clear_while_the_cause_persists_is_refused_and_not_kept(caplog):
     h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])
     assert h.node.state == SAFE_STOP or h.node.state == RUNNING
     assert h.run_until(lambda node: node.state == RUNNING, 10) <= 1  # cause gone long ago: at once
+
+
+def test_a_latched_detection_returns_to_the_sensor_on_a_clear_once_the_residual_allows(caplog):
+    """fdi.latch: a +60 rpm sensor offset is detected and the feedback stays on the
+    estimate after the offset is gone (latched, 2 s: 4x the readmit time would have
+    re-admitted it unlatched). A CLEAR while the offset is present is refused, logged and
+    counted, and changes nothing; one after it is gone returns the feedback to the sensor
+    on that very tick, the loop RUNNING throughout."""
+    cfg = from_dict(DaemonConfig, {"core": {"fdi": {"latch": True}}})
+    h = NodeHarness(cfg)
+    _running(h)
+    for _ in range(2000):  # past the 3 s commissioning window (rls.commissioning_s), which inhibits detection
+        h.tick()
+    n = h.run_until(lambda node: node.mode == ESTIMATED, 50, offset_rpm=60.0)
+    assert h.node.mode == ESTIMATED, n
+    for _ in range(100):
+        h.tick(offset_rpm=60.0)
+    caplog.clear()
+    h.tick(offset_rpm=60.0, extra=[("CTRL_COMMAND", dict(command=1, target=1))])
+    assert h.node.mode == ESTIMATED and h.node.counters.refused_clears == 1
+    assert any("clear refused: the speed sensor is still faulty" in r.getMessage() for r in caplog.records)
+    for _ in range(1000):  # the sensor is good again; the detection holds (latched)
+        h.tick()
+    assert h.node.mode == ESTIMATED and h.node.state == RUNNING
+    h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=1))])
+    assert h.node.mode == SENSOR_MODE and h.node.state == RUNNING and h.node.counters.refused_clears == 1
+    assert h.node.core.fdi.events[-1].kind == "clear"
+    for _ in range(500):
+        h.tick()
+    assert h.node.mode == SENSOR_MODE and h.node.state == RUNNING  # no detection from the return
 
 
 def test_a_restarted_drive_is_taken_after_the_heartbeat_timeout_not_before():

@@ -51,8 +51,22 @@ def test_latch_needs_an_operator_clear():
     det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.0,
                                   latch=True))
     assert feed(det, [5.0] + [0.0] * 2000)[-1] == ESTIMATED
+    assert det.clear_refusal() == ""  # the residual is back at 0: the sensor may return
     ev = det.clear(2001, 4.002)
     assert det.mode == SENSOR and ev.kind == "clear"
+
+
+def test_a_clear_is_refused_while_the_residual_says_the_sensor_is_bad():
+    """Latched on a 5 rpm residual (threshold 4, hysteresis 0.5): while it stays at 3 rpm
+    (above the 2 rpm re-admission level, below the threshold: no alarm) a clear is
+    refused; at 1 rpm it is accepted."""
+    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold",
+                                  policy="robust", debounce_s=0.0, hysteresis=0.5, latch=True))
+    assert feed(det, [5.0] + [3.0] * 10)[-1] == ESTIMATED
+    assert "re-admitted below 2.00 rpm" in det.clear_refusal()
+    feed(det, [1.0])
+    assert det.clear_refusal() == "" and det.mode == ESTIMATED
+    assert det.clear(12, 0.024).kind == "clear" and det.mode == SENSOR
 
 
 def test_relative_threshold_has_a_floor():

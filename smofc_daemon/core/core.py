@@ -153,8 +153,13 @@ class ControlCore:
         self.v_before, self.v_held = self.v_held, out.V
         self.tick += 1
 
-    def clear(self, t: float) -> FdiEvent:
-        return self.fdi.clear(self.tick, t)
+    def clear(self, t: float) -> tuple[FdiEvent | None, str]:
+        """An operator clear at ``t`` (s): the feedback back to the sensor, a latched
+        detection included, if the residual allows it; (the event, '') or (None, why not)."""
+        why = self.fdi.clear_refusal()
+        if why:
+            return None, why
+        return self.fdi.clear(self.tick, t), ""
 
 
 __all__ = ["ControlCore", "CoreOutput", "RECORD", "RECORD_UNITS", "record", "SENSOR", "ESTIMATED"]

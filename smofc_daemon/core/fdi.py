@@ -70,6 +70,9 @@ class FaultDetector:
         self.evidence = False
         self._alarm_since: float | None = None
         self._low_since: float | None = None
+        #: the residual |e_f| below which the sensor is re-admitted (or an operator clear
+        #: accepted), rpm: the last sample's
+        self.readmit_level = float("inf")
         self.events: list[FdiEvent] = []
 
     def _lowpass(self, y: float, x: float, h: float) -> float:
@@ -127,6 +130,7 @@ class FaultDetector:
             # ~60 rpm on the start-up ramp, as much as a disconnect: the two cannot be told
             # apart by the residual, so the sensor is trusted for the window)
             self.g, self.g_fast, self.alarm, self.alarm_prev, self.evidence = 0.0, 0.0, False, False, False
+            self.readmit_level = float("inf")
             return None
         if c.detector == "threshold":
             alarm = r > thr
@@ -151,6 +155,7 @@ class FaultDetector:
                 self.g_fast = min(max(0.0, self.g_fast + (r_raw - nu_fast) * h), 2.0 * c.fast_h_rpm_s)
                 alarm = alarm or self.g_fast > c.fast_h_rpm_s
         self.alarm = alarm
+        self.readmit_level = readmit_level
         # evidence of a fault, however weak (the CUSUM charging): the online identification
         # must not learn it (the threshold detector has none short of its alarm)
         self.evidence = c.detector == "cusum" and (self.g > 0.0 or self.g_fast > 0.0)
@@ -203,8 +208,22 @@ class FaultDetector:
             return f"raw-residual CUSUM {self.g_fast:.3f} rpm s > {c.fast_h_rpm_s:g} (residual {r:.2f} rpm)"
         return f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
 
+    def clear_refusal(self) -> str:
+        """Why an operator clear would be refused now ('' if it would not): the feedback is
+        on the estimate and the residual says the sensor is still bad (an alarm, or the
+        filtered residual at or above the level the automatic re-admission asks for). A
+        clear that returned a bad sensor to the feedback would be detected again at once,
+        after the fault it caused had driven the motor for a debounce."""
+        if self.mode != ESTIMATED:
+            return ""
+        r = abs(self.e_f)
+        if self.alarm or not r < self.readmit_level:
+            return f"residual {r:.2f} rpm, the sensor is re-admitted below {self.readmit_level:.2f} rpm"
+        return ""
+
     def clear(self, tick: int, t: float) -> FdiEvent:
-        """Operator clear: back to the sensor (a latched detection included)."""
+        """Operator clear: back to the sensor (a latched detection included). The caller
+        asks :meth:`clear_refusal` first."""
         self.mode = SENSOR
         self.g = self.g_fast = 0.0
         self._alarm_since = self._low_since = None

@@ -26,7 +26,10 @@ either an operator CLEAR, or ``auto_recover`` for a transient cause (samples mis
 heartbeat lost, the drive's watchdog, the bus lost). ESTOP, non-finite output, implausible samples and
 a drive in ESTOP/FAULT latch (``latched``) until a CLEAR whatever ``auto_recover`` says,
 and so does any stop within ``recover_holdoff`` of an automatic recovery (no flapping).
-A CLEAR while the cause is present is refused, not kept for later. The core restarts
+A CLEAR while the cause is present is refused, not kept for later. A CLEAR to a RUNNING
+loop whose detector latched on the estimate (``fdi.latch``) returns the feedback to the
+sensor if the residual allows it (below the level of an automatic re-admission), else it
+is refused; refusals are logged and counted (``refused_clears``). The core restarts
 from the measured speed and current (observer state) and its reference rejoins from the
 measured speed over ``restart_ramp_s``: no speed step, no detection from the restart.
 """
@@ -42,7 +45,7 @@ from typing import Callable
 from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
 from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.core import ControlCore, CoreOutput
-from smofc_daemon.core.fdi import MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
+from smofc_daemon.core.fdi import ESTIMATED, MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
 
@@ -79,6 +82,7 @@ class Counters:
     detections: int = 0
     implausible_samples: int = 0  #: decoded, in the DBC's range, but not physical (loop.max_*)
     implausible_heartbeats: int = 0  #: DRIVE_HEARTBEATs whose uptime did not follow our clock
+    refused_clears: int = 0  #: CLEARs refused: the cause of the stop, or the sensor's fault, still present
 
 
 class Throttle:
@@ -332,11 +336,24 @@ class ControllerNode:
             elif cmd == "CLEAR":
                 self._clear_target = int(v["target"])  # judged at the end of the window
 
-    def _on_clear(self, target: int, flowing: bool) -> None:
-        """An operator CLEAR (``target`` ALL or CTRL) at the end of this tick's window:
+    def _on_clear(self, target: int, flowing: bool, k: int) -> None:
+        """An operator CLEAR (``target`` ALL or CTRL) at the end of tick k's window:
         accepted if the cause of the SAFE_STOP is gone, else refused (and not kept).
         ``flowing``: samples within ``missing_limit`` ticks, a live drive heartbeat, the
-        bus up."""
+        bus up. RUNNING on the estimate: the feedback back to the sensor, if the residual
+        allows it."""
+        if self.state == RUNNING:
+            if self.core.fdi.mode != ESTIMATED:
+                log.info("clear: nothing to clear (RUNNING on the sensor)")
+                return
+            ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period)
+            if ev is None:
+                self.counters.refused_clears += 1
+                self.throttle.warn("clear", "clear refused: the speed sensor is still faulty (%s)", why)
+                return
+            self.event = EV_READMISSION
+            log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
+            return
         if self.state != SAFE_STOP:
             return
         present = ""
@@ -345,6 +362,7 @@ class ControllerNode:
         elif self.drive_state not in DRIVE_OK_STATES + (DRIVE_WATCHDOG,) and target != 0:
             present = f"the drive is latched (state {self.drive_state}): clear it too (--target all)"
         if present:
+            self.counters.refused_clears += 1
             self.throttle.warn("clear", "clear refused: cause still present (%s: %s)", REASONS[self.reason], present)
             return
         if self.reason in OPERATOR_REASONS:
@@ -445,7 +463,7 @@ class ControllerNode:
             # CLEAR lands on can miss its window while the samples flow: refused, and the
             # operator's second CLEAR was not even logged)
             flowing = self._missing_in_row < lp.missing_limit and hb_live and not bus_lost
-            self._on_clear(self._clear_target, flowing)
+            self._on_clear(self._clear_target, flowing, k)
             self._clear_target = None
         ready = self._good_in_row > lp.start_ticks
         if self.state in (INIT, WAIT_DRIVE):
