@@ -313,8 +313,17 @@ VIEWER_URL = "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2
 
 def test_the_web_viewer_shows_speed_and_residual(bus_env, channel, procs, tmp_path):
     """As a user sees it: --rerun serve, the web viewer in headless Chromium (software
-    GL), a screenshot under the test's output, and plotted (coloured) pixels in the
-    speed and the residual panels. A panel without data is grey on dark: no colour."""
+    GL), a screenshot under the test's output, and the speed and residual panels' series
+    drawn: the pixels of each series' own colour (the blueprint's STYLE: the true speed,
+    the residual, the threshold; no other series has them). A line draws about its
+    panel's width in pixels whatever its amplitude and wherever autoscaling puts it; a
+    legend swatch alone is ~50, a panel without data has none. The viewer renders in
+    software tens of seconds behind the stream (36 s measured): it is given up to 150 s
+    to draw them, screenshots 5 s apart. (The first form of this check counted coloured
+    pixels in fixed bands of the page after 20 s: what it counted was how far the viewer
+    had got, 0.16 s of the run in one case, before the loop was even RUNNING.)"""
+    from smofc_daemon.telemetry.rerun_sink import STYLE
+
     assert shutil.which("node") and (BROWSER_DIR / "node_modules" / "playwright-core").is_dir(), \
         "scripts/test.sh installs node's playwright-core in tests/browser"
     assert Path(os.environ.get("CHROMIUM", "/usr/bin/chromium")).exists(), "scripts/test.sh installs Debian chromium"
@@ -322,18 +331,17 @@ def test_the_web_viewer_shows_speed_and_residual(bus_env, channel, procs, tmp_pa
                                     extra={"loop": {"missing_limit": 10, "auto_recover": True}})
     node.close()
     shot = tmp_path / "viewer.png"
+    series = {k: STYLE[k][1] for k in ("speed/true", "residual/residual", "residual/threshold")}
     # SCHED_IDLE: software rendering takes all the CPU it gets; the loop comes first
-    br = subprocess.Popen(["node", str(BROWSER_DIR / "check_viewer.js"), VIEWER_URL, str(shot), "20"],
+    # 300: six legend swatches; a line across a quarter of a 1,240-pixel panel at 1.5 px
+    br = subprocess.Popen(["node", str(BROWSER_DIR / "check_viewer.js"), VIEWER_URL, str(shot), "150",
+                           json.dumps(series), "300"],
                           cwd=BROWSER_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0)))
     procs.procs.append(br)
-    out, err = br.communicate(timeout=180)
+    out, err = br.communicate(timeout=300)
     assert br.returncode == 0, err
     assert shot.stat().st_size > 10000
     res = json.loads(out.strip().splitlines()[-1])
-    bands = res["bands"]  # coloured pixels per 1/48 of the height
-    h = len(bands)
-    # blueprint rows 3:2:2:2 between the top bar (~4 %) and the time panel (~4 %)
-    speed = sum(bands[int(0.05 * h):int(0.33 * h)])
-    residual = sum(bands[int(0.36 * h):int(0.54 * h)])
-    assert speed > 800 and residual > 150, (speed, residual, bands)
+    drawn = res["colours"]
+    assert all(n > 300 for n in drawn.values()), (drawn, res["waited_s"])

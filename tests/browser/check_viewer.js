@@ -1,7 +1,10 @@
 // Open the Rerun web viewer in headless Chromium, wait for it to draw, save a
 // screenshot, and report how much plotted colour each horizontal band of the page holds.
-// usage: node check_viewer.js URL SCREENSHOT.png WAIT_S
-// Prints one JSON line: {"width", "height", "bands": [coloured pixels in each 1/48 of the height]}.
+// usage: node check_viewer.js URL SCREENSHOT.png WAIT_S [COLOURS_JSON]
+// Prints one JSON line: {"width", "height", "bands": [coloured pixels in each 1/48 of the height],
+// "colours": {name: pixels within 20 of [r, g, b] per channel, below the top bar}}.
+// COLOURS_JSON: {"name": [r, g, b], ...}, the series' own colours (a line of any amplitude
+// draws about its panel's width in its colour; its legend swatch is ~50 pixels).
 const { chromium } = require('playwright-core');
 const fs = require('fs');
 const zlib = require('zlib');
@@ -37,8 +40,35 @@ function decodePng(buf) {
   return { w, h, px };
 }
 
+function measure(png, wanted) {
+  const { w, h, px } = decodePng(png);
+  const bands = [];
+  for (let b = 0; b < 48; b++) {
+    let sat = 0;
+    for (let y = Math.floor(b * h / 48); y < Math.floor((b + 1) * h / 48); y++)
+      for (let x = 0; x < w; x++) {
+        const i = (y * w + x) * 4, r = px[i], g = px[i + 1], bl = px[i + 2];
+        if (Math.max(r, g, bl) - Math.min(r, g, bl) > 60) sat++;
+      }
+    bands.push(sat);
+  }
+  const colours = {};
+  for (const [name, [cr, cg, cb]] of Object.entries(wanted)) {
+    let n = 0;
+    for (let y = Math.floor(0.05 * h); y < h; y++)  // below the top bar (its warning icon is orange)
+      for (let x = 0; x < w; x++) {
+        const i = (y * w + x) * 4;
+        if (Math.abs(px[i] - cr) <= 20 && Math.abs(px[i + 1] - cg) <= 20 && Math.abs(px[i + 2] - cb) <= 20) n++;
+      }
+    colours[name] = n;
+  }
+  return { width: w, height: h, bands, colours };
+}
+
 (async () => {
-  const [url, out, waitS] = process.argv.slice(2);
+  const [url, out, waitS, coloursJson, minArg] = process.argv.slice(2);
+  const wanted = coloursJson ? JSON.parse(coloursJson) : {};
+  const minPx = Number(minArg || 0), names = Object.keys(wanted);
   const browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || '/usr/bin/chromium', headless: true,
     args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist',
@@ -47,22 +77,22 @@ function decodePng(buf) {
   });
   try {
     const page = await browser.newPage({ viewport: { width: 1280, height: 960 } });
+    const t0 = Date.now(), deadline = t0 + Number(waitS) * 1000;
     await page.goto(url, { waitUntil: 'load', timeout: 60000 });
     await page.waitForSelector('canvas', { timeout: 60000 });
-    await page.waitForTimeout(Number(waitS) * 1000);
-    const png = await page.screenshot({ path: out });
-    const { w, h, px } = decodePng(png);
-    const bands = [];
-    for (let b = 0; b < 48; b++) {
-      let sat = 0;
-      for (let y = Math.floor(b * h / 48); y < Math.floor((b + 1) * h / 48); y++)
-        for (let x = 0; x < w; x++) {
-          const i = (y * w + x) * 4, r = px[i], g = px[i + 1], bl = px[i + 2];
-          if (Math.max(r, g, bl) - Math.min(r, g, bl) > 60) sat++;
-        }
-      bands.push(sat);
+    // Without colours: one screenshot after WAIT_S. With them: one every 5 s until each
+    // colour has more than MIN pixels or WAIT_S has passed. A software-rendered viewer
+    // ingests the stream tens of seconds behind it (its top bar says so): what it has
+    // drawn after a fixed wait is the first fraction of a second of the run, or less.
+    let res;
+    for (;;) {
+      await page.waitForTimeout(names.length ? Math.min(5000, Math.max(0, deadline - Date.now())) :
+                                Math.max(0, deadline - Date.now()));
+      res = measure(await page.screenshot({ path: out }), wanted);
+      if (Date.now() >= deadline || (names.length && names.every((n) => res.colours[n] > minPx))) break;
     }
-    console.log(JSON.stringify({ width: w, height: h, bands }));
+    res.waited_s = (Date.now() - t0) / 1000;
+    console.log(JSON.stringify(res));
   } finally {
     await browser.close();
   }
