@@ -46,6 +46,10 @@ if [ "$step" != system ]; then
   if [ -f "$VENV/pyvenv.cfg" ] && ! grep -qx "executable = $real" "$VENV/pyvenv.cfg"; then
     rm -rf "$VENV"
   fi
+  # and one an interrupted run left without pip (ensurepip stopped half-way)
+  if [ -d "$VENV" ] && ! [ -x "$VENV/bin/pip" ]; then
+    rm -rf "$VENV"
+  fi
   [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
   "$VENV/bin/pip" install -q --disable-pip-version-check "$SRC"
   # the project itself from this checkout, even when its version did not change
