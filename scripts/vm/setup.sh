@@ -43,6 +43,10 @@ if ! cmp -s "$VM_HERE/smofc-vm-run.service" "$unit"; then
   ln -sfn "$unit" /etc/systemd/system/multi-user.target.wants/smofc-vm-run.service
 fi
 export VNG KERNEL
+# virtme-ng's --systemd init mounts a tmpfs over /lib/modules of the host's root, which the
+# guest sees read-only: without the directory there the guest's init fails and the kernel
+# panics (a fresh machine without a kernel package installed has none)
+[ -d /lib/modules ] || mkdir -p /lib/modules
 
 # What Python reads on every start, for guest-cache.sh, one "DIR [SUBDIR...]" a line:
 # the project's packages (its root, but only these below it: scripts/ runs the guest and
