@@ -195,7 +195,11 @@ def test_clear_is_refused_while_the_drive_is_gone_and_one_clear_brings_the_loop_
         # one clear while the cause is present: refused, and not kept for later
         assert run_cli(["clear", "--can-channel", channel]).returncode == 0
         drive2 = procs.start(SMOFC + ["drive", "--config", str(tmp_path / "drive.yaml")], name="drive2")
-        time.sleep(2.0)
+        # the drive is back on the bus (its start is seconds on a busy machine: a clear sent
+        # before its first heartbeat is refused, rightly, and the test would hang on it)
+        assert node.wait_for("DRIVE_HEARTBEAT", 15.0) is not None, open(drive2.log_path).read()[-2000:]
+        # longer than the loop's sample window (10 ticks here): a kept clear would have acted
+        time.sleep(0.5)
         hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
         assert hb["state"] == SAFE_STOP and hb["latched"] == 1  # the refused clear did not act later
         assert "clear refused" in open(daemon.log_path).read()
