@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Set up (.venv, the project with its test extras, Debian packages) and run every test:
-# the suite here, then the SocketCAN tests (-m vcan) on vcan0: natively where this
-# kernel has it, else inside an emulated guest with Debian's stock kernel
-# (scripts/vm/run.sh, set up from the package registries on first use); then the
-# systemd tests (-m systemd): the install recipe's venv step here, the rest under
-# systemd as PID 1 in the guest (scripts/vm/run.sh --systemd).
+# the suite here, with the SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
+# then, in an emulated guest with Debian's stock kernel and systemd as PID 1
+# (scripts/vm/run.sh --systemd, set up from the package registries on first use), the
+# systemd tests (-m systemd; the install recipe's venv step runs here) and, where this
+# kernel has no vcan, the SocketCAN tests.
 # Extra arguments go to the native pytest run, e.g. scripts/test.sh -k localbus
 # (with arguments, the guest part is left out: SMOFC_GUEST_TESTS=1 keeps it).
 set -euo pipefail
@@ -26,20 +26,22 @@ if has_vcan; then
   # Tests start their own processes on a private bus directory each; none needs a service.
   .venv/bin/python -m pytest -q -p no:cacheprovider -m "not systemd" "$@" || rc=$?
   took "the tests here, the SocketCAN tests on this kernel's vcan0"
+  marks="systemd" modules=""
 else
   .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
   took "the tests here"
-  if [ "$guest" = 1 ]; then
-    echo "== the SocketCAN tests (-m vcan) in the guest (scripts/vm/run.sh) =="
-    bash scripts/vm/run.sh .venv/bin/python -m pytest -q -p no:cacheprovider -m vcan || rc=$?
-    took "the SocketCAN tests in the guest"
-  fi
+  # only the modules that have them: the guest imports ~40x slower than here
+  marks="vcan or systemd" modules=$(grep -l "mark\.vcan" tests/test_*.py || true)
 fi
 if [ "$guest" = 1 ]; then
-  echo "== the systemd tests (-m systemd) under systemd as PID 1 in the guest (scripts/vm/run.sh --systemd) =="
+  # One guest for both (a boot is a minute or more of emulation). The systemd modules
+  # first: they run the README's install recipe, whose networkd files make vcan0 there,
+  # as on a rig; the SocketCAN tests then use it (the units stopped).
+  echo "== the tests marked '$marks' in the guest, systemd as PID 1 (scripts/vm/run.sh --systemd) =="
   bash scripts/install-service.sh venv || rc=$?
-  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider -m systemd \
-    tests/test_systemd_guest.py || rc=$?
-  took "the systemd tests in the guest"
+  # shellcheck disable=SC2046,SC2086 # one word per module
+  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider -m "$marks" \
+    $(grep -l "mark\.systemd" tests/test_*.py) $modules || rc=$?
+  took "the tests in the guest"
 fi
 exit $rc

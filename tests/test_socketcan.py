@@ -5,7 +5,8 @@ Where this kernel has no vcan, scripts/test.sh runs this module in an emulated g
 (scripts/vm/run.sh). Python runs ~17x slower there, so in the guest (SMOFC_GUEST=1) the
 loop runs at the period the guest holds, measured over 40 s with this test's tap reading
 every frame: 20 ms (2 overruns in 2,000 ticks; 10 ms lost 3-5 % of its cycles).
-``GUEST_TIMING`` scales what goes with the period: its collect window, the drive's
+``GUEST_TIMING`` scales what goes with the period: its collect window, the detector's
+allowances (``GUEST_FDI``), the drive's
 watchdog (0.6 s: 30 periods, past the daemon's 25 missing samples, so the daemon stops
 first), the drive heartbeat's timeout (2 s, not 0.35: a guest on a loaded host stopped
 on drive_heartbeat_lost between two tests), and room for the guest's stalls while a tool
@@ -49,11 +50,19 @@ CAN = yaml.safe_load((ROOT / "configs" / "can-socketcan.yaml").read_text())["can
 SC = ["--can-interface", CAN["interface"], "--can-channel", CAN["channel"]]
 RUNNING, SAFE_STOP = 2, 3
 DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
+#: the detector's allowances at the guest's period: the default's are drawn at 2 ms, and at
+#: 20 ms the residual is larger. The simulator at the guest's timing (scripts/guest_detector.py:
+#: 20 ms, 1 ms sub-step, 4.3-14 ms latency, seeds 1-3, a sensor disconnected at 16 s and
+#: reconnected at 24 s): the default raises 0-7 false alarms in the 16 s before the fault and
+#: re-admits the sensor 0.4-15.9 s after it is back (a CI run here waited 20 s in vain);
+#: these raise none and re-admit in 0.26-0.58 s, the disconnect detected in one sample as
+#: with the default
+GUEST_FDI = {"cusum_drift_rpm": 5.0, "fast_drift_rpm": 20.0}
 #: the guest's period and what scales with it (module docstring); none natively
 GUEST_TIMING = {
     "drive": {"drive": {"cmd_timeout": 0.6, "realtime_priority": 70, "presync_us": 5000},
               "plant": {"substep_us": 1000}},
-    "daemon": {"core": {"period": 0.02}, "loop": {"collect_window": 0.012, "missing_limit": 25,
+    "daemon": {"core": {"period": 0.02, "fdi": GUEST_FDI}, "loop": {"collect_window": 0.012, "missing_limit": 25,
                                                   "drive_heartbeat_timeout": 2.0},
                "realtime": {"priority": 80}},
 }

@@ -28,7 +28,22 @@ for d in /etc /var /tmp /usr/local /root; do
   mount -t overlay overlay -o "lowerdir=$d,upperdir=$w/upper,workdir=$w/work" "$d"
 done
 bash "$HERE/guest-cache.sh" "$out"
-export SMOFC_GUEST=1 SMOFC_GUEST_SYSTEMD=1 PYTHONDONTWRITEBYTECODE=1 SMOFC_VM_OUT=/run/smofc-vm-out
+# The run's directory (run.sh's --rwdir, virtme-ng's first init mount): mounted here
+# for the logs the tests keep there (SMOFC_VM_OUT), since the console's init that would
+# mount it runs late or not at all. The command's output and exit code still take the
+# serial console, which works whatever this mount does.
+keep=/run/smofc-vm-out
+fstype=$(tr ' ' '\n' < /proc/cmdline | sed -n 's/^virtme_initmount0_fstype=//p')
+if mountpoint -q "$out"; then
+  keep=$out
+elif [ "$fstype" = 9p ] && mount -t 9p -o trans=virtio,version=9p2000.L,access=any,msize=524288 virtme.initmount0 "$out"; then
+  keep=$out
+elif [ "$fstype" = virtiofs ] && mount -t virtiofs virtme.initmount0 "$out"; then
+  keep=$out
+else
+  echo "guest-systemd: the run's directory is not mounted ($fstype): the tests' logs stay in the guest" >&2
+fi
+export SMOFC_GUEST=1 SMOFC_GUEST_SYSTEMD=1 PYTHONDONTWRITEBYTECODE=1 SMOFC_VM_OUT=$keep
 mkdir -p "$SMOFC_VM_OUT"
 cd "$(cd "$HERE/../.." && pwd)"
 rc=0
