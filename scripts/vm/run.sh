@@ -39,7 +39,16 @@ else
 fi
 opts+=(--qemu-opts "$qopts")  # vng wants it last
 t0=$(date +%s)
-timeout "${SMOFC_VM_TIMEOUT:-1500}" "$VNG" "${opts[@]}" </dev/null >"$out/console.log" 2>&1 &
+hide=()
+if [ "$mode" = systemd ]; then
+  # an empty /tmp for the guest (empty-tmp.sh says why); not where the project itself
+  # lies under /tmp, which the guest must see
+  case "$VM_ROOT/" in
+    /tmp/*) echo "scripts/vm/run.sh: the project is under /tmp: the guest's boot walks this host's /tmp" >&2 ;;
+    *) hide=(unshare -m --propagation private bash "$HERE/empty-tmp.sh") ;;
+  esac
+fi
+"${hide[@]}" timeout "${SMOFC_VM_TIMEOUT:-1500}" "$VNG" "${opts[@]}" </dev/null >"$out/console.log" 2>&1 &
 vm=$!
 if [ "$mode" = exec ]; then
   tail -n +1 --pid=$vm -f "$out/log" &
