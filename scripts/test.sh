@@ -28,7 +28,15 @@ if has_vcan; then
   took "the tests here, the SocketCAN tests on this kernel's vcan0"
   marks="systemd" modules=""
 else
-  .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
+  if [ $# -eq 0 ]; then
+    # the computation-only tests on every CPU, then the real-time ones one at a time: a
+    # test's processes must not share the CPUs with another test's
+    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and not vcan and not systemd" || rc=$?
+    took "the lockstep tests here, on $(nproc) CPUs"
+    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not lockstep and not vcan and not systemd" || rc=$?
+  else
+    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
+  fi
   took "the tests here"
   # only the modules that have them: the guest imports ~40x slower than here
   marks="vcan or systemd" modules=$(grep -l "mark\.vcan" tests/test_*.py || true)

@@ -39,6 +39,8 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "vcan: needs SocketCAN with vcan0 up; scripts/test.sh runs these in the guest "
                                        "(scripts/vm/run.sh) where this kernel has none")
     config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")
+    config.addinivalue_line("markers", "lockstep: computation only, no real-time process (scripts/test.sh runs these "
+                                       "on every CPU with pytest-xdist, the rest one at a time)")
 
 
 def require_vcan0() -> str:

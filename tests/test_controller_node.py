@@ -13,6 +13,9 @@ from smofc_common.config import from_dict
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR as SENSOR_MODE
 from tests.node_harness import C, NodeHarness, _NoTiming
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 
 def _running(h: NodeHarness) -> None:
     n = h.run_until(lambda node: node.state == RUNNING, 200)

@@ -18,6 +18,9 @@ from smofc_daemon.core.controllers import CASCADES
 from smofc_daemon.core.core import RECORD, RECORD_UNITS, ControlCore, CoreOutput, record
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 T_SETTLED = 4.0  # s: the default 2 s ramp to 100 rpm, and 2 s of hold
 
 

@@ -10,6 +10,9 @@ from hw.config import DriveConfig
 from hw.drive import DISABLED, ENABLED, ESTOP, FAULT, WATCHDOG, DriveNode
 from smofc_protocol.protocol import Codec, multiframe
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 C = Codec()
 
 

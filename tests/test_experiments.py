@@ -13,6 +13,9 @@ from smofc.experiments import analysis as A
 from smofc.experiments.runner import Outcome
 from tests.conftest import run_cli
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 
 def test_quadratic_fit_recovers_the_papers_coefficients():
     sf = np.linspace(0.3, 1.3, 11)

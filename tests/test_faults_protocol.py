@@ -13,6 +13,9 @@ from hypothesis import strategies as st
 from hw.faults import FAULT_CODES, FAULT_KINDS, FaultError, SensorFaultChannel, incipient_offset, make_fault
 from smofc_protocol.protocol import Assembler, Codec, multiframe
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 
 def test_incipient_is_the_solution_of_eq3():
     """dF/dt = Sf F + U with F(0) = 0: check the ODE by finite differences."""

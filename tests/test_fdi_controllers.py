@@ -11,6 +11,9 @@ from smofc_daemon.core.controllers import ItsmCascade, PiCascade, SmcCascade
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector
 from smofc_daemon.core.reference import Reference
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 H = 0.002
 
 

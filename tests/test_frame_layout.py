@@ -11,6 +11,9 @@ from hypothesis import strategies as st
 from smofc_protocol.frame_layout import compile_message
 from smofc_protocol.protocol import Codec
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 CODEC = Codec()
 COMPILED = sorted(CODEC.layouts)
 OURS, THEIRS = Codec(), Codec()  # counters cleared per example

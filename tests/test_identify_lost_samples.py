@@ -24,6 +24,9 @@ from smofc_daemon.identify.analysis import analyse
 from smofc_daemon.identify.experiments import L_HALVES, Experiments, Limits
 from tests.test_identify import check_accuracy, draw, plant_config
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 H = 0.002
 
 

@@ -20,6 +20,9 @@ import pytest
 
 from tests.conftest import ROOT
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 OURS = {"smofc", "hw", "smofc_daemon", "smofc_protocol", "smofc_common", "smofc_localbus"}
 ALLOWED = {
     "smofc": OURS,

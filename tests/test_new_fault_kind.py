@@ -13,7 +13,12 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from tests.conftest import ROOT
+
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
 
 ROW = '''    "square": KindSpec("square-wave offset: +magnitude, then -magnitude, each half_period long",
                        lambda f, ctx: (lambda t, w, m=f.params["magnitude"], hp=f.params["half_period"], t0=f.start:

@@ -10,6 +10,9 @@ import pytest
 from smofc_daemon.core.config import ModelParams, ObserverConfig
 from smofc_daemon.core.observer import SuperTwistingObserver, check_gains
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 RPM = 60 / (2 * math.pi)
 H = 0.002
 

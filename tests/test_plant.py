@@ -18,6 +18,9 @@ from hw.plant import (
     expm,
 )
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 NO_NONLINEAR = dict(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[])
 
 

@@ -10,6 +10,9 @@ import pytest
 from smofc_daemon.core.config import ModelParams, RlsConfig
 from smofc_daemon.core.rls import ResistanceIdentifier
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 H = 0.002
 M = ModelParams()
 

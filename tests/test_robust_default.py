@@ -18,6 +18,9 @@ from smofc.sim.scenario import load_scenario, set_key
 
 from smofc.experiments.robustness import PLANT_ERRORS, PROFILES
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 PLANTS = {k: v for k, v in PLANT_ERRORS.items() if k != "nominal"}
 
 

@@ -15,6 +15,9 @@ from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
 from tests.conftest import ROOT, run_cli
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"
 
 

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import random
 
+import pytest
+
 from hw.sync_clock import SyncClock
+
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
 
 
 def test_the_grid_is_the_earliest_arrivals_through_jitter_overruns_and_counter_wrap():

@@ -11,6 +11,9 @@ import pytest
 
 from smofc_common.timing import BIN_US, BINS, Histogram
 
+#: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
+pytestmark = pytest.mark.lockstep
+
 
 def reference(samples: list[float], q: float) -> float:
     """The q-quantile's bin edge from the sorted samples: the smallest bin edge with at
