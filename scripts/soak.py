@@ -24,6 +24,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +32,9 @@ SMOFC = [sys.executable, "-m", "smofc.cli"]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.procs import terminate  # noqa: E402
+
+#: the shipped period (s); samples missing in a row before SAFE_STOP in the soak's config
+PERIOD, MISSING_LIMIT = 0.002, 10
 
 
 def rss_kb(pid: int) -> int | None:
@@ -62,6 +66,90 @@ def log_times(path: Path, pattern: str) -> list[float]:
     return out
 
 
+#: the recording's modes and states (DBC CTRL_STATUS.mode, CTRL_HEARTBEAT.state)
+SENSOR, ESTIMATED = 0, 1
+RUNNING, SAFE_STOP = 2, 3
+
+
+def read_recording(path: Path, period: float) -> dict[str, np.ndarray]:
+    """The recording's per-sample streams on one tick axis (k = sample_time / period):
+    measured, true and estimated speed (rpm), feedback mode and state; NaN where a tick
+    has no value (the estimate is NaN on a tick the core did not run: no sample)."""
+    from rerun.chunk import RrdReader
+
+    want = {"/speed/measured": "w_meas", "/speed/true": "w_true", "/speed/estimate": "w_hat",
+            "/mode/feedback": "mode", "/mode/state": "state"}
+    parts: dict[str, list] = {name: [] for name in want.values()}
+    for ch in RrdReader(str(path)).stream():
+        name = want.get(str(ch.entity_path))
+        if ch.is_static or name is None or "sample_time" not in ch.timeline_names:
+            continue
+        rb = ch.to_record_batch()
+        ticks = np.rint(rb.column("sample_time").to_numpy().astype("int64") / (period * 1e9)).astype("int64")
+        vals = np.array([v[0] if v else np.nan for v in rb.column("Scalars:scalars").to_pylist()], dtype=float)
+        parts[name].append((ticks, vals))
+    k_max = max((int(t.max()) for ps in parts.values() for t, _ in ps), default=-1)
+    out = {}
+    for name, ps in parts.items():
+        a = np.full(k_max + 1, np.nan)
+        for t, v in ps:
+            a[t] = v
+        out[name] = a
+    return out
+
+
+def switches(rec: dict[str, np.ndarray], missing_limit: int) -> dict:
+    """From the recording, sample-exact: each abrupt fault's onset (the first sample the
+    sensor read 0 rpm while the motor turned) and the samples to the switch; every switch
+    to the estimate without a fault; every entry into SAFE_STOP with the samples missing
+    in a row before it."""
+    w, true, mode, state, hat = rec["w_meas"], rec["w_true"], rec["mode"], rec["state"], rec["w_hat"]
+    used = np.isfinite(hat)  # the core ran on a sample this tick
+    faulty = used & (w == 0.0) & (np.abs(np.nan_to_num(true)) > 50.0)
+    onsets, prev = [], False
+    # over the ticks with a sample and a true speed (DRIVE_TRUTH matched by counter: a
+    # tick without it says nothing of the fault)
+    for k in np.flatnonzero(used & np.isfinite(true)):
+        if faulty[k] and not prev:
+            onsets.append(int(k))
+        prev = bool(faulty[k])
+    delays, covered, fault_switches = [], 0, set()
+    for k0 in onsets:
+        before = [k for k in range(k0 - 1, max(k0 - 50, -1), -1) if used[k]]
+        if before and mode[before[0]] == ESTIMATED:
+            covered += 1  # already on the estimate: the fault never reached the feedback
+            continue
+        on = np.flatnonzero(mode[k0:] == ESTIMATED)
+        delays.append(int(on[0]) if len(on) else None)
+        if len(on):
+            fault_switches.add(k0 + int(on[0]))
+    # switches to the estimate: a tick on ESTIMATED whose last tick with a mode was SENSOR
+    entered, last = [], None
+    for k in np.flatnonzero(np.isfinite(mode)):
+        if mode[k] == ESTIMATED and last == SENSOR:
+            entered.append(int(k))
+        last = mode[k]
+    spontaneous = [k for k in entered if k not in fault_switches]
+
+    def missing_in_row(k: int) -> int:
+        """Ticks without a sample in a row, ending at tick ``k``."""
+        n = 0
+        while k - n >= 0 and not used[k - n]:
+            n += 1
+        return n
+
+    stops, last = [], None
+    for k in np.flatnonzero(np.isfinite(state)):
+        if state[k] == SAFE_STOP and last == RUNNING:
+            stops.append(int(k))
+        last = state[k]
+    return {"onsets": len(onsets), "already_on_estimate": covered, "switch_samples": delays,
+            "spontaneous_switches": [{"k": k, "missing_in_last_50": int(np.sum(~used[max(k - 50, 0):k]))}
+                                     for k in spontaneous],
+            "safe_stops": [{"k": k, "missing_in_row": missing_in_row(k)} for k in stops],
+            "missing_limit": missing_limit}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, required=True)
@@ -79,7 +167,7 @@ def main() -> int:
     (out / "daemon.yaml").write_text(yaml.safe_dump({
         # recover_holdoff 0: the soak measures the loop across this VM's stalls, so each
         # stop recovers; the hold-off latch is tested in exact time (test_controller_node)
-        "can": can, "loop": {"missing_limit": 10, "auto_recover": True, "recover_holdoff": 0.0},
+        "can": can, "loop": {"missing_limit": MISSING_LIMIT, "auto_recover": True, "recover_holdoff": 0.0},
         "core": {"fdi": {"policy": a.policy}},
         "telemetry": {"rerun": f"save={out / 'soak.rrd'}"}}))
     dlog, rlog = open(out / "drive.log", "wb"), open(out / "daemon.log", "wb")
@@ -166,6 +254,9 @@ def main() -> int:
                    for name in procs},
         "samples": samples,
     }
+    rrd = out / "soak.rrd"
+    if rrd.exists():
+        res["recording"] = switches(read_recording(rrd, PERIOD), MISSING_LIMIT)
     print(json.dumps(res, indent=2))
     return 0
 

@@ -408,16 +408,17 @@ def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, pro
 
 
 def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
-    """CI's soak (issue 7; the 30-minute figures are in the README): the full stack with an
-    abrupt fault every 15 s, each cleared after 4 s. What it measures it asserts: every
-    injection detected within 2 s or explained (the feedback already on the estimate, or
-    the loop in SAFE_STOP at 0 V), and the explained ones at most one (each is a stall of
-    this VM coinciding with an injection); SAFE_STOPs at most 3 and detections without an
-    injection at most 2 in the minute (the 30-minute run under full load had 14 and 16 in
-    30 minutes); descriptors constant; RSS within 3 MB of its start (the ring-creep defect
-    it once found grew the RSS by 4.8 MB a minute: the 10.5 MB ring touched over its
-    131 s lap); and its minute of recording complete (issue 5, read back: every sample
-    of every stream, one row per period, 0 dropped)."""
+    """CI's soak (the 30-minute figures are in the README): the full stack with an abrupt
+    fault every 15 s, each cleared after 4 s. What it measures it asserts, sample-exact
+    from its own recording (scripts/soak.py reads it back): every fault's first sample
+    switched to the estimate within 2 samples (the promise of the two-tick test,
+    tests/test_daemon.py), none found the feedback already on the estimate, no switch to
+    the estimate without a fault, and no SAFE_STOP but for samples missing, each after
+    loop.missing_limit of them in a row (a stall of this machine is a stop's cause, and
+    the stop is then the promised reaction: auto_recover takes it up); descriptors
+    constant; RSS within 3 MB of its start (the ring-creep defect it once found grew the
+    RSS by 4.8 MB a minute: the 10.5 MB ring touched over its 131 s lap); and its minute
+    of recording complete (every sample of every stream, one row per period, 0 dropped)."""
     from tests.test_telemetry import STREAMS, TRUE_SPEED, read_rrd
 
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), "--minutes", "1", "--every", "15",
@@ -425,10 +426,14 @@ def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout)
     assert res["alive_at_end"] == {"daemon": True, "drive": True}
-    assert res["injections"] >= 3 and res["missed_detections"] == 0
-    assert res["detected"] + res["already_on_estimate"] + res["in_safe_stop"] == res["injections"]
-    assert res["already_on_estimate"] + res["in_safe_stop"] <= 1, res
-    assert res["safe_stops"] <= 3 and res["detections_without_injection"] <= 2, res
+    rec = res["recording"]
+    assert res["injections"] >= 3 and rec["onsets"] == res["injections"], (res["injections"], rec)
+    assert rec["already_on_estimate"] == 0 and all(d is not None and d <= 2 for d in rec["switch_samples"]), rec
+    assert rec["spontaneous_switches"] == [], rec
+    stops = re.findall(r"SAFE_STOP: (\w+)", (tmp_path / "soak" / "daemon.log").read_text())
+    assert set(stops) <= {"samples_missing"}, stops
+    assert len(rec["safe_stops"]) == len(stops) and all(x["missing_in_row"] >= rec["missing_limit"]
+                                                        for x in rec["safe_stops"]), (stops, rec["safe_stops"])
     for name in ("daemon", "drive"):
         assert res["growth"][name]["fds"] == 0, res["growth"]
         assert res["growth"][name]["rss_kb"] < 3 * 1024, res["growth"]

@@ -174,8 +174,10 @@ def stack_with(procs, tmp_path, channel, telemetry: dict, want=("telemetry",), e
 
 
 def test_recording_survives_a_crash_of_the_daemon(bus_env, channel, procs, tmp_path):
-    """kill -9 of the loop: the telemetry process notices, flushes and exits; the file
-    is readable and holds all but the last second or so."""
+    """kill -9 of the loop: the telemetry process notices, reads the ring to its end,
+    flushes and exits; the file is readable and holds every sample the loop wrote: up to
+    the last SYNC this test heard before the kill, less the two periods a kill can cut
+    (the tick in flight, and its push after the SYNC went out)."""
     rrd = tmp_path / "crash.rrd"
     node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": f"save={rrd}"})
     with node:
@@ -187,8 +189,8 @@ def test_recording_survives_a_crash_of_the_daemon(bus_env, channel, procs, tmp_p
     assert wait_for(lambda: not _alive(kids["telemetry"]), 20.0, 0.1), "telemetry did not exit after the crash"
     rows, t_max = read_rrd(rrd)
     assert last_sync > first_sync  # no 16-bit wrap in a 10 s run
-    # the last tick the bus saw was k = last_sync (t = k * 2 ms); the file reaches within 1 s
-    assert t_max["/speed/estimate"] >= last_sync * 0.002 - 1.0, (t_max["/speed/estimate"], last_sync)
+    # the last tick the test heard was k = last_sync (t = k * 2 ms), before the kill
+    assert t_max["/speed/estimate"] >= (last_sync - 2) * 0.002 - 1e-9, (t_max["/speed/estimate"], last_sync)
 
 
 def test_a_dead_viewer_costs_the_loop_nothing_and_is_reported_once(bus_env, channel, procs, tmp_path):
