@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Set up (.venv, the project with its test extras, Debian packages) and run every test:
-# the suite here, with the SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
+# Set up (.venv, the project with its test extras, Debian packages) and run every test
+# (each part prints its slowest tests: where CI's time goes): the suite here, with the SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
 # then, in an emulated guest with Debian's stock kernel and systemd as PID 1
 # (scripts/vm/run.sh --systemd, set up from the package registries on first use), the
 # systemd tests (-m systemd; the install recipe's venv step runs here) and, where this
@@ -31,9 +31,9 @@ else
   if [ $# -eq 0 ]; then
     # the computation-only tests on every CPU, then the real-time ones one at a time: a
     # test's processes must not share the CPUs with another test's
-    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and not vcan and not systemd" || rc=$?
+    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and not vcan and not systemd" --durations=10 || rc=$?
     took "the lockstep tests here, on $(nproc) CPUs"
-    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not lockstep and not vcan and not systemd" || rc=$?
+    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not lockstep and not vcan and not systemd" --durations=20 || rc=$?
   else
     .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
   fi
@@ -48,7 +48,7 @@ if [ "$guest" = 1 ]; then
   echo "== the tests marked '$marks' in the guest, systemd as PID 1 (scripts/vm/run.sh --systemd) =="
   bash scripts/install-service.sh venv || rc=$?
   # shellcheck disable=SC2046,SC2086 # one word per module
-  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider -m "$marks" \
+  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider --durations=20 -m "$marks" \
     $(grep -l "mark\.systemd" tests/test_*.py) $modules || rc=$?
   took "the tests in the guest"
 fi
