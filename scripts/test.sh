@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Set up (.venv, the project with its test extras, Debian packages) and run every test
-# (each part prints its slowest tests: where CI's time goes): the suite here, with the SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
+# (each part prints its slowest tests: where CI's time goes): the suite here, with the
+# SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
 # then, in an emulated guest with Debian's stock kernel and systemd as PID 1
 # (scripts/vm/run.sh --systemd, set up from the package registries on first use), the
 # systemd tests (-m systemd; the install recipe's venv step runs here) and, where this
 # kernel has no vcan, the SocketCAN tests.
 # Extra arguments go to the native pytest run, e.g. scripts/test.sh -k localbus
-# (with arguments, the guest part is left out: SMOFC_GUEST_TESTS=1 keeps it).
+# (with arguments, the guest part is left out: SMOFC_GUEST_TESTS=1 keeps it);
+# scripts/test.sh -m quick is the development loop (the lockstep tests but the slow ones).
 set -euo pipefail
 SMOFC_EXTRAS=test
 # chromium + node: the browser check of the Rerun web viewer (tests/test_telemetry.py)
@@ -34,6 +36,9 @@ else
     .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and not vcan and not systemd" --durations=10 || rc=$?
     took "the lockstep tests here, on $(nproc) CPUs"
     .venv/bin/python -m pytest -q -p no:cacheprovider -m "not lockstep and not vcan and not systemd" --durations=20 || rc=$?
+  elif [ "$*" = "-m quick" ]; then
+    # the development loop: the lockstep tests but the slow ones, on every CPU
+    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m quick || rc=$?
   else
     .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
   fi

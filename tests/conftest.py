@@ -41,6 +41,40 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")
     config.addinivalue_line("markers", "lockstep: computation only, no real-time process (scripts/test.sh runs these "
                                        "on every CPU with pytest-xdist, the rest one at a time)")
+    config.addinivalue_line("markers", "slow: a lockstep test of tens of seconds (a study, an experiment, a long run)")
+    config.addinivalue_line("markers", "quick: set here on every lockstep test not marked slow: `scripts/test.sh -m "
+                                       "quick`, the development loop (about a minute on two CPUs)")
+
+
+#: a test longer than this fails, naming itself (a hang must not hold CI until its limit);
+#: the longest test here takes ~95 s (tests/test_identify.py), the guest's ~120 s natively
+#: x 17-25
+TEST_TIMEOUT_S = 3000.0 if GUEST else 300.0
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("lockstep") and not item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.quick)
+
+
+class TimeLimitExceeded(BaseException):
+    """Raised in the test's thread when it runs past TEST_TIMEOUT_S (a BaseException: a
+    test's own ``except Exception`` must not swallow it)."""
+
+
+@pytest.fixture(autouse=True)
+def _test_timeout(request):
+    def _expired(_signum, _frame):
+        raise TimeLimitExceeded(f"{request.node.nodeid} ran past {TEST_TIMEOUT_S:g} s (tests/conftest.py TEST_TIMEOUT_S)")
+
+    old = signal.signal(signal.SIGALRM, _expired)
+    signal.setitimer(signal.ITIMER_REAL, TEST_TIMEOUT_S)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
 
 
 def require_vcan0() -> str:

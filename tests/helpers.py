@@ -54,6 +54,15 @@ class BusNode:
             if self._next(left) is False:
                 return
 
+    def drain(self, limit: int = 1_000_000) -> int:
+        """Read (and record) every frame already queued, so that a wait after it judges
+        frames sent from now on, not those queued while this process was busy (a tool's
+        run in the guest: ~20 s of the stack's frames). Returns how many."""
+        n = 0
+        while n < limit and self._next(0.0) is not False:
+            n += 1
+        return n
+
     def _next(self, timeout: float):
         """The next frame recorded: its decoding, None (refused), False (none came)."""
         if self.io is not None:

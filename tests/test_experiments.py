@@ -60,6 +60,7 @@ def test_bursts_are_rising_edges_of_the_sensor_error():
     assert A.bursts(sig) == 2
 
 
+@pytest.mark.slow
 def test_the_reduced_experiment_writes_report_figures_and_results(tmp_path):
     out = tmp_path / "exp"
     r = run_cli(["experiment", "paper", "--out", str(out), "--quick"], timeout=300)
@@ -97,6 +98,7 @@ def test_experiment_cli_errors_are_one_line():
     assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_robustness_experiment_quick(tmp_path):
     """`smofc experiment robustness --quick`: the report, three figures and the JSON; the
     default has no false alarm on its reduced grid where the paper preset has some, and

@@ -394,9 +394,16 @@ def test_gated_commands_are_refused_counted_and_reported_by_both_nodes(bus_env, 
         d2 = node.wait_for("DRIVE_DIAG2", 2.0, pred=lambda v: v["refused_ctrl"] >= 3)
         cd = node.wait_for("CTRL_DIAG", 2.0, pred=lambda v: v["refused"] >= 3)
         assert d2 is not None and cd is not None
-        hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
-        dhb = node.wait_for("DRIVE_HEARTBEAT", 1.0)
-    assert hb["state"] == RUNNING and dhb["state"] == 1  # not obeyed: still running, still enabled
+        # not obeyed: running and enabled. A stall of this machine while the tools start
+        # may stop the loop on samples missing (a fresh-clone CI run), which auto_recover
+        # takes up (GATES_CLOSED_DAEMON); an obeyed ESTOP holds under it, and the drive's
+        # latches: neither would come back
+        hb = node.wait_for("CTRL_HEARTBEAT", 5.0, pred=lambda v: v["state"] == RUNNING)
+        dhb = node.wait_for("DRIVE_HEARTBEAT", 5.0, pred=lambda v: v["state"] == 1)
+    assert hb is not None and dhb is not None
+    stops = set(re.findall(r"SAFE_STOP: (\w+)", Path(daemon.log_path).read_text()))
+    assert stops <= {"samples_missing"}, stops
+    assert "ESTOP: 0 V" not in Path(drive.log_path).read_text()  # what an obeyed ESTOP logs
 
 
 def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, procs, tmp_path):

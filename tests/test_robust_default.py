@@ -51,6 +51,7 @@ def test_the_grid_has_teeth_the_paper_preset_fails_it():
     assert run("fault-free", "paper", duration=20, **PLANTS["J +50 %"], **rev)["detections"] > 0
 
 
+@pytest.mark.slow
 def test_a_warming_winding_is_tracked_not_alarmed():
     """The thermal model on (hw/plant.py ThermalParams: 8 K/W, 40 J/K), 0.1 N m of load at
     300 rpm for 240 s: ~2 A, ~4 W, the winding ~17 K warmer, R +6.7 %, which biases a

@@ -188,6 +188,7 @@ def test_scenario_file_with_a_base(tmp_path):
     assert s["sim_seconds"] == pytest.approx(8.0) and s["fault_kind"] == "incipient"
 
 
+@pytest.mark.slow
 def test_the_readme_s_lockstep_figures_are_what_a_run_gives_now(tmp_path):
     """scripts/readme_figures.py --check re-runs every lockstep figure the README quotes;
     and it can fail: a README with one figure changed is refused, naming it."""

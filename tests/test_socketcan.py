@@ -143,7 +143,10 @@ class Stack:
         """Each test starts from RUNNING on a healthy sensor: one that failed must not take
         the next with it (a fault test that failed left its fault growing on the drive:
         an incipient offset past loop.max_speed_rpm latched the next test's stack on
-        implausible samples)."""
+        implausible samples). Judged on the heartbeats sent from now on: the tap's queue
+        holds the frames of the last tool's run, and a RUNNING heartbeat from before a
+        stop there let a test inject into a stopped stack (a fresh-clone CI run)."""
+        self.node.drain()
         if self.node.wait_for("CTRL_HEARTBEAT", 1.0, pred=lambda v: v["state"] == RUNNING and v["mode"] == 0) is None:
             self.clear_fault()
             self.clear_all()

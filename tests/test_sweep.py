@@ -26,9 +26,9 @@ from smofc.sweep.store import STORE, Store
 from smofc.sweep.study import load_study, parse
 from tests.conftest import ROOT, SMOFC, _alive, assert_one_line_error, run_cli, wait_for
 
-#: lockstep runs on Dask workers, no real-time process: scripts/test.sh runs these beside
-#: the other computation-only tests (-n 2)
-pytestmark = pytest.mark.lockstep
+# Not marked lockstep: a study runs on every CPU itself (two Dask workers), and beside the
+# other computation-only tests on both CPUs the part took 285 s against 173 s without it
+# (the sweep tests alone, one at a time: ~85 s)
 
 #: columns that measure the machine, not the run: two runs of the same parameters differ in them
 MACHINE = set(TIMING_KEYS) | {"run_seconds"}

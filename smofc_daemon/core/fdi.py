@@ -163,7 +163,7 @@ class FaultDetector:
         if alarm == self.alarm_prev and self.mode == SENSOR and not alarm:
             return None  # the common case, kept cheap: healthy and quiet
         self.alarm_prev = alarm
-        why = self._why(r, thr)
+        why = self._why(r, thr, r_raw)
         if c.policy == "paper":
             if alarm and self.mode == SENSOR:
                 self.mode = ESTIMATED
@@ -200,8 +200,13 @@ class FaultDetector:
             self.events.append(ev)
         return ev
 
-    def _why(self, r: float, thr: float) -> str:
+    def _why(self, r: float, thr: float, r_raw: float) -> str:
         c = self.cfg
+        if c.instant_factor is not None and r_raw > c.instant_factor * self.threshold_base:
+            # said as what it is: neither sum need have charged (a log read "CUSUM 0.000
+            # rpm s > 0.12" for a disconnect)
+            return (f"raw residual {r_raw:.2f} rpm > {c.instant_factor:g} x threshold {self.threshold_base:.2f} rpm "
+                    "(instant)")
         if c.detector == "threshold":
             return f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
         if c.fast_drift_rpm is not None and self.g_fast > c.fast_h_rpm_s:
