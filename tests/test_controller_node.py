@@ -438,3 +438,27 @@ def test_frames_are_the_dbc_s_with_values_clipped_to_its_ranges():
     h.tick(speed=3000.0)  # a residual of ~2,900 rpm: detection, and a residual off the scale
     st = [v for n, v in h.sent if n == "CTRL_STATUS"][-1]
     assert st["residual"] == C.limits("CTRL_STATUS", "residual")[1] == 409.5
+
+
+def test_a_detection_survives_a_safe_stop_and_its_automatic_recovery():
+    """A disconnected sensor (reads 0 rpm) detected, then samples missing stop the loop
+    and auto_recover restarts it while the sensor is still disconnected: the restart stays
+    on the estimate from its first tick (the stop cleared nothing) and the motor is held
+    near the reference, never driven by the reading of 0 rpm. Found by the soak, where
+    the restart trusted the sensor again and re-detected it 52 samples later."""
+    cfg = from_dict(DaemonConfig, {"loop": {"auto_recover": True, "recover_holdoff": 0.0}})
+    h = NodeHarness(cfg)
+    _running(h)
+    for _ in range(2000):  # past the ramp and the commissioning window
+        h.tick()
+    h.run_until(lambda node: node.mode == ESTIMATED, 5, speed=0.0)
+    assert h.node.mode == ESTIMATED
+    for _ in range(cfg.loop.missing_limit):
+        h.tick(speed=None)
+    assert h.node.state == SAFE_STOP
+    h.run_until(lambda node: node.state == RUNNING, 200, speed=0.0)
+    assert h.node.state == RUNNING and h.node.mode == ESTIMATED  # on its first tick back
+    for _ in range(500):  # 1 s on the disconnected sensor after the restart
+        h.tick(speed=0.0)
+        assert h.node.mode == ESTIMATED
+    assert abs(h.io.plant.state.w * 60 / (2 * 3.141592653589793) - 100.0) < 10.0

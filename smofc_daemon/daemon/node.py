@@ -252,6 +252,14 @@ class ControllerNode:
         old = self.core
         self.core = self._core_factory(self.cfg.core)
         w = self.w_meas_rpm * RAD_S_PER_RPM
+        # A stop does not clear a detection: a sensor judged faulty and not re-admitted
+        # stays out of the feedback after the restart, and the observer starts from its
+        # own last estimate, not from the reading it distrusts (a soak found the restart
+        # on a disconnected sensor: the observer seeded at 0 rpm while the motor turned,
+        # the fault detected again only 52 samples later)
+        if restart and old is not None and old.fdi.mode == ESTIMATED:
+            w = old.observer.w_hat
+            self.core.fdi.mode = ESTIMATED
         self.core.observer.reset(self.i_meas, w)
         self._k_last_sample = None
         if restart:
