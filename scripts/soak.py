@@ -105,14 +105,16 @@ def switches(rec: dict[str, np.ndarray], missing_limit: int) -> dict:
     in a row before it."""
     w, true, mode, state, hat = rec["w_meas"], rec["w_true"], rec["mode"], rec["state"], rec["w_hat"]
     used = np.isfinite(hat)  # the core ran on a sample this tick
-    faulty = used & (w == 0.0) & (np.abs(np.nan_to_num(true)) > 50.0)
+    # a fault lasts while the sensor reads 0 (whatever the motor does meanwhile: a stop
+    # at 0 V lets it coast below any speed); it starts on a sample reading 0 while the
+    # motor turns. Over the ticks with a sample and a true speed (DRIVE_TRUTH matched by
+    # counter: a tick without it says nothing of the fault)
     onsets, prev = [], False
-    # over the ticks with a sample and a true speed (DRIVE_TRUTH matched by counter: a
-    # tick without it says nothing of the fault)
     for k in np.flatnonzero(used & np.isfinite(true)):
-        if faulty[k] and not prev:
+        reads_zero = bool(w[k] == 0.0)
+        if reads_zero and not prev and abs(true[k]) > 50.0:
             onsets.append(int(k))
-        prev = bool(faulty[k])
+        prev = reads_zero
     delays, covered, fault_switches = [], 0, set()
     for k0 in onsets:
         before = [k for k in range(k0 - 1, max(k0 - 50, -1), -1) if used[k]]
