@@ -66,9 +66,9 @@ def log_times(path: Path, pattern: str) -> list[float]:
     return out
 
 
-#: the recording's modes and states (DBC CTRL_STATUS.mode, CTRL_HEARTBEAT.state)
-SENSOR, ESTIMATED = 0, 1
-RUNNING, SAFE_STOP = 2, 3
+# the recording's modes and states: the DBC's CTRL_STATUS.mode and CTRL_HEARTBEAT.state
+from smofc_daemon.core.fdi import ESTIMATED, SENSOR  # noqa: E402
+from smofc_daemon.daemon.node import RUNNING, SAFE_STOP  # noqa: E402
 
 
 def read_recording(path: Path, period: float) -> dict[str, np.ndarray]:

@@ -176,8 +176,7 @@ class FaultDetector:
                 if alarm:
                     if self._alarm_since is None:
                         self._alarm_since = t
-                    if t - self._alarm_since >= c.debounce_s - 1e-12 or (c.instant_factor is not None and
-                                                                      r_raw > c.instant_factor * self.threshold_base):
+                    if t - self._alarm_since >= c.debounce_s - 1e-12 or self._instant(r_raw):
                         self.mode = ESTIMATED
                         self._low_since = None
                         ev = FdiEvent(tick, t, "detection", r, thr, why + f" for {c.debounce_s * 1e3:.0f} ms")
@@ -200,9 +199,16 @@ class FaultDetector:
             self.events.append(ev)
         return ev
 
+    def _instant(self, r_raw: float) -> bool:
+        """The raw residual past instant_factor thresholds (without the widening): an alarm
+        that needs no debounce and no accumulating. (The CUSUM branch of ``update`` says it
+        inline: it runs every sample.)"""
+        c = self.cfg
+        return c.instant_factor is not None and r_raw > c.instant_factor * self.threshold_base
+
     def _why(self, r: float, thr: float, r_raw: float) -> str:
         c = self.cfg
-        if c.instant_factor is not None and r_raw > c.instant_factor * self.threshold_base:
+        if self._instant(r_raw):
             # said as what it is: neither sum need have charged (a log read "CUSUM 0.000
             # rpm s > 0.12" for a disconnect)
             return (f"raw residual {r_raw:.2f} rpm > {c.instant_factor:g} x threshold {self.threshold_base:.2f} rpm "
