@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Set up (.venv, the project with its test extras, Debian packages) and run every test
-# (each part prints its slowest tests: where CI's time goes): the suite here, with the
-# SocketCAN tests (-m vcan) on vcan0 where this kernel has it;
-# then, in an emulated guest with Debian's stock kernel and systemd as PID 1
-# (scripts/vm/run.sh --systemd, set up from the package registries on first use), the
-# systemd tests (-m systemd; the install recipe's venv step runs here) and, where this
-# kernel has no vcan, the SocketCAN tests.
-# Extra arguments go to the native pytest run, e.g. scripts/test.sh -k localbus
-# (with arguments, the guest part is left out: SMOFC_GUEST_TESTS=1 keeps it);
+# (each part prints its slowest tests: where CI's time goes). With no arguments: an
+# emulated guest with Debian's stock kernel and systemd as PID 1 (scripts/vm/run.sh
+# --systemd, set up from the package registries on first use) runs the systemd tests
+# (the install recipe's venv step runs here) and, where this kernel has no vcan, the
+# SocketCAN tests, in the background; beside it, at nice 19, the computation-only tests
+# here; then the real-time tests here one at a time (with the SocketCAN ones where this
+# kernel has vcan0).
+# Extra arguments go to one native pytest run, e.g. scripts/test.sh -k localbus (the guest
+# part is then left out; SMOFC_GUEST_TESTS=1 runs it after);
 # scripts/test.sh -m quick is the development loop (the lockstep tests but the slow ones).
 set -euo pipefail
 SMOFC_EXTRAS=test
@@ -24,37 +25,66 @@ rc=0
 t0=0  # SECONDS counts from the start: the set-up above
 took() { echo "== $1: $((SECONDS - t0)) s ==" >&2; t0=$SECONDS; }
 took "set-up"
+# what runs natively: the SocketCAN tests too where this kernel has vcan0; the guest gets
+# the systemd modules and, where there is no vcan here, the modules with SocketCAN tests
+# (only those: the guest imports ~40x slower than here)
 if has_vcan; then
-  # Tests start their own processes on a private bus directory each; none needs a service.
-  .venv/bin/python -m pytest -q -p no:cacheprovider -m "not systemd" "$@" || rc=$?
-  took "the tests here, the SocketCAN tests on this kernel's vcan0"
-  marks="systemd" modules=""
+  here="not systemd" marks="systemd" modules=""
 else
-  if [ $# -eq 0 ]; then
-    # the computation-only tests on every CPU, then the real-time ones one at a time: a
-    # test's processes must not share the CPUs with another test's
-    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and not vcan and not systemd" --durations=10 || rc=$?
-    took "the lockstep tests here, on $(nproc) CPUs"
-    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not lockstep and not vcan and not systemd" --durations=20 || rc=$?
-  elif [ "$*" = "-m quick" ]; then
-    # the development loop: the lockstep tests but the slow ones, on every CPU
-    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m quick || rc=$?
-  else
-    .venv/bin/python -m pytest -q -p no:cacheprovider -m "not vcan and not systemd" "$@" || rc=$?
-  fi
-  took "the tests here"
-  # only the modules that have them: the guest imports ~40x slower than here
-  marks="vcan or systemd" modules=$(grep -l "mark\.vcan" tests/test_*.py || true)
+  here="not vcan and not systemd" marks="vcan or systemd" modules=$(grep -l "mark\.vcan" tests/test_*.py || true)
 fi
-if [ "$guest" = 1 ]; then
+guest_part() {
   # One guest for both (a boot is a minute or more of emulation). The systemd modules
   # first: they run the README's install recipe, whose networkd files make vcan0 there,
   # as on a rig; the SocketCAN tests then use it (the units stopped).
   echo "== the tests marked '$marks' in the guest, systemd as PID 1 (scripts/vm/run.sh --systemd) =="
-  bash scripts/install-service.sh venv || rc=$?
+  local grc=0
+  bash scripts/install-service.sh venv || grc=$?
   # shellcheck disable=SC2046,SC2086 # one word per module
   bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider --durations=20 -m "$marks" \
-    $(grep -l "mark\.systemd" tests/test_*.py) $modules || rc=$?
-  took "the tests in the guest"
+    $(grep -l "mark\.systemd" tests/test_*.py) $modules || grc=$?
+  return $grc
+}
+if [ $# -eq 0 ]; then
+  if [ "$guest" = 1 ]; then
+    # The guest first, in the background: its emulation is most of CI's time. Beside it,
+    # at nice 19 (the guest's CPUs come first), the computation-only tests: the lockstep
+    # ones and the studies (marked dask), one at a time; nothing real-time shares the
+    # CPUs with the guest. Then the real-time tests here, one at a time, alone.
+    glog=$(mktemp --tmpdir smofc-guest.XXXXXX)
+    guest_part > "$glog" 2>&1 &
+    gpid=$! gstart=$SECONDS
+    nice -n 19 .venv/bin/python -m pytest -q -p no:cacheprovider -m "(lockstep or dask) and $here" \
+      --durations=10 || rc=$?
+    took "the computation-only tests here, at nice 19 beside the guest"
+    grc=0
+    wait "$gpid" || grc=$?
+    cat "$glog"
+    rm -f "$glog"
+    [ "$grc" = 0 ] || rc=$grc
+    echo "== the tests in the guest: $((SECONDS - gstart)) s from its start ==" >&2
+    t0=$SECONDS
+  else
+    # the computation-only tests on every CPU, then the real-time ones one at a time: a
+    # test's processes must not share the CPUs with another test's
+    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m "lockstep and $here" --durations=10 || rc=$?
+    took "the lockstep tests here, on $(nproc) CPUs"
+  fi
+  sel="not lockstep and $here"
+  [ "$guest" = 1 ] && sel="not lockstep and not dask and $here"
+  .venv/bin/python -m pytest -q -p no:cacheprovider -m "$sel" --durations=20 || rc=$?
+  took "the real-time tests here, one at a time"
+else
+  if [ "$*" = "-m quick" ]; then
+    # the development loop: the lockstep tests but the slow ones, on every CPU
+    .venv/bin/python -m pytest -q -p no:cacheprovider -n "$(nproc)" -m quick || rc=$?
+  else
+    .venv/bin/python -m pytest -q -p no:cacheprovider -m "$here" "$@" || rc=$?
+  fi
+  took "the tests here"
+  if [ "$guest" = 1 ]; then
+    guest_part || rc=$?
+    took "the tests in the guest"
+  fi
 fi
 exit $rc

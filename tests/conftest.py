@@ -41,6 +41,8 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")
     config.addinivalue_line("markers", "lockstep: computation only, no real-time process (scripts/test.sh runs these "
                                        "on every CPU with pytest-xdist, the rest one at a time)")
+    config.addinivalue_line("markers", "dask: computation only, but a study on every CPU itself (Dask workers): "
+                                       "scripts/test.sh runs these one at a time, beside the guest")
     config.addinivalue_line("markers", "slow: a lockstep test of tens of seconds (a study, an experiment, a long run)")
     config.addinivalue_line("markers", "quick: set here on every lockstep test not marked slow: `scripts/test.sh -m "
                                        "quick`, the development loop (about a minute on two CPUs)")

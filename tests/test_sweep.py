@@ -26,9 +26,10 @@ from smofc.sweep.store import STORE, Store
 from smofc.sweep.study import load_study, parse
 from tests.conftest import ROOT, SMOFC, _alive, assert_one_line_error, run_cli, wait_for
 
-# Not marked lockstep: a study runs on every CPU itself (two Dask workers), and beside the
-# other computation-only tests on both CPUs the part took 285 s against 173 s without it
-# (the sweep tests alone, one at a time: ~85 s)
+#: computation only, but not marked lockstep: a study runs on every CPU itself (two Dask
+#: workers), and beside the other computation-only tests on both CPUs the part took 285 s
+#: against 173 s without it (the sweep tests alone, one at a time: ~85 s)
+pytestmark = pytest.mark.dask
 
 #: columns that measure the machine, not the run: two runs of the same parameters differ in them
 MACHINE = set(TIMING_KEYS) | {"run_seconds"}
