@@ -29,6 +29,7 @@ core:
   reference: {profile: ramp_hold, speed_rpm: 100.0, ramp_s: 2.0}
   fdi: {threshold_rpm: 8.0}
   controller: {kind: itsm}
+  thermal: {C_th: 12.0, R_th: 8.0, T_amb: 25.0}   # the winding (J/K, K/W, degC; your motor's datasheet): R in use follows its heat
 telemetry:
   rerun: "off"             # off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (quoted: YAML reads off as false)
   capacity: 65536          # samples in the ring between loop and telemetry process (131 s at 500 Hz)

@@ -26,10 +26,10 @@ plant:
     i_max: 4.0            # A
     tau_current_limit: 2.0e-4  # s
   thermal:
-    enabled: false        # R = R0 (1 + alpha (T - T_amb)), C_th dT/dt = i^2 R - (T - T_amb)/R_th
+    enabled: true         # R = R0 (1 + alpha (T - T_amb)), C_th dT/dt = i^2 R - (T - T_amb)/R_th
     alpha: 0.00393        # 1/K (copper)
     R_th: 8.0             # K/W
-    C_th: 40.0            # J/K
+    C_th: 12.0            # J/K (~30 g of copper)
     T_amb: 25.0           # degC
     T_start: 25.0         # degC
   scale: {r_scale: 1.0, l_scale: 1.0, k_scale: 1.0, j_scale: 1.0, b_scale: 1.0}

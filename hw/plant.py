@@ -91,10 +91,10 @@ class AmplifierParams:
 class ThermalParams:
     """First-order winding temperature: C dT/dt = i^2 R - (T - T_amb)/R_th."""
 
-    enabled: bool = param(False)
+    enabled: bool = param(True, doc="a winding warms: R follows its temperature")
     alpha: float = param(0.00393, "1/K", "copper resistance coefficient", min=0)
     R_th: float = param(8.0, "K/W", "winding-to-ambient thermal resistance", gt=0)
-    C_th: float = param(40.0, "J/K", "winding heat capacity", gt=0)
+    C_th: float = param(12.0, "J/K", "winding heat capacity (~30 g of copper)", gt=0)
     T_amb: float = param(25.0, "degC")
     T_start: float = param(25.0, "degC", "initial winding temperature")
 
@@ -281,7 +281,7 @@ class Plant:
         exp, tanh, sin = math.exp, math.tanh, math.sin
         va = v_cmd
         sat = limited = False
-        delta = load = 0.0
+        delta = load = i2 = 0.0
         for _ in range(n):
             va = v_cmd
             sat = False
@@ -316,15 +316,14 @@ class Plant:
                         p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta)
             t += h
             hist.append(th)
-            if thermal is not None:
-                heat = i_old * i_old * self.R - (st.temp - thermal.T_amb) / thermal.R_th
-                st.temp += h * heat / thermal.C_th
-                self.R = self._resistance()
-                if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
-                    self._discretise()
-                    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
-                    (g00, g01), (g10, g11), (g20, g21) = self._gam
-                R = self.R
+            i2 += i_old * i_old
+        if thermal is not None:
+            # once per call, not per sub-step: the winding's time constant (R_th C_th, ~100 s)
+            # against at most a control period here; the heat is that of every sub-step
+            st.temp += h * (i2 * self.R - n * (st.temp - thermal.T_amb) / thermal.R_th) / thermal.C_th
+            self.R = self._resistance()
+            if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
+                self._discretise()
         st.i, st.w, st.theta, st.t = i, w, th, t
         self.voltage_applied, self.current_limited, self.voltage_saturated = va, limited, sat
         self.delta, self.load_torque = delta, load

@@ -218,12 +218,12 @@ def test_reference_profiles_and_their_derivatives():
 
 
 def _saturate_then_release(kind: str, w_first_rpm: float, seconds: float):
-    """The cascade on eq. (1)-(2) (hw.plant, friction and ripple off): ``seconds`` at
+    """The cascade on eq. (1)-(2) (hw.plant, friction, ripple and warming off): ``seconds`` at
     ``w_first_rpm``, then a step to 1,000 rpm for 2 s. Returns (cascade, integrals after
     1.5 s, integrals at the release, speeds after the release in rpm)."""
-    from hw.plant import FrictionParams, Plant, PlantParams
+    from hw.plant import FrictionParams, Plant, PlantParams, ThermalParams
 
-    plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[]))
+    plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[], thermal=ThermalParams(enabled=False)))
     m = ModelParams(command_delay=0.0)
     c = {"itsm": ItsmCascade, "pi": PiCascade}[kind](m, ControllerConfig(kind=kind), H)
     names = ("I_ew", "I_sw", "I_ei", "I_si") if kind == "itsm" else ("I_w", "I_i")

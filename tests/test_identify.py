@@ -35,9 +35,13 @@ def draw(seed: int) -> dict[str, float]:
 
 
 def plant_config(f: dict[str, float]) -> dict:
+    """The drawn motor, its winding held at ambient: the fits are judged against fixed
+    constants (a winding warming through the run moves them: B came out +1.3 %, outside
+    its noise interval; identify does not model the warming)."""
     return {"plant": {"scale": {"r_scale": f["r"], "l_scale": f["l"], "k_scale": f["k"], "j_scale": f["j"],
                                 "b_scale": f["b"]},
-                      "friction": {"Tc": FRICTION.Tc * f["c"], "Ts": FRICTION.Ts * f["c"]}}}
+                      "friction": {"Tc": FRICTION.Tc * f["c"], "Ts": FRICTION.Ts * f["c"]},
+                      "thermal": {"enabled": False}}}
 
 
 def truth(f: dict[str, float]) -> dict[str, float]:

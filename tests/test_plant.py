@@ -21,7 +21,9 @@ from hw.plant import (
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
 
-NO_NONLINEAR = dict(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[])
+#: eq. (1)-(2) alone: no friction, no ripple, R held at ambient (the winding's warming,
+#: R(T), is a nonlinearity of its own, tested below)
+NO_NONLINEAR = dict(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[], thermal=ThermalParams(enabled=False))
 
 
 def linear_plant(**kw) -> Plant:
@@ -151,7 +153,7 @@ def test_parameter_scaling():
 
 def test_thermal_model_raises_resistance_towards_its_steady_state():
     th = ThermalParams(enabled=True, R_th=8.0, C_th=0.5)  # tau = 4 s to keep the test short
-    p = Plant(PlantParams(**NO_NONLINEAR, thermal=th, substep_us=500.0,
+    p = Plant(PlantParams(**{**NO_NONLINEAR, "thermal": th}, substep_us=500.0,
                           loads=[LoadEvent(kind="step", magnitude=0.15)]))  # draws ~2.5 A
     for _ in range(15000):  # 30 s = 7.5 thermal time constants
         p.advance(8.0, 0.002)
@@ -182,12 +184,24 @@ def test_deterministic():
 
 def test_a_long_advance_is_the_same_arithmetic_as_single_sub_steps():
     """advance() runs n sub-steps in one call of the one sub-step loop; the same numbers
-    as n calls of one sub-step (state handed over through the attributes each time)."""
-    a, b = Plant(PlantParams()), Plant(PlantParams())
+    as n calls of one sub-step (state handed over through the attributes each time). The
+    winding's temperature is updated once per call from the heat of its sub-steps (its
+    time constant is ~100 s): with it on, the two agree to what that granularity allows."""
+    cold = ThermalParams(enabled=False)
+    a, b = Plant(PlantParams(thermal=cold)), Plant(PlantParams(thermal=cold))
     for k in range(400):
         v = 30.0 * math.sin(k / 25)  # through saturation and the current limit
         a.advance(v, 0.002)
         for _ in range(40):
             b.substep(v)
     assert dataclasses.astuple(a.state) == pytest.approx(dataclasses.astuple(b.state), rel=1e-12, abs=1e-12)
+    warm_a, warm_b = Plant(PlantParams()), Plant(PlantParams())
+    for k in range(400):
+        v = 30.0 * math.sin(k / 25)
+        warm_a.advance(v, 0.002)
+        for _ in range(40):
+            warm_b.substep(v)
+    assert warm_a.state.temp > warm_a.p.thermal.T_amb + 0.1  # it did warm
+    assert warm_a.state.temp == pytest.approx(warm_b.state.temp, abs=1e-4)
+    assert warm_a.state.w == pytest.approx(warm_b.state.w, rel=1e-3)
     assert a.voltage_applied == pytest.approx(b.voltage_applied) and a.current_limited == b.current_limited

@@ -92,7 +92,7 @@ def test_the_model_in_use_follows_along_the_line_to_the_least_squares_one():
     rls = ResistanceIdentifier(m, cfg, 0.002)
     rls.end_commissioning()
     i0, w0 = 0.3, 10.47  # A, rad/s (100 rpm)
-    rls.R_ls = 0.95 * m.R
+    rls.Ra_ls = 0.95 * m.R  # at ambient: the thermal factor is 1 here
     rls.Kb_ls = m.Kb + 0.05 * m.R * i0 / w0
     c0 = m.R * i0 + m.Kb * w0
     worst = 0.0

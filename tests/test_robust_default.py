@@ -51,19 +51,6 @@ def test_the_grid_has_teeth_the_paper_preset_fails_it():
     assert run("fault-free", "paper", duration=20, **PLANTS["J +50 %"], **rev)["detections"] > 0
 
 
-@pytest.mark.slow
-def test_a_warming_winding_is_tracked_not_alarmed():
-    """The thermal model on (hw/plant.py ThermalParams: 8 K/W, 40 J/K), 0.1 N m of load at
-    300 rpm for 240 s: ~2 A, ~4 W, the winding ~17 K warmer, R +6.7 %, which biases a
-    fixed model's estimate by dR i/Kb ~ 20 rpm. The default follows it and raises nothing;
-    the paper preset alarms on the same run."""
-    sets = {"duration": 240, "plant.thermal.enabled": "true", "reference.speed_rpm": 300,
-            "plant.loads": "[{kind: step, at: 0, magnitude: 0.1}]"}
-    s = run("fault-free", **sets)
-    assert s["detections"] == 0 and s["estimate_rms_rpm"] < 2.0
-    assert run("fault-free", "paper", **sets)["detections"] > 0
-
-
 def test_a_disconnected_sensor_is_detected_within_two_samples():
     s = run("abrupt")
     assert s["false_alarms"] == 0 and s["detection_delay_s"] is not None

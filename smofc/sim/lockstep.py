@@ -35,7 +35,8 @@ SUMMARY_KEYS = (
     "scenario", "fault_kind", "fault_at_s", "detected_at_s", "detection_delay_s", "detections", "readmissions",
     "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm", "max_speed_error_rpm", "sim_seconds", "wall_seconds",
     "realtime_factor", "finite", "post_fault_peak_deviation_rpm", "post_fault_min_true_over_ref",
-    "tracking_rms_after_detection_rpm", "recovery_time_s", "rls_R_final", "rls_Kb_final",
+    "tracking_rms_after_detection_rpm", "recovery_time_s", "rls_R_final", "rls_Kb_final", "R_true_final",
+    "winding_T_final",
 )
 #: the summary keys that measure the machine rather than the run (they differ between two
 #: runs of the same parameters)
@@ -100,6 +101,9 @@ def simulate(sc: Scenario, sink=None) -> Result:
     if core.rls is not None:
         res.summary["rls_R_final"] = core.rls.R
         res.summary["rls_Kb_final"] = core.rls.Kb
+    res.summary["R_true_final"] = plant.R  # ohm: scaled, warmed, drifted
+    if core.thermal is not None:
+        res.summary["winding_T_final"] = core.thermal.T  # degC, the core's model
     return res
 
 

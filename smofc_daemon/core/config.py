@@ -55,9 +55,8 @@ class FdiConfig:
     speed_uncertainty_percent: float = param(0.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
                                              "the identification has not removed leaves in the estimate)", min=0, max=50)
     resistance_uncertainty_percent: float = param(0.5, "%", "adaptive: the R error the online identification "
-                                                  "leaves, as a threshold of this share of R |i| / Kb (i low-passed). "
-                                                  "Its tracking lags a warming winding by dR/dt x its memory: at 2 A "
-                                                  "from cold 0.04 %/s x 10 s = 0.4 %, 1.3 rpm", min=0, max=50)
+                                                  "leaves, as a threshold of this share of R |i| / Kb (i low-passed): "
+                                                  "its 10 s memory behind a drift of 0.05 %/s", min=0, max=50)
     current_transient_rpm_per_a: float = param(8.0, "rpm/A", "adaptive: threshold added per A of |i_f - i_slow| "
                                                "(i_f: the current low-passed as the residual; an R error the "
                                                "identification has not removed biases the estimate by dR i/Kb; the "
@@ -150,6 +149,19 @@ class ControllerConfig:
 
 
 @dataclass
+class ThermalModelConfig:
+    """The winding's temperature from its own heat (core/thermal.py): the in-use R follows it."""
+
+    enabled: bool = param(True, doc="the in-use R follows the winding's temperature, computed from the measured "
+                                    "current (no speed-sensor term)")
+    alpha: float = param(0.00393, "1/K", "the winding's resistance coefficient (copper)", min=0, max=0.01)
+    R_th: float = param(8.0, "K/W", "winding-to-ambient thermal resistance", gt=0)
+    C_th: float = param(12.0, "J/K", "winding heat capacity (~30 g of copper)", gt=0)
+    T_amb: float = param(25.0, "degC", "ambient: model.R is the resistance at this temperature", min=-50, max=150)
+    T_start: float | None = param(None, "degC", "the winding's temperature at start (null: T_amb)", min=-50, max=250)
+
+
+@dataclass
 class RlsConfig:
     """Online identification of R (and Kb) while the sensor is trusted."""
 
@@ -164,9 +176,8 @@ class RlsConfig:
     freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
     max_rate_per_s: float | None = param(0.001, "1/s", "after commissioning the estimates in use follow the "
                                          "least-squares ones at most this fraction of nominal a second (null: no "
-                                         "limit). A warming winding: alpha dT/dt = 0.00393 x i^2 R / C_th, 0.1 %/s "
-                                         "at 3.2 A from cold (hw/plant.py ThermalParams); a sensor fault asks for "
-                                         "more and is learnt at most this fast", gt=0)
+                                         "limit). A warming winding moves R through core.thermal; this is what that "
+                                         "model gets wrong, and a sensor fault is learnt at most this fast", gt=0)
     min_current: float = param(0.05, "A", "no update below this |i| (no information on R)", min=0)
     bounds: float = param(0.5, "", "estimates are kept within +-bounds of nominal (fraction)", gt=0, max=0.9)
     commissioning_s: float = param(3.0, "s", "learn for this long from start whatever the residual, with detection "
@@ -201,6 +212,7 @@ class CoreConfig:
     fdi: FdiConfig = field(default_factory=FdiConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     rls: RlsConfig = field(default_factory=RlsConfig)
+    thermal: ThermalModelConfig = field(default_factory=ThermalModelConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
     @staticmethod

@@ -25,6 +25,7 @@ from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector, FdiEvent
 from smofc_daemon.core.observer import make_observer
 from smofc_daemon.core.reference import Reference
 from smofc_daemon.core.rls import ResistanceIdentifier
+from smofc_daemon.core.thermal import WindingTemperature
 
 from smofc_common.units import RPM_PER_RAD_S
 
@@ -51,6 +52,8 @@ class CoreOutput:
     V: float = _signal("V", "voltage command")
     sigma_w: float = _signal("", "speed-loop sliding variable")
     sigma_i: float = _signal("", "current-loop sliding variable")
+    R: float = _signal("ohm", "armature resistance in use (the observer's): identified, at the winding's temperature")
+    T_winding: float = _signal("degC", "winding temperature of the thermal model (core.thermal; T_amb without it)")
     event: FdiEvent | None = None
     finite: bool = True
 
@@ -73,6 +76,12 @@ class ControlCore:
         self.cascade = make_cascade(cfg.model, cfg.controller, h)
         self.reference = Reference(cfg.reference)
         self.rls = ResistanceIdentifier(cfg.model, cfg.rls, h) if cfg.rls.enabled else None
+        self.thermal = WindingTemperature(cfg.thermal) if cfg.thermal.enabled else None
+        self._R_applied = cfg.model.R  #: the R the observer was last discretised with, ohm
+        self._h_step = h  #: the last step's length (periods x h), s
+        self.t_last = 0.0  #: the time of the last step, s
+        if self.thermal is not None and self.thermal.factor != 1.0:  # a winding not at T_amb at start
+            self._set_temperature()
         self.v_held = 0.0  #: the last command, V (applies from command_delay into the step)
         self.v_before = 0.0  #: the command before it, V (holds for command_delay)
         self.tick = 0
@@ -91,7 +100,9 @@ class ControlCore:
         drive, if the caller measured it (the daemon does); else ``model.command_delay``."""
         # ``periods`` > 1: samples were missed and this one closes that many periods
         # (the last command held throughout); the observer steps over all of it.
-        self.observer.set_step(self.h * max(periods, 1))
+        self._h_step = h_step = self.h * max(periods, 1)
+        self.t_last = t
+        self.observer.set_step(h_step)
         if command_delay is not None:
             self.observer.set_delay(command_delay)
         w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
@@ -118,8 +129,10 @@ class ControlCore:
         c = self.cascade
         finite = all(math.isfinite(x) for x in (v, w_hat, c.i_ref, c.sigma_w, c.sigma_i))
         r = RPM_PER_RAD_S
+        th = self.thermal
         out = CoreOutput(w_ref * r, w_meas * r, w_hat * r, self.fdi.residual_rpm, self.fdi.threshold_rpm, mode, c.i_ref,
-                         i_meas, v if finite else 0.0, c.sigma_w, c.sigma_i, ev, finite)
+                         i_meas, v if finite else 0.0, c.sigma_w, c.sigma_i, self._R_applied,
+                         th.T if th is not None else self.cfg.thermal.T_amb, ev, finite)
         self._last = out
         self._w_meas = w_meas
         return out
@@ -135,6 +148,14 @@ class ControlCore:
         if out is None:
             return
         self.cascade.update()
+        th = self.thermal
+        if th is not None:
+            # the heat of this step through the resistance in use; no speed term (thermal.py)
+            th.update(out.i, self._R_applied, self._h_step)
+            g = th.factor
+            if self.rls is not None:
+                self.rls.set_temperature_factor(g)
+        moved = False
         if self.rls is not None:
             cfg = self.cfg
             # Freeze on the filtered residual: single noise peaks must not stop learning,
@@ -148,10 +169,38 @@ class ControlCore:
                 self.residual_filtered < cfg.rls.freeze_fraction * out.threshold and not self.fdi.evidence))
             d = min(cfg.model.command_delay, self.h) / self.h
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
-            if self.rls.update(out.i, v_avg, self._w_meas, trusted):
-                self.observer.set_electrical(self.rls.R, self.rls.Kb)
+            moved = self.rls.update(out.i, v_avg, self._w_meas, trusted)
+        if moved or th is not None:
+            self._apply_electrical(moved)
         self.v_before, self.v_held = self.v_held, out.V
         self.tick += 1
+
+    def _apply_electrical(self, moved: bool = True) -> None:
+        """The observer on the in-use R (identified and/or at the winding's temperature):
+        re-discretised when the identifier moved or R changed by more than 1e-5 of itself
+        (its bias then, dR i / Kb, is under 1e-3 rad/s at 4 A: not worth four exp() a tick)."""
+        rls = self.rls
+        if rls is not None:
+            R, Kb = rls.R, rls.Kb
+        else:
+            R, Kb = self.cfg.model.R * self.thermal.factor, self.cfg.model.Kb
+        if moved or abs(R - self._R_applied) > 1e-5 * self._R_applied:
+            self.observer.set_electrical(R, Kb)
+            self._R_applied = R
+
+    def _set_temperature(self) -> None:
+        """The thermal model's temperature changed outside a step: R in use follows it."""
+        if self.rls is not None:
+            self.rls.set_temperature_factor(self.thermal.factor)
+        self._apply_electrical()
+
+    def take_winding(self, old: "ControlCore", t: float) -> None:
+        """A restart at ``t`` (s) after ``old`` stopped: the winding keeps its heat, less
+        what it lost at 0 V since old's last step."""
+        if self.thermal is not None and old.thermal is not None:
+            self.thermal.T = old.thermal.T
+            self.thermal.cool(t - old.t_last)
+            self._set_temperature()
 
     def clear(self, t: float) -> tuple[FdiEvent | None, str]:
         """An operator clear at ``t`` (s): the feedback back to the sensor, a latched

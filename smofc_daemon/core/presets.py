@@ -20,5 +20,6 @@ PRESETS: dict[str, dict] = {
                 "debounce_s": 0.01, "readmit_s": 1.0, "instant_factor": None},
         "rls": {"enabled": False, "identify_kb": False, "commissioning_s": 0.0, "tracking_forgetting": None,
                 "max_rate_per_s": None},
+        "thermal": {"enabled": False},
     },
 }

@@ -265,6 +265,8 @@ class ControllerNode:
         if restart:
             t = (k - self._k_start) * self.cfg.core.period
             self.core.set_reference(Rejoin(old.reference, w, t, self.cfg.loop.restart_ramp_s))
+            if old is not None:
+                self.core.take_winding(old, t)  # the copper stays warm through a stop
         else:
             if self._pending_ref is not None:
                 self.core.set_reference(self._pending_ref)

@@ -106,6 +106,9 @@ class Experiments:
     def set_reference(self, reference) -> None:
         pass  # a SPEED_REF during commissioning is ignored
 
+    def take_winding(self, old, t: float) -> None:
+        pass  # no restart here (the node's restart asks it of a core)
+
     def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
              periods: int = 1) -> CoreOutput:
         if self._t0 is None:
@@ -141,7 +144,8 @@ class Experiments:
         else:
             r.tag.append(self._tag)
         w_rpm = w_meas * RPM_PER_RAD_S
-        return CoreOutput(0.0, w_rpm, w_rpm, 0.0, 0.0, SENSOR, 0.0, i_meas, v, 0.0, 0.0, None, True)
+        return CoreOutput(0.0, w_rpm, w_rpm, 0.0, 0.0, SENSOR, 0.0, i_meas, v, 0.0, 0.0, self.model.R,
+                          self.cfg.thermal.T_amb, None, True)
 
     def update(self) -> None:
         pass
