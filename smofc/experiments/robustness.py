@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from hw.plant import MotorParams
 from smofc.experiments.runner import Job, run_all
 from smofc.sweep.engine import Engine
 
@@ -42,6 +43,33 @@ PROFILES: dict[str, dict[str, object]] = {
                  "reference.hold_s": 2},
     "sine": {"reference.profile": "sine"}, "staircase": {"reference.profile": "staircase"},
 }
+#: a warming winding (the plant's thermal model, hw/plant.py ThermalParams) from 25 degC
+#: under a load that makes the motor work: the heaviest each profile carries inside the
+#: amplifier's 4 A (0.17 N m: ~3.1 A, R +40 % at its steady state; the reversal's
+#: accelerations take 1.1 A of their own, so 0.13 N m there). One row per thermal case: the
+#: nominal winding as the core's model has it; a 4 J/K winding the core is told of (R
+#: rising ~1 %/s at first); and the model's heat capacity and thermal resistance off by
+#: what the default holds (scripts/warming_winding.py: C_th -20 % .. +30 %, R_th +-10 %;
+#: past that, 3 A of continuous load raises false alarms), the error left to the
+#: identifier. Fault-free for WARMING_FAR_S; the faults at WARMING_FAULT_AT_S, the winding warm.
+WARMING: dict[str, dict[str, object]] = {
+    "warming, 12 J/K (the model's)": {},
+    "warming, 4 J/K (told)": {"plant.thermal.C_th": 4.0, "thermal.C_th": 4.0},
+    "warming, C_th 20 % under the model's": {"plant.thermal.C_th": 9.6},
+    "warming, R_th 10 % over the model's": {"plant.thermal.R_th": 8.8},
+}
+WARMING_LOAD_N_M = {"reversal": 0.13}
+WARMING_LOAD_DEFAULT_N_M = 0.17
+WARMING_FAR_S = 300.0
+WARMING_FAULT_AT_S = 120.0
+
+
+def warming_sets(row: str, profile: str) -> dict[str, object]:
+    """The plant keys of a warming row on a profile: its thermal case and the profile's load."""
+    load = WARMING_LOAD_N_M.get(profile, WARMING_LOAD_DEFAULT_N_M)
+    return {**WARMING[row], "plant.loads": f"[{{kind: step, at: 0, magnitude: {load}}}]"}
+
+
 CONFIGS = {"default": "robust", "paper": "paper"}
 #: the trade-off: detector -> (preset, fixed keys, the key that moves, its values). All
 #: but the paper preset share the default's identification, adaptive threshold and
@@ -73,10 +101,15 @@ class Plan:
     far_s: float = 60.0  #: fault-free seconds per grid cell
     sweep_far_s: float = 20.0  #: fault-free seconds per grid cell in the trade-off
     seeds: tuple = (1, 2, 3, 4, 5)  #: incipient runs of the trade-off
+    warming: tuple = tuple(WARMING)  #: the grid's warming rows (not in the trade-off: 20 s do not warm)
+
+    @property
+    def rows(self) -> tuple:
+        return self.plants + self.warming
 
 
 QUICK = Plan(plants=("nominal", "R +30 %", "J +50 %"), profiles=("ramp_hold", "reversal"), far_s=20.0,
-             sweep_far_s=10.0, seeds=(1,))
+             sweep_far_s=10.0, seeds=(1,), warming=())
 
 
 def _sets(*dicts, **extra) -> tuple[tuple[str, str], ...]:
@@ -90,13 +123,19 @@ def _sets(*dicts, **extra) -> tuple[tuple[str, str], ...]:
 def grid_jobs(plan: Plan) -> list[Job]:
     jobs = []
     for cfg, preset in CONFIGS.items():
-        for p in plan.plants:
+        for p in plan.rows:
             for r in plan.profiles:
-                base = (PLANT_ERRORS[p], PROFILES[r])
-                jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration=plan.far_s), preset=preset))
-                jobs.append(Job(f"grid/{cfg}/{p}/{r}/abrupt", "abrupt", _sets(*base, duration=14.0), preset=preset))
-                jobs.append(Job(f"grid/{cfg}/{p}/{r}/incipient", "incipient", _sets(*base, duration=15.0),
-                                preset=preset))
+                if p in WARMING:
+                    base, far, at = (warming_sets(p, r), PROFILES[r]), WARMING_FAR_S, WARMING_FAULT_AT_S
+                else:
+                    base, far, at = (PLANT_ERRORS[p], PROFILES[r]), plan.far_s, None
+                faults = {"abrupt": 4.0, "incipient": 10.0}  # s of each run after its fault
+                jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration=far), preset=preset))
+                for kind, after in faults.items():
+                    when = {} if at is None else {"fault.at": at}
+                    dur = {"abrupt": 14.0, "incipient": 15.0}[kind] if at is None else at + after
+                    jobs.append(Job(f"grid/{cfg}/{p}/{r}/{kind}", kind, _sets(*base, when, duration=dur),
+                                    preset=preset))
     return jobs
 
 
@@ -132,7 +171,7 @@ def poisson_upper(n: int, hours: float, conf: float = 0.95) -> float:
 def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
     cells: dict = {}
     for cfg in CONFIGS:
-        for p in plan.plants:
+        for p in plan.rows:
             for r in plan.profiles:
                 far = grid[f"grid/{cfg}/{p}/{r}/far"].summary
                 ab = grid[f"grid/{cfg}/{p}/{r}/abrupt"].summary
@@ -140,6 +179,7 @@ def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
                 cells[f"{cfg}/{p}/{r}"] = {
                     "false_alarms": far["detections"], "hours": far["sim_seconds"] / 3600.0,
                     "false_alarms_per_hour": far["detections"] / (far["sim_seconds"] / 3600.0),
+                    "estimate_rms_rpm": far["estimate_rms_rpm"], "R_true_end_ohm": far["R_true_final"],
                     "abrupt_delay_s": ab["detection_delay_s"], "abrupt_false_alarms": ab["false_alarms"],
                     "incipient_delay_s": inc["detection_delay_s"], "incipient_false_alarms": inc["false_alarms"]}
     totals = {}
@@ -193,13 +233,13 @@ def figures(out: Path, plan: Plan, res: dict) -> list[str]:
     names = []
     for metric, label, fname in (("false_alarms_per_hour", "false alarms per hour", "fig_robustness_false_alarms.png"),
                                  ("incipient_delay_s", "incipient detection delay (s)", "fig_robustness_incipient.png")):
-        fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(plan.plants) + 2.0), constrained_layout=True)
+        fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(plan.rows) + 2.0), constrained_layout=True)
         for ax, cfg in zip(axes, CONFIGS):
             m = np.array([[res["cells"][f"{cfg}/{p}/{r}"][metric] if res["cells"][f"{cfg}/{p}/{r}"][metric] is not None
-                           else np.nan for r in plan.profiles] for p in plan.plants], dtype=float)
+                           else np.nan for r in plan.profiles] for p in plan.rows], dtype=float)
             im = ax.imshow(m, aspect="auto", cmap="Reds" if metric.startswith("false") else "viridis")
             ax.set_xticks(range(len(plan.profiles)), plan.profiles, rotation=30, fontsize=8)
-            ax.set_yticks(range(len(plan.plants)), plan.plants, fontsize=8)
+            ax.set_yticks(range(len(plan.rows)), plan.rows, fontsize=8)
             for i in range(m.shape[0]):
                 for j in range(m.shape[1]):
                     ax.text(j, i, "miss" if np.isnan(m[i, j]) else f"{m[i, j]:.3g}", ha="center", va="center",
@@ -228,6 +268,10 @@ def figures(out: Path, plan: Plan, res: dict) -> list[str]:
     return names
 
 
+def _s(x: float | None) -> str:
+    return "missed" if x is None else f"{x:.3f}"
+
+
 def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
     t = res["totals"]
     lines = [
@@ -236,7 +280,9 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
         f"Regenerated by `smofc experiment robustness --out DIR` in {wall:.0f} s. Lockstep runs: "
         f"{len(plan.plants)} plant errors (one at a time) x {len(plan.profiles)} reference profiles, each "
         f"{plan.far_s:g} s fault-free, an abrupt disconnect at 10 s and the incipient fault (Sf 0.3, U 1 rpm/s) "
-        "at 5 s.",
+        f"at 5 s; and {len(plan.warming)} warming windings (from 25 degC under "
+        f"{WARMING_LOAD_DEFAULT_N_M:g} N m, {WARMING_LOAD_N_M['reversal']:g} on the reversal) on every profile, "
+        f"{WARMING_FAR_S:g} s fault-free and the faults at {WARMING_FAULT_AT_S:g} s, the winding warm.",
         "",
         "| configuration | false alarms | simulated hours | per hour (95 % upper bound) | abrupt within 2 samples | "
         "incipient detected |",
@@ -246,6 +292,20 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
         lines.append(f"| {cfg} | {v['false_alarms']} | {v['hours']:.2f} | {v['per_hour']:.1f} "
                      f"({v['per_hour_upper95']:.2f}) | {v['abrupt_within_2_samples']} of {v['cells']} | "
                      f"{v['incipient_detected']} of {v['cells']} |")
+    if plan.warming:
+        r0 = MotorParams().R
+        lines += ["", "## A warming winding", "",
+                  "Each run from 25 degC; R at the end of the fault-free run against R at ambient; the "
+                  "faults on the winding warmed for "
+                  f"{WARMING_FAULT_AT_S:g} s. The estimate's RMS error is the fault-free run's, after its settle.", "",
+                  "| case | profile | R at the end | default: false alarms | estimate RMS (rpm) | abrupt delay (s) | "
+                  "incipient delay (s) | paper: false alarms |", "|---|---|---|---|---|---|---|---|"]
+        for w in plan.warming:
+            for r in plan.profiles:
+                c, cp = res["cells"][f"default/{w}/{r}"], res["cells"][f"paper/{w}/{r}"]
+                lines.append(f"| {w} | {r} | {100 * (c['R_true_end_ohm'] / r0 - 1):+.0f} % | {c['false_alarms']} | "
+                             f"{c['estimate_rms_rpm']:.2f} | {_s(c['abrupt_delay_s'])} | {_s(c['incipient_delay_s'])} | "
+                             f"{cp['false_alarms']} |")
     lines += ["", f"![false alarms]({figs[0]})", "", f"![incipient delay]({figs[1]})", "",
               "## Trade-off: false-alarm rate against incipient delay", "",
               f"Each point: the fault-free grid at {plan.sweep_far_s:g} s a cell, and the incipient fault on the "
