@@ -193,16 +193,47 @@ def test_recording_survives_a_crash_of_the_daemon(bus_env, channel, procs, tmp_p
     assert t_max["/speed/estimate"] >= (last_sync - 2) * 0.002 - 1e-9, (t_max["/speed/estimate"], last_sync)
 
 
+def _inet_sockets(pid: int) -> set[int]:
+    """The TCP sockets (inodes) the process ``pid`` itself holds open."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(int(target[8:-1]))
+    tcp = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        tcp |= {int(ln.split()[9]) for ln in lines}
+    return inodes & tcp
+
+
 def test_a_dead_viewer_costs_the_loop_nothing_and_is_reported_once(bus_env, channel, procs, tmp_path):
+    """The loop does not notice (README, Telemetry): it holds no connection to the viewer
+    (only its telemetry process does; the loop writes to shared memory), and after the
+    viewer is killed every tick the loop runs is whole: each SYNC it sends is followed
+    by its CTRL_STATUS for the same counter, and it stays RUNNING. What the viewer costs
+    in time is the benchmark's (scripts/bench/rerun_overhead.py)."""
     node, daemon, kids = stack_with(procs, tmp_path, channel, {"rerun": "serve"}, want=("telemetry", "server"))
     with node:
+        assert _inet_sockets(kids["telemetry"]), "the telemetry process should hold the viewer's connection"
+        assert not _inet_sockets(daemon.pid), "the loop's process holds a TCP connection"
         os.killpg(kids["server"], signal.SIGKILL)  # the viewer/server goes away mid-run
         node.seen.clear()
         node.pump(time.monotonic() + 4.0)
-        syncs = len(node.seen["SYNC"])
+        syncs = [v["counter"] for _, v in node.seen["SYNC"]]
+        status = {v["counter"] for _, v in node.seen["CTRL_STATUS"]}
         states = {v["state"] for _, v in node.seen["CTRL_HEARTBEAT"]}
-    assert syncs > 0.8 * 4.0 / 0.002  # still ticking (rate itself: scripts/bench/rerun_overhead.py)
-    assert states == {RUNNING}
+        assert not _inet_sockets(daemon.pid)
+    assert len(syncs) > 100 and states == {RUNNING}
+    # the last SYNC's status may still be on its way when the tap stopped listening
+    unanswered = [c for c in syncs[:-1] if c not in status]
+    assert not unanswered, unanswered[:10]
     assert procs.stop(daemon) == 0
     log = Path(daemon.log_path).read_text()
     assert log.count("the Rerun viewer/server is gone") == 1, log[-3000:]
