@@ -91,23 +91,29 @@ def check_accuracy(res: dict, f: dict[str, float]) -> None:
     assert not bad, bad
 
 
-@pytest.mark.parametrize("seed", [2, 3])
-def test_identify_finds_a_motor_within_the_bounds(bus_env, channel, procs, tmp_path, seed):
-    f = draw(seed)
-    drive, node = start_drive(procs, tmp_path, channel, plant_config(f))
-    with node:
-        args = ("--dry-run",) if seed == 3 else ()
-        code, log, out = identify(procs, node, tmp_path, channel, args)
-        assert code == 0, log[-3000:]
-        check_limits(node, 2.0, 12.0)
-    res = json.loads((out / "identification.json").read_text())
-    check_accuracy(res, f)
+def check_outputs(res: dict, out) -> None:
+    """What a run writes besides the fits: its time, limits, derived settings, report, figure."""
     assert res["duration_s"] <= 60.0
     assert set(res["limits"]) >= {"max_current_a", "max_voltage_v", "max_speed_rpm"}
     assert {"observer", "controller_pi", "fdi"} <= set(res["derived"])
     assert (out / "report.md").exists() and (out / "fig_fits.png").read_bytes()[:4] == b"\x89PNG"
-    # --dry-run measures and reports but writes no configuration
-    assert (out / "identified.yaml").exists() == (seed != 3)
+
+
+def test_identify_dry_run_finds_a_motor_within_the_bounds_and_writes_no_configuration(bus_env, channel, procs,
+                                                                                      tmp_path):
+    """Seed 3's motor with --dry-run (seed 1's is identified for real in the test below,
+    seed 2's in lockstep, tests/test_identify_lost_samples.py): the fits within the bounds,
+    the limits held, the report written, no identified.yaml."""
+    f = draw(3)
+    drive, node = start_drive(procs, tmp_path, channel, plant_config(f))
+    with node:
+        code, log, out = identify(procs, node, tmp_path, channel, ("--dry-run",))
+        assert code == 0, log[-3000:]
+        check_limits(node, 2.0, 12.0)
+    res = json.loads((out / "identification.json").read_text())
+    check_accuracy(res, f)
+    check_outputs(res, out)
+    assert not (out / "identified.yaml").exists()
 
 
 def _closed_loop(node, seconds: float) -> tuple[float, set, int]:
@@ -141,6 +147,7 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
         check_limits(node, 2.0, 12.0)
         res = json.loads((out / "identification.json").read_text())
         check_accuracy(res, f)
+        check_outputs(res, out)
         ident = yaml.safe_load((out / "identified.yaml").read_text())
         assert ident["can"]["channel"] == channel and ident["loop"]["missing_limit"] == 50
         assert ident["core"]["model"]["R"] == pytest.approx(res["params"]["R"], rel=1e-5)

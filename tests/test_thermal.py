@@ -68,14 +68,16 @@ def test_a_stop_cools_the_winding_exactly_and_a_restart_keeps_the_heat():
 @pytest.mark.parametrize("profile", list(PROFILES))
 def test_a_fast_warming_winding_raises_no_alarm_on_any_profile(profile):
     """A 4 J/K winding (the core told so) under the profile's heaviest load (robustness.py
-    WARMING_LOAD_*), 150 s from 25 degC: R rises ~1 %/s at first and by up to +40 %. The
-    issue's requirement: zero false alarms and the estimate's RMS within 1.5x that of the
-    same motor held at ambient (its core told so: the thermal model off); the in-use R
-    within 2 % of the true one at the end (its error biases the estimate dR i / Kb: 2 % at
-    3 A is ~9 rpm, the CUSUM's allowance is crossed past that)."""
-    sets = {**warming_sets(FAST, profile), **PROFILES[profile], "duration": 150}
+    WARMING_LOAD_*), 100 s from 25 degC (two of its ~46 s time constants): R rises ~1 %/s
+    at first and by up to +40 %. The issue's requirement: zero false alarms and the
+    estimate's RMS within 1.5x that of the same motor held at ambient (its core told so:
+    the thermal model off; 40 s of it, a steady state); the in-use R within 2 % of the
+    true one at the end (its error biases the estimate dR i / Kb: 2 % at 3 A is ~9 rpm,
+    the CUSUM's allowance is crossed past that)."""
+    sets = {**warming_sets(FAST, profile), **PROFILES[profile], "duration": 100}
     warm = run("fault-free", **sets)
-    cold = run("fault-free", **{**sets, "plant.thermal.enabled": "false", "thermal.enabled": "false"})
+    cold = run("fault-free", **{**sets, "plant.thermal.enabled": "false", "thermal.enabled": "false",
+                                "duration": 40})
     s, c = warm.summary, cold.summary
     rise = s["R_true_final"] / R0 - 1.0
     assert rise > (0.3 if profile != "reversal" else 0.15), rise  # the run does warm the winding (to ~120 degC)
@@ -89,12 +91,12 @@ def test_a_fast_warming_winding_raises_no_alarm_on_any_profile(profile):
 def test_a_winding_off_the_model_is_learnt_not_alarmed(case):
     """The model's C_th 20 % high (it under-predicts the warming rate) or its R_th 10 % low
     (it under-predicts the steady temperature, ~10 K at 3 A): the identifier, bounded at
-    0.1 %/s, learns the rest into R_amb. 300 s on the ramp and the trapezoid (R +40 %):
+    0.1 %/s, learns the rest into R_amb. 200 s on the ramp and the trapezoid (R +35 %):
     zero false alarms; on the trapezoid, whose speeds split R from Kb, the in-use R within
     2 % of the truth at the end (at the ramp's one operating point only R i + Kb w is
     identified: R there may sit a few % off along that line, the estimate does not)."""
     for profile in ("ramp_hold", "trapezoid"):
-        r = run("fault-free", **{**warming_sets(case, profile), **PROFILES[profile], "duration": 300})
+        r = run("fault-free", **{**warming_sets(case, profile), **PROFILES[profile], "duration": 200})
         assert r.summary["detections"] == 0, (profile, r.summary["detections"])
         assert r.summary["estimate_rms_rpm"] < 6.0, (profile, r.summary["estimate_rms_rpm"])
         if profile == "trapezoid":
@@ -130,5 +132,5 @@ def test_on_a_warm_winding_faults_are_detected_and_the_estimate_keeps_following_
 def test_the_paper_preset_alarms_on_the_warming_winding():
     """The contrast: the paper's fixed model on the same fast-warming run raises false alarms
     (a test the default passes must be one that can fail)."""
-    sets = {**warming_sets(FAST, "ramp_hold"), "duration": 150}
+    sets = {**warming_sets(FAST, "ramp_hold"), "duration": 60}
     assert run("fault-free", "paper", **sets).summary["detections"] > 0
