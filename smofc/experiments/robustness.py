@@ -120,6 +120,11 @@ def _sets(*dicts, **extra) -> tuple[tuple[str, str], ...]:
     return tuple((k, str(v)) for k, v in out.items())
 
 
+#: the grid's fault runs: (duration with the scenario's own fault time, s after a fault
+#: moved to WARMING_FAULT_AT_S)
+FAULT_RUNS = {"abrupt": (14.0, 4.0), "incipient": (15.0, 10.0)}
+
+
 def grid_jobs(plan: Plan) -> list[Job]:
     jobs = []
     for cfg, preset in CONFIGS.items():
@@ -129,11 +134,10 @@ def grid_jobs(plan: Plan) -> list[Job]:
                     base, far, at = (warming_sets(p, r), PROFILES[r]), WARMING_FAR_S, WARMING_FAULT_AT_S
                 else:
                     base, far, at = (PLANT_ERRORS[p], PROFILES[r]), plan.far_s, None
-                faults = {"abrupt": 4.0, "incipient": 10.0}  # s of each run after its fault
                 jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration=far), preset=preset))
-                for kind, after in faults.items():
+                for kind, (duration, after) in FAULT_RUNS.items():
                     when = {} if at is None else {"fault.at": at}
-                    dur = {"abrupt": 14.0, "incipient": 15.0}[kind] if at is None else at + after
+                    dur = duration if at is None else at + after
                     jobs.append(Job(f"grid/{cfg}/{p}/{r}/{kind}", kind, _sets(*base, when, duration=dur),
                                     preset=preset))
     return jobs

@@ -152,9 +152,8 @@ class ControlCore:
         if th is not None:
             # the heat of this step through the resistance in use; no speed term (thermal.py)
             th.update(out.i, self._R_applied, self._h_step)
-            g = th.factor
             if self.rls is not None:
-                self.rls.set_temperature_factor(g)
+                self.rls.set_temperature_factor(th.factor)
         moved = False
         if self.rls is not None:
             cfg = self.cfg

@@ -28,20 +28,20 @@ class WindingTemperature:
     def __init__(self, cfg: ThermalModelConfig):
         self.cfg = cfg
         self.T = cfg.T_start if cfg.T_start is not None else cfg.T_amb
+        self._amb, self._alpha = cfg.T_amb, cfg.alpha  # read every sample: kept at hand
         self._k_amb = 1.0 / cfg.R_th
         self._inv_c = 1.0 / cfg.C_th
 
     @property
     def factor(self) -> float:
         """R(T) / R_amb: what the winding's temperature does to its resistance."""
-        return 1.0 + self.cfg.alpha * (self.T - self.cfg.T_amb)
+        return 1.0 + self._alpha * (self.T - self._amb)
 
     def update(self, i: float, R: float, h: float) -> None:
         """``h`` s at current ``i`` (A) through ``R`` (ohm, the resistance at T)."""
-        self.T += h * (i * i * R - (self.T - self.cfg.T_amb) * self._k_amb) * self._inv_c
+        self.T += h * (i * i * R - (self.T - self._amb) * self._k_amb) * self._inv_c
 
     def cool(self, duration: float) -> None:
         """``duration`` s without current (a stop at 0 V): the exact decay toward ambient."""
         if duration > 0.0:
-            amb = self.cfg.T_amb
-            self.T = amb + (self.T - amb) * math.exp(-duration * self._k_amb * self._inv_c)
+            self.T = self._amb + (self.T - self._amb) * math.exp(-duration * self._k_amb * self._inv_c)
