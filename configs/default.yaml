@@ -5,7 +5,7 @@ loop:
   collect_window: 0.0012   # s after SYNC to wait for DRIVE_ENCODER + DRIVE_CURRENT
   wake_early: 0.0          # s: sleep to this long before each deadline, poll the rest (configs/lowlatency.yaml)
   spin_wait: false         # busy-poll for them (pin daemon and drive to different CPUs first)
-  missing_limit: 3         # consecutive missing/stale samples -> SAFE_STOP
+  missing_limit: 10        # consecutive missing/stale samples -> SAFE_STOP (20 ms: the drive's watchdog)
   drive_heartbeat_timeout: 0.35   # s
   status_decimation: 1     # CTRL_STATUS / CTRL_SIGNALS every N ticks
   start_ticks: 50          # good samples in a row before RUNNING (at start and on clear)

@@ -9,6 +9,7 @@ set -euo pipefail
 SMOFC_EXTRAS=test
 source "$(dirname "$0")/_env.sh"
 OUT=${OUT:-out/demo}
+CONFIG=${CONFIG:-configs/demo.yaml}  # the daemon's (scripts/bench/demo_stops.py runs variants)
 mkdir -p "$OUT"
 export SMOFC_BUS_DIR=${SMOFC_BUS_DIR:-$(mktemp -d /tmp/smofc-demo-XXXX)}
 pids=()
@@ -24,7 +25,7 @@ pids+=($!)
 smofc drive 2> "$OUT/drive.log" &
 pids+=($!)
 sleep 1
-smofc run --config configs/demo.yaml --rerun "save=$OUT/demo.rrd" 2> "$OUT/daemon.log" &
+smofc run --config "$CONFIG" --rerun "save=$OUT/demo.rrd" 2> "$OUT/daemon.log" &
 daemon=$!
 pids+=($daemon)
 echo "stack up (bus dir $SMOFC_BUS_DIR); ramp to 100 rpm ..."

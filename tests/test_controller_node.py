@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from hw.config import DriveConfig
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
                                       R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
@@ -49,15 +50,51 @@ def test_missing_limit_consecutive_missing_samples_stop_the_motor_and_fewer_do_n
     assert h.node.safe_stops == 1
 
 
+#: the README's bound on the true-speed error of the demo once the feedback is on the
+#: estimate, rpm; a blackout the loop rides through must not cost more than that
+RIDE_THROUGH_ERROR_RPM = 10.0
+
+
+@pytest.mark.parametrize("at_s", [1.0, 3.0], ids=["in-the-ramp", "holding"])
+def test_a_blackout_shorter_than_missing_limit_is_ridden_through_on_the_last_command(at_s):
+    """The default rides through missing_limit - 1 ticks without samples (18 ms at 500 Hz:
+    this VM stretches a busy tick to 6-13 ms several times a minute,
+    scripts/bench/stretch.py): the last command is held, the loop stays RUNNING, nothing is
+    detected, and the true speed stays within the README's 10 rpm of the reference. The
+    physics: 18 ms at the held voltage moves this motor by at most the reference's ramp
+    (50 rpm/s, 0.9 rpm) plus what the load and friction do meanwhile. The default limit is
+    at least the drive's own watchdog (cmd_timeout 20 ms, 10 ticks): the controller does
+    not give up before the drive would."""
+    cfg = DaemonConfig()
+    assert cfg.loop.missing_limit * cfg.core.period >= DriveConfig().drive.cmd_timeout - 1e-9
+    h = NodeHarness(cfg)
+    _running(h)
+    k0, gap = h.k, cfg.loop.missing_limit - 1
+    held, err = [], []
+    while h.k - k0 < int((at_s + 1.0) / cfg.core.period):
+        t = (h.k - k0) * cfg.core.period
+        blind = at_s <= t < at_s + gap * cfg.core.period
+        cmd = h.tick(speed=None if blind else "plant")
+        if blind:
+            held.append(cmd["voltage"])
+        if h.node.out is not None and t >= at_s:
+            err.append(abs(h.io.plant.state.w * 60 / (2 * math.pi) - h.node.out.w_ref))
+    assert len(held) == gap and len(set(held)) == 1 and held[0] != 0.0, held  # the last command, held
+    assert h.node.state == RUNNING and h.node.safe_stops == 0
+    assert h.node.counters.detections == 0 and h.node.mode == SENSOR_MODE
+    assert max(err) <= RIDE_THROUGH_ERROR_RPM, max(err)
+
+
 def test_samples_of_another_tick_are_stale_not_samples():
     h = NodeHarness()
     _running(h)
-    for _ in range(3):
+    n = h.cfg.loop.missing_limit
+    for _ in range(n):
         k = h.k
         h.tick(speed=None, extra=[("DRIVE_ENCODER", dict(position=0, speed_meas=100.0, counter=(k - 1) & 0xFFFF)),
                                   ("DRIVE_CURRENT", dict(current=0.1, voltage_applied=0.0, counter=(k - 1) & 0xFFFF,
                                                          current_limited=0, voltage_saturated=0))])
-    assert h.node.counters.stale_frames == 6 and h.node.state == SAFE_STOP and h.node.reason == R_MISSING
+    assert h.node.counters.stale_frames == 2 * n and h.node.state == SAFE_STOP and h.node.reason == R_MISSING
 
 
 def test_a_silent_drive_heartbeat_stops_after_the_timeout_to_the_tick():

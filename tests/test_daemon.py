@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from smofc_daemon.daemon.config import DaemonConfig
 from tests.conftest import SMOFC, run_cli, write_config
 from tests.drive_fixture import start_drive
 
@@ -43,12 +44,12 @@ def wait_running(node, p, timeout=20.0):
     return hb
 
 
-#: This 2-vCPU VM stalls processes for several milliseconds now and then (cyclictest sees
-#: it too; measurements.md), and the test process itself reads every frame. Tests that
-#: are not about the limits give the stack room: 10 missing samples (20 ms) before
-#: SAFE_STOP, a 100 ms drive watchdog. The limits themselves are tested with the
-#: defaults (3 samples, 20 ms) in the kill tests below.
-ROOMY = {"loop": {"missing_limit": 10}}
+#: This 2-vCPU VM stretches a busy tick to several milliseconds now and then
+#: (scripts/bench/stretch.py), and the test process itself reads every frame. Tests that
+#: are not about the limits give the stack a 100 ms drive watchdog; the limits themselves
+#: are tested with the defaults (missing_limit 10 samples, cmd_timeout 20 ms) in the kill
+#: tests below.
+ROOMY: dict = {}
 
 
 @pytest.fixture
@@ -136,7 +137,7 @@ def strict_stack(bus_env, channel, procs, tmp_path):
         yield drive, daemon, node
 
 
-def test_drive_killed_gives_safe_stop_within_three_periods(strict_stack):
+def test_drive_killed_gives_safe_stop_after_missing_limit_periods(strict_stack):
     drive, daemon, node = strict_stack
     node.seen.clear()
     node.pump(time.monotonic() + 0.3)
@@ -150,7 +151,8 @@ def test_drive_killed_gives_safe_stop_within_three_periods(strict_stack):
     stops = [v["counter"] for _, v in node.seen["CTRL_STATUS"] if v["mode"] == 2 and v["counter"] in pos and pos[v["counter"]] > k_last]
     assert stops, "no SAFE_STOP after the drive died"
     k_stop = pos[stops[0]]
-    assert 0 < k_stop - k_last <= 3  # SYNC ticks from the last answer to SAFE_STOP
+    # SYNC ticks from the last answer to SAFE_STOP: the default limit, not more
+    assert 0 < k_stop - k_last <= DaemonConfig().loop.missing_limit
     hb = node.wait_for("CTRL_HEARTBEAT", 1.0)
     assert hb["state"] == SAFE_STOP and hb["reason"] == 2  # samples_missing
     cmds = [v for _, v in node.seen["VOLTAGE_CMD"] if pos.get(v["counter"], -1) > k_stop]

@@ -4,10 +4,12 @@ injected at ~6 s, the report it prints. Its promises are the README's demo table
 SAFE_STOP, no false detection, one switch to the estimate, detected faster than the
 paper, the true speed held once on the estimate.
 
-With the defaults a stall of the machine of 3 samples (6 ms) stops the motor, and the
-demo does not restart it: the README says so and that stop is the promised reaction,
-not a defect. A run that stopped is therefore run again (at most ``RUNS`` in all) only
-when its one cause was samples missing, as its log says; any other stop fails at once."""
+The defaults ride through up to 9 missing samples (18 ms) on the last command, the
+stretched ticks this VM gives a busy process several times a minute
+(scripts/bench/stretch.py); 10 in a row stop the motor, and the demo does not restart it:
+that stop is the promised reaction, not a defect. A run that stopped is therefore run
+again (at most ``RUNS`` in all) only when its one cause was samples missing, as its log
+says; any other stop fails at once."""
 
 from __future__ import annotations
 

@@ -16,7 +16,8 @@ class LoopConfig:
     wake_early: float = param(0.0, "s", "sleep until this long before each deadline, then busy-wait to it: on a VM a core that "
                               "slept runs the tick ~4x slower (measured); costs wake_early/period of a core", min=0, max=0.001)
     spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
-    missing_limit: int = param(3, "", "consecutive missing/stale samples -> SAFE_STOP (3: within 3 periods of the last good one)", min=1, max=1000)
+    missing_limit: int = param(10, "", "consecutive missing/stale samples -> SAFE_STOP, the last command held meanwhile (10: "
+                               "20 ms at 500 Hz, the drive's own watchdog; README: Supervision)", min=1, max=1000)
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
     start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
