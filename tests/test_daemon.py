@@ -46,16 +46,15 @@ def wait_running(node, p, timeout=20.0):
 
 #: This 2-vCPU VM stretches a busy tick to several milliseconds now and then
 #: (scripts/bench/stretch.py), and the test process itself reads every frame. Tests that
-#: are not about the limits give the stack a 100 ms drive watchdog; the limits themselves
-#: are tested with the defaults (missing_limit 10 samples, cmd_timeout 20 ms) in the kill
-#: tests below.
-ROOMY: dict = {}
+#: are not about the limits give the stack a 100 ms drive watchdog; the daemon runs its
+#: defaults (missing_limit 10 samples), and the limits themselves are tested with the
+#: drive's default too (cmd_timeout 20 ms) in the kill tests below.
 
 
 @pytest.fixture
 def stack(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
-    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
         yield drive, daemon, node
@@ -188,7 +187,7 @@ def test_sigterm_ends_with_0_v_enable_off_and_exit_0(stack, procs):
 def test_clear_is_refused_while_the_drive_is_gone_and_one_clear_brings_the_loop_back(bus_env, channel, procs,
                                                                                       tmp_path):
     drive, node = start_drive(procs, tmp_path, channel)
-    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
         os.kill(drive.pid, signal.SIGKILL)
@@ -291,7 +290,7 @@ def test_speed_ref_changes_the_running_reference(stack, channel):
 
 def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
-    daemon = start_daemon(procs, tmp_path, channel, {**ROOMY, "security": {"accept_remote_reference": False}})
+    daemon = start_daemon(procs, tmp_path, channel, {"security": {"accept_remote_reference": False}})
     with node:
         wait_running(node, daemon)
         assert run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel]).returncode == 0

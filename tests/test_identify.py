@@ -53,7 +53,7 @@ def identify(procs, node, tmp_path, channel, args=(), name="identify", timeout=1
     """Run `smofc identify` while the test's node records the drive's frames; return
     (exit code, stderr text, out dir). The config it is given gives the loop room for
     this VM's bad stretches, which are not what is tested: 50 missing samples (100 ms,
-    under the test drive's watchdog) before SAFE_STOP, where tests/test_daemon.py ROOMY's
+    under the test drive's watchdog) before SAFE_STOP, where the default
     10 (20 ms) stopped a run on a 26 ms stall in a fresh-clone CI run, and 10 good
     samples in a row to start on, not 50 (through a stretch of this VM losing a sample
     in 20, 50 in a row can take longer than identify's 3 s wait for the drive);

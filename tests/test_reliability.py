@@ -28,7 +28,7 @@ from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED, R_IMPLAUSIBLE,
 from tests.conftest import ROOT, SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.drive_fixture import start_drive
 from tests.node_harness import NodeHarness
-from tests.test_daemon import ROOMY, RUNNING, SAFE_STOP, start_daemon, wait_running
+from tests.test_daemon import RUNNING, SAFE_STOP, start_daemon, wait_running
 
 C = Codec()
 ALL_IDS = sorted(C.ids.values()) + [0x7FF, 0x000]
@@ -235,7 +235,7 @@ def test_restarted_drive_comes_back_by_itself_with_auto_recover(bus_env, channel
 
 def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.02}})
-    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
         os.kill(daemon.pid, signal.SIGKILL)
@@ -245,7 +245,7 @@ def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env,
         node.seen.clear()
         node.pump(time.monotonic() + 0.5)  # nobody commands it: it stays latched at 0 V
         assert {v["state"] for _, v in node.seen["DRIVE_HEARTBEAT"]} == {2}
-        daemon2 = start_daemon(procs, tmp_path, channel, ROOMY, name="daemon2")
+        daemon2 = start_daemon(procs, tmp_path, channel, name="daemon2")
         wait_running(node, daemon2)  # its enable = 0 commands acknowledge the latch, then it enables
         assert node.wait_for("DRIVE_HEARTBEAT", 2.0, pred=lambda v: v["state"] == 1) is not None  # ENABLED
         node.seen.clear()
@@ -256,7 +256,7 @@ def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env,
 
 def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
-    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    daemon = start_daemon(procs, tmp_path, channel)
     code = "import can, time; b = can.Bus(interface='localbus', channel=%r); time.sleep(60)" % channel
     with node:
         wait_running(node, daemon)
@@ -275,7 +275,7 @@ def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, t
 
 def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_env, channel, procs, tmp_path):
     drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
-    daemon = start_daemon(procs, tmp_path, channel, ROOMY)
+    daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
         r = run_cli(["inject", "abrupt", "--magnitude", "9000", "--can-channel", channel])  # 9,100 rpm read
@@ -321,7 +321,7 @@ def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs
     loop ticks on through it. What the flood costs the loop's timing is a benchmark
     (scripts/bench/abuse.py: beside the flooder on another channel, same run), not this
     test: the flooder takes a core of two, and this VM's own stalls decide the rest."""
-    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, ROOMY)
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, {})
     node.close()  # the test node would consume them: leave the flood to the stack
     report = tmp_path / "flood.json"
     fz = procs.start([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel, "--frames", "50000",
@@ -348,7 +348,7 @@ def test_stale_samples_flooding_a_used_id_are_counted_and_never_used(bus_env, ch
     tracking bound). ``auto_recover`` rides out a stall of this VM under the load (a
     SAFE_STOP for samples_missing is not what is tested here)."""
     node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}},
-                                                 {"loop": {**ROOMY["loop"], "auto_recover": True}})
+                                                 {"loop": {"auto_recover": True}})
     node.pump(time.monotonic() + 2.5)  # the 2 s ramp to 100 rpm
     node.clear()
     n = 0
@@ -407,7 +407,7 @@ def test_gated_commands_are_refused_counted_and_reported_by_both_nodes(bus_env, 
 
 
 def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, procs, tmp_path):
-    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {}, ROOMY)
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {}, {})
     node.close()
     out = subprocess.run(["ss", "-Htulnp"], capture_output=True, text=True).stdout
     ours = [ln for ln in out.splitlines() if f"pid={drive.pid}," in ln or f"pid={daemon.pid}," in ln]

@@ -11,8 +11,8 @@ watchdog (0.6 s: 30 periods, past the daemon's 25 missing samples, so the daemon
 first), the drive heartbeat's timeout (2 s, not 0.35: a guest on a loaded host stopped
 on drive_heartbeat_lost between two tests), and room for the guest's stalls while a tool
 starts (25 missing samples, 0.5 s, before SAFE_STOP: a guest stalled the drive's answers
-for 10 periods while `smofc inject clear` started, and the 10 first chosen from
-``tests/test_daemon.py`` ROOMY stopped the loop); the drive and the daemon run under
+for 10 periods while `smofc inject clear` started, and the 10 first chosen, the
+native default, stopped the loop); the drive and the daemon run under
 SCHED_FIFO at the shipped units' priorities (70, 80), since a tool starting beside the
 loop otherwise takes the guest's CPU from it for over 100 ms (measured: `smofc status` stopped the loop on missing samples); the
 plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms before the

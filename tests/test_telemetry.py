@@ -20,7 +20,7 @@ from smofc_daemon.telemetry.rerun_sink import SCALARS, TRUE_SPEED
 from smofc_daemon.telemetry.ring import FIELDS, RingReader, RingWriter
 from tests.conftest import ROOT, SMOFC, _alive, run_cli, wait_for, write_config
 from tests.drive_fixture import start_drive
-from tests.test_daemon import ROOMY, RUNNING, wait_running
+from tests.test_daemon import RUNNING, wait_running
 
 STREAMS = list(SCALARS)  # every per-tick stream of the daemon
 
@@ -133,7 +133,7 @@ def test_sim_writes_the_same_streams(tmp_path):
 
 
 def start_daemon_with(procs, tmp_path, channel, telemetry: dict, extra=None, name="daemon"):
-    cfg = {"can": {"interface": "localbus", "channel": channel}, "telemetry": telemetry, **ROOMY}
+    cfg = {"can": {"interface": "localbus", "channel": channel}, "telemetry": telemetry}
     for k, v in (extra or {}).items():
         cfg[k] = v
     path = write_config(tmp_path, f"{name}.yaml", cfg)
