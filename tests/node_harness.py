@@ -75,6 +75,12 @@ class NodeHarness:
         self.k += 1
         return v
 
+    def skip_cycle(self) -> None:
+        """A cycle the loop overran: no SYNC, no command; the drive holds its voltage."""
+        self.io.plant.advance(self.v_applied, self.period_ns / 1e9)
+        self.t_ns += self.period_ns
+        self.k += 1
+
     def run_until(self, pred, limit: int, **kw) -> int:
         """Tick until ``pred(node)`` (at most ``limit`` ticks); the ticks taken."""
         for n in range(limit):

@@ -4,7 +4,22 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import subprocess
 from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def build_c(source: str, tmp: Path, libs: tuple[str, ...] = ()) -> Path:
+    """Compile ``scripts/bench/<source>`` with gcc -O2 into ``tmp`` (gcc installed from
+    Debian if missing); the executable's path."""
+    if shutil.which("gcc") is None:
+        subprocess.run(["apt-get", "install", "-y", "-qq", "gcc"], check=False, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+    exe = tmp / Path(source).stem
+    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / source), *libs], check=True)
+    return exe
 
 
 def emit(result: dict, out: str | None) -> int:

@@ -23,20 +23,21 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchout import emit  # noqa: E402
+from smofc_common.config import deep_merge  # noqa: E402
 
 
 def _config(variant: str, tmp: Path, n: int) -> Path:
     cfg = yaml.safe_load((ROOT / "configs" / "demo.yaml").read_text())
     for kv in filter(None, variant.split(",")):
         key, value = kv.split("=", 1)
-        *path, last = key.split(".")
-        d = cfg
-        for p in path:
-            d = d.setdefault(p, {})
-        d[last] = yaml.safe_load(value)
+        change: object = yaml.safe_load(value)
+        for part in reversed(key.split(".")):
+            change = {part: change}
+        cfg = deep_merge(cfg, change)
     p = tmp / f"variant{n}.yaml"
     p.write_text(yaml.safe_dump(cfg))
     return p

@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import select
-import shutil
 import signal
 import socket
 import struct
@@ -43,7 +42,9 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
 
+from benchout import build_c  # noqa: E402
 from smofc_common.procs import terminate  # noqa: E402
 
 #: localbus record layout (time, arbitration id, flags, length) + data: the same bytes the
@@ -223,15 +224,6 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
 
 
 # ------------------------------------------------------------------------- C
-def build_c(tmp: Path) -> Path:
-    if shutil.which("gcc") is None:
-        subprocess.run(["apt-get", "install", "-y", "-qq", "gcc"], check=False, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
-    exe = tmp / "floor_exchange"
-    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "floor_exchange.c")], check=True)
-    return exe
-
-
 def bare_c(exe: Path, seconds: float, period_us: int, window_us: int, nice: int) -> dict:
     ticks = int(seconds * 1e6 / period_us)
     out = subprocess.run([str(exe), str(ticks), str(period_us), str(window_us), str(nice)], capture_output=True,
@@ -417,7 +409,7 @@ def main() -> int:
                           drive_config=drive_cfg) for i in range(a.reps)]
             out["stack"] = runs[0] if a.reps == 1 else runs
             return _emit(out, a.out)
-        exe = None if a.no_c else build_c(tmp)
+        exe = None if a.no_c else build_c("floor_exchange.c", tmp)
         floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
         cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
         st = stack(a.stack_seconds, a.period_us, tmp, "default", run_config=run_cfg, drive_config=drive_cfg)

@@ -59,11 +59,9 @@ def run(timing: str, skip: float, burst: int, seed: int, seconds: float) -> dict
         hb = False  # the drive's heartbeat does not wait for SYNC: one due meanwhile comes now
         if skip and rnd.random() < skip:
             n = rnd.randint(1, burst)
-            for _ in range(n):  # no SYNC, no command: the drive holds its voltage
+            for _ in range(n):
                 hb |= h.k % hb_every == 0
-                h.io.plant.advance(h.v_applied, period)
-                h.t_ns += h.period_ns
-                h.k += 1
+                h.skip_cycle()
             skipped += n
         h.tick(heartbeat=hb or h.k % hb_every == 0)
         if (h.k - k0) * period >= 5.0:

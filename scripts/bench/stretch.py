@@ -22,7 +22,6 @@ import argparse
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -32,7 +31,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from benchout import emit  # noqa: E402
+from benchout import build_c, emit  # noqa: E402
 
 
 def python_worker(seconds: float, work_us: float, period_us: float, nice: int) -> dict:
@@ -75,15 +74,6 @@ def python_worker(seconds: float, work_us: float, period_us: float, nice: int) -
             "exec_gt_6ms": sum(e > 6e-3 for e in ex), "exec_gt_18ms": sum(e > 18e-3 for e in ex)}
 
 
-def _c_exe(tmp: Path) -> Path:
-    if shutil.which("gcc") is None:
-        subprocess.run(["apt-get", "install", "-y", "-qq", "gcc"], check=False, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL)
-    exe = tmp / "stretch_work"
-    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "stretch_work.c"), "-lm"], check=True)
-    return exe
-
-
 def side_by_side(kind: str, exe: Path | None, a) -> list[dict]:
     """``a.procs`` workers of ``kind`` at once (each its own process); their summaries."""
     args = [str(a.seconds), str(a.work_us_now), str(a.period_us), str(a.nice)]
@@ -115,7 +105,7 @@ def main() -> int:
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        exe = _c_exe(Path(tmp))
+        exe = build_c("stretch_work.c", Path(tmp), ("-lm",))
         rows = []
         for w in [float(x) for x in a.work_us.split(",")]:
             a.work_us_now = w
