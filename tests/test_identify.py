@@ -12,6 +12,7 @@ import json
 import os
 import random
 import signal
+import statistics
 import subprocess
 import time
 
@@ -117,8 +118,12 @@ def test_identify_dry_run_finds_a_motor_within_the_bounds_and_writes_no_configur
 
 
 def _closed_loop(node, seconds: float) -> tuple[float, set, int]:
-    """Record ``seconds`` of a running loop: (estimate RMS against the drive's true speed
-    after the first 6 s, rpm; the modes seen; switches to the estimate)."""
+    """Record ``seconds`` of a running loop: (the estimate's RMS against the drive's true
+    speed, rpm: the median over its 1 s windows after the first 6 s; the modes seen;
+    switches to the estimate). The median of windows, not the RMS of the whole: a stall
+    of this VM (missed samples, the estimate up to ~5 rpm off for a few ticks) lands in
+    one run and not the other and moves the whole's RMS by ~30 % (1.25 against 0.95 in a
+    CI run), while a model error biases every window."""
     node.clear()
     node.pump(time.monotonic() + seconds)
     status = {v["counter"]: v for _, v in node.seen["CTRL_STATUS"]}
@@ -127,15 +132,17 @@ def _closed_loop(node, seconds: float) -> tuple[float, set, int]:
     err = [status[k]["omega_hat"] - truth_by_k[k] for k in ks]
     modes = [status[k]["mode"] for k in sorted(status)]
     switches = sum(1 for a, b in zip(modes, modes[1:]) if a == 0 and b == 1)
-    rms = (sum(e * e for e in err) / len(err)) ** 0.5
-    return rms, set(modes), switches
+    n = int(1.0 / 0.002)
+    windows = [(sum(e * e for e in err[j:j + n]) / n) ** 0.5 for j in range(0, len(err) - n + 1, n)]
+    assert len(windows) >= 20, len(windows)
+    return statistics.median(windows), set(modes), switches
 
 
 def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, channel, procs, tmp_path):
-    """Seed 1's motor: identify it, then 30 s of the loop on identified.yaml and 30 s on a
-    configuration holding the true parameters (same drive): zero false alarms, the
-    estimate's RMS (12,000 samples each, after the first 6 s) at most 1.2x the true
-    configuration's; then a disconnect is detected within 2 samples."""
+    """Seed 1's motor: identify it, then 30 s of the loop on identified.yaml and 30 s on
+    the same file with the true model (same drive): zero false alarms, the estimate's RMS
+    (the median of 24 1 s windows each, after the first 6 s) at most 1.2x the true
+    model's; then a disconnect is detected within 2 samples."""
     f = draw(1)
     drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout": 0.1}})
     with node:
@@ -151,8 +158,10 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
         ident = yaml.safe_load((out / "identified.yaml").read_text())
         assert ident["can"]["channel"] == channel and ident["loop"]["missing_limit"] == 50
         assert ident["core"]["model"]["R"] == pytest.approx(res["params"]["R"], rel=1e-5)
-        true_cfg = write_config(tmp_path, "true.yaml", {"can": ident["can"], "loop": ident["loop"],
-                                                         "core": {"model": truth(f)}})
+        # the true model under the same derived settings (observer gains, allowance, PI
+        # gains): what is compared is the model identify found, not the defaults' observer
+        # against the one it derived (k2 48.9 against 80: a smoother estimate)
+        true_cfg = write_config(tmp_path, "true.yaml", deep_merge(ident, {"core": {"model": truth(f)}}))
         rms = {}
         for name, path in (("true", true_cfg), ("identified", out / "identified.yaml")):
             daemon = procs.start(SMOFC + ["run", "--config", str(path)], name=name)  # the file as it is
