@@ -4,9 +4,10 @@ disconnected at 16 s and reconnected at 24 s, at 100 rpm. Prints one JSON line p
 (allowances, latency, seed): false alarms before the fault, the detection, the
 re-admission after the reconnection and the events after it (false alarms again).
 
-The default's allowances are drawn at 2 ms; at 20 ms the observer's residual is larger
-and the default raises false alarms every few seconds; tests/test_socketcan.py's
-GUEST_TIMING takes its allowances from this run.
+The default's allowances are drawn at 2 ms; at 20 ms they hold at 4.3 and 8 ms of
+latency but raise false alarms every few seconds at 14 ms, which the guest's SYNC ->
+command reaches; tests/test_socketcan.py's GUEST_TIMING takes its allowances from this
+run.
 
     python scripts/guest_detector.py
     python scripts/guest_detector.py --set fdi.cusum_drift_rpm=3 --set fdi.fast_drift_rpm=12

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from smofc_daemon.core.config import ControllerConfig, FdiConfig, ModelParams, ReferenceConfig
-from smofc_daemon.core.controllers import ItsmCascade, PiCascade, SmcCascade
+from smofc_daemon.core.controllers import ItsmCascade, PiCascade, SmcCascade, current_step_gain, period_scaling
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR, FaultDetector
 from smofc_daemon.core.reference import Reference
 
@@ -197,6 +197,53 @@ def test_full_cascade_on_the_plant_current_follows_its_reference(kind):
     st = plant.state
     assert abs(st.i - c.i_ref) < 0.02
     assert abs(st.w - w_ref) * 60 / (2 * math.pi) < (3.0 if kind == "smc" else 0.5)
+
+
+@pytest.mark.parametrize("kind", ["itsm", "pi"])
+def test_at_ten_times_the_design_period_the_current_loop_settles_instead_of_alternating(kind):
+    """At a 20 ms period (the SocketCAN guest's; 10x the 2 ms the gains are drawn for, 2x
+    the winding's L/R of 10 ms) on the plant of the test above: the current loop's gains
+    scaled to move i each sample as at 2 ms (controllers.period_scaling). Unscaled, a
+    sample moves i by more than twice its error: i - i_ref changes sign every sample
+    (ITSM, 1.00 of them) or grows (PI: the speed swung -40..220 rpm). Bounds: sign changes
+    in under half the samples (an alternating loop has all of them); the speed within 10 %
+    of 100 rpm (the stack's tracking promise, tests/test_daemon.py) for ITSM, whose speed
+    loop's super-twisting terms limit-cycle at this period (+-5 %), and 0.5 rpm for PI as
+    at 2 ms."""
+    from hw.plant import FrictionParams, LoadEvent, Plant, PlantParams
+
+    h = 0.02
+    plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
+                              loads=[LoadEvent(kind="step", magnitude=0.02)]))
+    m = ModelParams(command_delay=0.0)
+    c = {"itsm": ItsmCascade, "pi": PiCascade}[kind](m, ControllerConfig(kind=kind), h)
+    w_ref = 100 / (60 / (2 * math.pi))
+    err, rpm = [], []
+    for k in range(int(6.0 / h)):
+        st = plant.state
+        v = c.output(w_ref, 0.0, st.w, st.i)
+        if k * h > 4.0:
+            err.append(c.i_ref - st.i)
+            rpm.append(st.w * 60 / (2 * math.pi))
+        c.update()
+        plant.advance(v, h)
+    changes = sum(1 for a, b in zip(err, err[1:]) if a * b < 0) / (len(err) - 1)
+    assert changes < 0.5, changes
+    assert max(abs(x - 100.0) for x in rpm) < (10.0 if kind == "itsm" else 0.5), (min(rpm), max(rpm))
+
+
+def test_period_scaling_is_none_at_the_design_period_and_restores_its_per_sample_gain_beyond():
+    """At or below design_period_s the gains act as written (factors exactly 1.0: results
+    at 2 ms bit-identical to an unscaled cascade); at 20 ms a correction term's per-sample
+    effect on i, g(h) ku, is the one it has at 2 ms, g(h_d)."""
+    m, cfg = ModelParams(), ControllerConfig()
+    assert period_scaling(m, cfg, 0.002) == (1.0, 1.0) and period_scaling(m, cfg, 0.001) == (1.0, 1.0)
+    ku, ki = period_scaling(m, cfg, 0.02)
+    assert current_step_gain(m, 0.02) * ku == pytest.approx(current_step_gain(m, 0.002), rel=1e-12)
+    assert ki == pytest.approx(0.1) and ku == pytest.approx(0.2108, abs=1e-3)
+    # the exact step of the winding's lag: h for h << L/R, L/R for h >> L/R
+    assert current_step_gain(m, 1e-6) == pytest.approx(1e-6, rel=1e-3)
+    assert current_step_gain(m, 1.0) == pytest.approx(m.L / m.R, rel=1e-9)
 
 
 def test_reference_profiles_and_their_derivatives():

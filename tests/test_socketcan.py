@@ -19,8 +19,8 @@ plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms befor
 SYNC, not 2 (measured side by side in one guest, scripts/bench/guest_period.py: 1
 overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms, the drive at 0.46 of a CPU, against
 10 overruns, 10.8 ms and 0.71 at 200 us and 2 ms; the guest's Python runs 17-25x
-slower than here, from day to day). The speed bounds there are the lockstep
-simulator's at that period and sub-step. On a kernel with vcan0
+slower than here, from day to day). The speed bounds there are drawn in exact time at
+that period and sub-step (at the bounds below). On a kernel with vcan0
 the shipped configs run unchanged at 2 ms with the local-bus tests' bounds. The loop's
 timing claims are those of the native benchmarks; these tests are about function.
 
@@ -50,13 +50,13 @@ CAN = yaml.safe_load((ROOT / "configs" / "can-socketcan.yaml").read_text())["can
 SC = ["--can-interface", CAN["interface"], "--can-channel", CAN["channel"]]
 RUNNING, SAFE_STOP = 2, 3
 DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
-#: the detector's allowances at the guest's period: the default's are drawn at 2 ms, and at
-#: 20 ms the residual is larger. The simulator at the guest's timing (scripts/guest_detector.py:
-#: 20 ms, 1 ms sub-step, 4.3-14 ms latency, seeds 1-3, a sensor disconnected at 16 s and
-#: reconnected at 24 s): the default raises 0-7 false alarms in the 16 s before the fault and
-#: re-admits the sensor 0.4-15.9 s after it is back (a CI run here waited 20 s in vain);
-#: these raise none and re-admit in 0.26-0.58 s, the disconnect detected in one sample as
-#: with the default
+#: the detector's allowances at the guest's period: the default's are drawn at 2 ms. The
+#: simulator at the guest's timing (scripts/guest_detector.py: 20 ms, 1 ms sub-step, 4.3-14
+#: ms latency, seeds 1-3, a sensor disconnected at 16 s and reconnected at 24 s): the
+#: default raises none at 4.3 and 8 ms of latency, but 5-8 false alarms in the 16 s before
+#: the fault at 14 ms (the guest's SYNC -> command reaches it) and re-admits the sensor
+#: 0.6-4.0 s after it is back; these raise none at any of them and re-admit in 0.30-0.52 s,
+#: the disconnect detected in one sample as with the default
 GUEST_FDI = {"cusum_drift_rpm": 5.0, "fast_drift_rpm": 20.0}
 #: the guest's period and what scales with it (module docstring); none natively
 GUEST_TIMING = {
@@ -70,14 +70,14 @@ PERIOD = 0.02 if GUEST else 0.002
 #: a tool's run: its start (imports) and its own listening
 TOOL_S = 120.0 if GUEST else 30.0
 #: the true speed's bound, fault-free on the sensor: 10 % of the reference at 2 ms (the
-#: local-bus stack test, tests/test_daemon.py); in the guest 1.5x the simulator's worst
-#: error over seeds 1-3 at its period, sub-step and latency: 23.0 rpm (smofc sim
-#: --scenario fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000
-#: --set command_delay_us=4300: SYNC -> command p50 on vcan0 in the guest, 4.1-4.3 ms,
-#: docs/bench/transport-guest.json, modelled to the 1 ms sub-step). At the 0.5 ms the
-#: bound was first drawn at, the simulator's worst was 12.8 rpm, and a guest on a loaded
-#: host went past 1.5x that on the estimate (20.3 rpm): the latency, not the load
-TRACK_BOUND_RPM = 34.6 if GUEST else 10.0
+#: local-bus stack test, tests/test_daemon.py); in the guest 1.5x the worst in exact time at
+#: its timing with its overruns: scripts/bench/skipped_cycles.py --seeds 10 (the node and
+#: the drive's plant at 20 ms, 1 ms sub-step, 10 % of ticks preceded by 1-3 skipped
+#: cycles, about as often as the guest's loop overruns) keeps it within 80.5-119.6 rpm
+#: (94.0-106.6 without the skips; the simulator at the guest's latency, smofc sim
+#: --scenario fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000 --set
+#: command_delay_us=4300, within 10.7 rpm over seeds 1-3)
+TRACK_BOUND_RPM = 29.4 if GUEST else 10.0
 #: on the estimate after an abrupt fault: 5 % at 2 ms (tests/test_daemon.py; the
 #: simulator's dip is 2.4 %). In the guest the test is of function, not of quality: the
 #: switch holds and the motor neither stops nor runs away, every true-speed sample within

@@ -142,6 +142,9 @@ class SmcGains:
 @dataclass
 class ControllerConfig:
     kind: str = param("itsm", choices=["itsm", "pi", "smc"])
+    design_period_s: float = param(0.002, "s", "the control period the gains are drawn for: at a longer core.period "
+                                   "the current loop's gains are scaled to move the current each sample as they do "
+                                   "at this one (controllers.period_scaling); at it or shorter, as written", gt=0)
     speed: SpeedLoopGains = field(default_factory=SpeedLoopGains)
     current: CurrentLoopGains = field(default_factory=CurrentLoopGains)
     pi: PiGains = field(default_factory=PiGains)

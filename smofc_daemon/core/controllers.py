@@ -46,9 +46,32 @@ def _clamp(x: float, lim: float) -> tuple[float, int]:
     return x, 0
 
 
+def current_step_gain(model: ModelParams, h: float) -> float:
+    """A per sample of a current-loop correction of 1 A/s (in V = L (... + u)): over a
+    sample of ``h`` s the winding's first-order lag (L/R) moves i by (1 - e^(-h R/L)) L/R u,
+    A per (A/s). Continuous-time design assumes h u (h << L/R)."""
+    tau = model.L / model.R
+    return -math.expm1(-h / tau) * tau
+
+
+def period_scaling(model: ModelParams, cfg: ControllerConfig, h: float) -> tuple[float, float]:
+    """(ku, ki): what the current loop's feedback gains are multiplied by at a control
+    period ``h`` longer than ``cfg.design_period_s``, so that each sample moves the current
+    as a sample at the design period does (the loop's discrete response, step for step,
+    is the one the gains were drawn for): ku = g(h_d)/g(h) on a correction term,
+    ki = h_d/h more on what an integral gathers in a sample. At a 20 ms period on
+    L/R = 10 ms the unscaled current loop of 2 ms gains moves i by more than twice its
+    error in a sample (it alternates sample to sample); (1.0, 1.0) at or below h_d."""
+    h_d = cfg.design_period_s
+    if h <= h_d:
+        return 1.0, 1.0
+    return current_step_gain(model, h_d) / current_step_gain(model, h), h_d / h
+
+
 class _Cascade:
     def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float):
         self.m, self.cfg, self.h = model, cfg, h
+        self.ku, self.ki = period_scaling(model, cfg, h)
         self.i_ref = 0.0
         self.v = 0.0
         self.sigma_w = 0.0
@@ -72,6 +95,10 @@ class ItsmCascade(_Cascade):
         self.I_sw = 0.0  #: Int sign sigma_w
         self.I_ei = 0.0
         self.I_si = 0.0
+        gi, ku, ki = cfg.current, self.ku, self.ki
+        # the current loop's gains at this period (period_scaling): Gamma_i in the
+        # command, Gamma_i in sigma_i's integral, kappa31, kappa32
+        self._gi_u, self._gi_s, self._k31, self._k32 = gi.gamma * ku, gi.gamma * ki, gi.k31 * ku, gi.k32 * ku * ki
 
     def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
         m, g, gi = self.m, self.cfg.speed, self.cfg.current
@@ -83,10 +110,10 @@ class ItsmCascade(_Cascade):
         self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
         ei = self.i_ref - i
         pei = spow(ei, gi.beta)
-        si = ei + gi.gamma * self.I_ei
+        si = ei + self._gi_s * self.I_ei
         self._ei, self._pei, self.sigma_i = ei, pei, si
         # di_ref/dt: the filtered difference of i_ref up to the previous sample.
-        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + gi.gamma * pei + gi.k31 * spow(si, 0.5) + gi.k32 * self.I_si
+        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + self._gi_u * pei + self._k31 * spow(si, 0.5) + self._k32 * self.I_si
         self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
         return self.v
 
@@ -112,6 +139,7 @@ class PiCascade(_Cascade):
         super().__init__(model, cfg, h)
         self.I_w = 0.0
         self.I_i = 0.0
+        self._kp_i, self._ki_i = cfg.pi.kp_i * self.ku, cfg.pi.ki_i * self.ku * self.ki  #: at this period
 
     def output(self, w_ref, dw_ref, w_c, i):
         p, m = self.cfg.pi, self.m
@@ -120,7 +148,7 @@ class PiCascade(_Cascade):
         self.i_ref, self._sat_i = _clamp(p.kp_w * e + p.ki_w * self.I_w, m.i_max)
         ei = self.i_ref - i
         self._ei, self.sigma_i = ei, ei
-        self.v, self._sat_v = _clamp(p.kp_i * ei + p.ki_i * self.I_i, m.v_max)
+        self.v, self._sat_v = _clamp(self._kp_i * ei + self._ki_i * self.I_i, m.v_max)
         return self.v
 
     def update(self):
@@ -134,6 +162,10 @@ class PiCascade(_Cascade):
 class SmcCascade(_Cascade):
     """First-order sliding mode with a boundary layer (sat instead of sign), both loops."""
 
+    def __init__(self, model, cfg, h):
+        super().__init__(model, cfg, h)
+        self._k_i = cfg.smc.k_i * self.ku  #: at this period
+
     def output(self, w_ref, dw_ref, w_c, i):
         g, m = self.cfg.smc, self.m
         e = w_ref - w_c
@@ -142,7 +174,7 @@ class SmcCascade(_Cascade):
         self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
         ei = self.i_ref - i
         self.sigma_i = ei
-        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + g.k_i * max(-1.0, min(1.0, ei / g.phi_i))
+        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + self._k_i * max(-1.0, min(1.0, ei / g.phi_i))
         self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
         return self.v
 
