@@ -12,7 +12,7 @@ it ever comes), and the drive latches its sensors at that instant. Once the cycl
 command is in, the voltage is known until the next SYNC's command, so the drive then
 integrates the plant up to the instant, samples and encodes the answers (in the
 command's own wake-up: ``presync_us`` 2000 at 500 Hz; a smaller value defers it to a
-timer wake-up of its own, which costs more than it buys, README Performance); the SYNC
+timer wake-up of its own, which costs more than it buys, docs: Performance); the SYNC
 itself only puts its counter in and sends them. Until the clock is
 locked (the first SYNCs, a new master), after an overrun of the master (a SYNC more than
 a period after the latch) and whenever the latch could not be taken, the drive samples
@@ -46,7 +46,7 @@ from hw.config import DriveConfig
 from hw.faults import KIND_BY_CODE, FaultError, make_fault
 from hw.drive_io import DriveIO
 from hw.plant import PlantState
-from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
+from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes, flag_masks
 from hw.sensors import wrap_signed
 from hw.sync_clock import SyncClock
 from smofc_common.frameio import FrameIO, message_flags
@@ -60,8 +60,10 @@ STATE_NAMES = choice_names("DRIVE_HEARTBEAT", "state")
 DISABLED, ENABLED, WATCHDOG, ESTOP, FAULT = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED", "WATCHDOG",
                                                        "ESTOP", "FAULT")
 
-# error_flags bits (DRIVE_HEARTBEAT; also documented in the DBC)
-F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = (1 << k for k in range(6))
+# error_flags bits, from DRIVE_HEARTBEAT.error_flags's comment in the DBC, named here
+F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = flag_masks(
+    "DRIVE_HEARTBEAT", "error_flags", "current limit active", "voltage saturated", "bad frame seen",
+    "injection refused", "plant state non-finite", "command out of range")
 
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
 #: how far behind now idle integration stays while the cycle's command is awaited (it is

@@ -27,7 +27,7 @@ from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.core import ControlCore
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project's tests/, not installed
-from tests.test_socketcan import GUEST_FDI  # noqa: E402
+from tests.support.guest import GUEST_FDI  # noqa: E402
 
 FAULT_AT, RECONNECT_AT, DURATION = 16.0, 24.0, 60.0
 GUEST = {"core.period": 0.02, "plant.substep_us": 1000}

@@ -23,7 +23,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.test_identify import BOUNDS, draw, plant_config, truth  # noqa: E402
+from tests.support.motors import BOUNDS, draw, plant_config, truth  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 

@@ -16,7 +16,6 @@ import argparse
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -176,7 +175,7 @@ def main() -> int:
     drive = subprocess.Popen(SMOFC + ["drive", "--config", str(out / "drive.yaml"), "--stats-json",
                                       str(out / "drive-stats.json")], env=env, cwd=ROOT, stdout=dlog, stderr=subprocess.STDOUT)
     time.sleep(1.5)
-    daemon = subprocess.Popen(SMOFC + ["run", "--config", str(out / "daemon.yaml"), "--timing-json",
+    daemon = subprocess.Popen(SMOFC + ["run", "--config", str(out / "daemon.yaml"), "--stats-json",
                                        str(out / "daemon.json")], env=env, cwd=ROOT, stdout=rlog, stderr=subprocess.STDOUT)
     procs = {"daemon": daemon, "drive": drive}
     injections: list[float] = []

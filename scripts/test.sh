@@ -19,7 +19,7 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
   command -v npm >/dev/null || apt_install npm
   (cd tests/browser && npm ci --no-audit --no-fund --silent)
 fi
-has_vcan() { .venv/bin/python -c "from tests.conftest import vcan0_up; raise SystemExit(not vcan0_up())" 2>/dev/null; }
+has_vcan() { .venv/bin/python -c "from tests.support.common import vcan0_up; raise SystemExit(not vcan0_up())" 2>/dev/null; }
 guest="${SMOFC_GUEST_TESTS:-$([ $# -eq 0 ] && echo 1 || echo 0)}"
 rc=0
 t0=0  # SECONDS counts from the start: the set-up above
@@ -35,7 +35,7 @@ else
 fi
 guest_part() {
   # One guest for both (a boot is a minute or more of emulation). The systemd modules
-  # first: they run the README's install recipe, whose networkd files make vcan0 there,
+  # first: they run the install recipe (docs/guide/daemon.md), whose networkd files make vcan0 there,
   # as on a rig; the SocketCAN tests then use it (the units stopped).
   echo "== the tests marked '$marks' in the guest, systemd as PID 1 (scripts/vm/run.sh --systemd) =="
   local grc=0

@@ -1,5 +1,5 @@
-"""Score variants of the core config the way issue 14 judges the default (the probe the
-README's "measured on the way" figures came from).
+"""Score variants of the core config the way the robustness grid judges the default (the probe the
+"measured on the way" figures of docs/guide/core.md came from).
 
 Per variant (a list of KEY=VALUE --set keys on top of the default): false detections over
 the fault-free grid of smofc/experiments/robustness.py (20 s a cell), the incipient

@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--preset", default=None, help="core preset (default: the robust default)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as smofc sim --set")
     ap.add_argument("--profiles", default=",".join(PROFILES), help="comma-separated (default: every built-in)")
-    ap.add_argument("--jobs", type=int, default=2, help="processes (default: %(default)s)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default: %(default)s)")
     a = ap.parse_args()
     extra = dict(s.split("=", 1) for s in a.set)
     base = {"duration": a.duration, "plant.loads": f"[{{kind: step, at: 0, magnitude: {a.load}}}]"}
@@ -61,7 +61,7 @@ def main() -> None:
         jobs.append((a.preset, {**ps, **base, "plant.thermal.enabled": "true", **extra}))
         # the same motor held at ambient, and a core told so (its thermal model off)
         jobs.append((a.preset, {**ps, **base, **extra, "plant.thermal.enabled": "false", "thermal.enabled": "false"}))
-    with ProcessPoolExecutor(a.jobs) as ex:
+    with ProcessPoolExecutor(a.workers) as ex:
         out = list(ex.map(run, jobs))
     r0 = MotorParams().R
     t_amb = ThermalParams().T_amb

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from typing import NoReturn
 
@@ -11,8 +12,25 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse that reports a usage error in one line and exits 2."""
 
     def error(self, message: str) -> NoReturn:
+        # argparse's "argument --x: invalid choice: 'v' (choose from 'a', 'b')" in the words
+        # of every other bad value here: the option, the value, what is allowed
+        m = re.fullmatch(r"argument (\S+?): invalid choice: (.+) \(choose from (.+)\)", message)
+        if m:
+            allowed = ", ".join(c.strip().strip("'") for c in m.group(3).split(","))
+            message = f"{m.group(1)}: {m.group(2)} is not allowed (allowed: one of {allowed})"
         sys.stderr.write(f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
         raise SystemExit(2)
+
+
+def renamed(p: argparse.ArgumentParser, old: str, new: str) -> None:
+    """``old`` is refused with one line naming ``new`` (exit 2): the CLIs say one thing one
+    way, and a script written for the old name learns the new one."""
+
+    class _Renamed(argparse.Action):
+        def __call__(self, parser, namespace, values, option_string=None):
+            parser.error(f"{old}: renamed {new}")
+
+    p.add_argument(old, action=_Renamed, nargs="?", help=argparse.SUPPRESS)
 
 
 def fail(prog: str, message: str, code: int = 2) -> NoReturn:

@@ -67,6 +67,40 @@ def enum_codes(message: str, signal: str, *names: str) -> tuple[int, ...]:
         raise ValueError(f"{message}.{signal}: {exc} (table: {table})") from None
 
 
+@functools.lru_cache(maxsize=None)
+def flag_bits(message: str, signal: str) -> dict[str, int]:
+    """A bit-field signal's bits from its DBC comment ("bit 0 name, bit 1 name, ..."):
+    name -> mask. The comment is the one place the bits are written."""
+    import re
+
+    comment = _dbc().get_message_by_name(message).get_signal_by_name(signal).comment or ""
+    bits = {m.group(2).strip(): 1 << int(m.group(1)) for m in re.finditer(r"bit (\d+) ([^,;]+)", comment)}
+    if not bits:
+        raise ValueError(f"{message}.{signal}: no 'bit N name' in its DBC comment")
+    return bits
+
+
+def flag_masks(message: str, signal: str, *names: str) -> tuple[int, ...]:
+    """The masks of ``names`` among ``message.signal``'s bits (flag_bits); a missing name
+    is a ValueError naming the bits there are."""
+    bits = flag_bits(message, signal)
+    missing = [n for n in names if n not in bits]
+    if missing:
+        raise ValueError(f"{message}.{signal}: no bit named {missing} (bits: {list(bits)})")
+    return tuple(bits[n] for n in names)
+
+
+@functools.lru_cache(maxsize=None)
+def cycle_time_s(message: str) -> float:
+    """A periodic frame's period from the DBC (its GenMsgCycleTime, ms), s: the one place
+    the heartbeats' and status frames' rates are written."""
+    m = _dbc().get_message_by_name(message)
+    attr = m.dbc.attributes.get("GenMsgCycleTime") if m.dbc else None
+    if attr is None or not attr.value:
+        raise ValueError(f"{message}: no GenMsgCycleTime in the DBC")
+    return float(attr.value) / 1000.0
+
+
 @functools.lru_cache(maxsize=1)
 def _dbc() -> cantools.database.can.Database:
     return load_dbc()

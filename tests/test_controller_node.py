@@ -12,7 +12,7 @@ from smofc_daemon.daemon.node import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP
                                       R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
 from smofc_common.config import from_dict
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR as SENSOR_MODE
-from tests.node_harness import C, NodeHarness, _NoTiming
+from tests.support.node_harness import C, NodeHarness, _NoTiming
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
@@ -132,7 +132,7 @@ def _last(h: NodeHarness, name: str) -> dict:
 
 
 def test_an_estop_holds_under_auto_recover_until_a_clear_and_restarts_start_ticks_after_it(caplog):
-    """The log of issue 12: with auto_recover an ESTOP lasted one tick. It holds now, and
+    """A log once seen: with auto_recover an ESTOP lasted one tick. It holds now, and
     the restart takes start_ticks good samples counted from the CLEAR."""
     cfg = DaemonConfig()
     cfg.loop.auto_recover = True

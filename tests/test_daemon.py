@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -11,37 +12,8 @@ import time
 import pytest
 
 from smofc_daemon.daemon.config import DaemonConfig
-from tests.conftest import SMOFC, run_cli, write_config
-from tests.drive_fixture import start_drive
-
-
-RUNNING, SAFE_STOP = 2, 3
-
-
-def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon"):
-    cfg = {"can": {"interface": "localbus", "channel": channel}}
-    for k, v in (extra or {}).items():
-        cfg[k] = v
-    path = write_config(tmp_path, f"{name}.yaml", cfg)
-    kw = {}
-    if env:
-        e = os.environ.copy()
-        e.update(env)
-        kw["env"] = e
-    if kw:
-        log = open(tmp_path / f"{name}.log", "wb")
-        p = subprocess.Popen(SMOFC + ["run", "--config", str(path)], stdout=log, stderr=subprocess.STDOUT, **kw)
-        p.log_path = log.name
-        procs.procs.append(p)
-    else:
-        p = procs.start(SMOFC + ["run", "--config", str(path)], name=name)
-    return p
-
-
-def wait_running(node, p, timeout=20.0):
-    hb = node.wait_for("CTRL_HEARTBEAT", timeout, pred=lambda v: v["state"] == RUNNING)
-    assert hb is not None, open(p.log_path).read()[-3000:]
-    return hb
+from tests.support.common import SMOFC, run_cli
+from tests.support.stack import SAFE_STOP, start_daemon, start_drive, wait_running
 
 
 #: This 2-vCPU VM stretches a busy tick to several milliseconds now and then
@@ -80,6 +52,10 @@ def test_the_loop_runs_answers_every_sync_and_tracks(stack, channel):
     assert truth and all(abs(w - 100.0) < 10.0 for w in truth)  # fault-free, on the sensor
     r = run_cli(["status", "--can-channel", channel])
     assert r.returncode == 0 and "controller: RUNNING" in r.stdout and "w_ref 100.00" in r.stdout, r.stdout
+    r = run_cli(["status", "--can-channel", channel, "--json"])  # the same for a script: one object
+    st = json.loads(r.stdout)
+    assert r.returncode == 0 and st["CTRL_HEARTBEAT"]["state"] == "RUNNING" and st["CTRL_HEARTBEAT"]["mode"] == "SENSOR"
+    assert st["CTRL_SIGNALS"]["w_ref"] == pytest.approx(100.0) and st["DRIVE_HEARTBEAT"]["state"] == "ENABLED"
 
 
 def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, procs):
@@ -102,7 +78,7 @@ def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, 
     t_switch = switched[0][1]
     truth = [v["speed_true"] for t, v in node.seen["DRIVE_TRUTH"] if t > t_switch]
     modes = [v["mode"] for _, v in node.seen["CTRL_STATUS"]]
-    # Issue 4's 5 % of the reference, from the switch on: the lockstep simulator's dip is
+    # The 5 % of the reference, from the switch on: the lockstep simulator's dip is
     # 2.4 % (tests/test_sim.py); over the bus the samples lie on the SYNC grid too (the
     # drive latches them there), so the same bound holds.
     assert len(truth) > 500 and all(abs(w - 100.0) < 5.0 for w in truth), (min(truth), max(truth), sorted(set(modes)))
@@ -181,7 +157,7 @@ def test_sigterm_ends_with_0_v_enable_off_and_exit_0(stack, procs):
     node.pump(time.monotonic() + 0.2)
     last = node.seen["VOLTAGE_CMD"][-1][1]
     assert rc == 0 and last["voltage"] == 0.0 and last["enable"] == 0
-    assert took < 1.0  # the issue's 200 ms is a timing figure: see README; here only "not hung"
+    assert took < 1.0  # the issue's 200 ms is a timing figure: see docs/performance.md; here only "not hung"
 
 
 def test_clear_is_refused_while_the_drive_is_gone_and_one_clear_brings_the_loop_back(bus_env, channel, procs,
@@ -302,7 +278,7 @@ def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_pat
 
 @pytest.mark.parametrize("period", [0.001, 0.0005])
 def test_the_period_is_configuration_1_and_2_khz(bus_env, channel, procs, tmp_path, period):
-    """The same daemon at 1 kHz and 2 kHz (issue 4). The SYNC counter follows the
+    """The same daemon at 1 kHz and 2 kHz. The SYNC counter follows the
     absolute deadlines (it jumps over missed cycles), so counters per second of bus time
     equal 1/period however busy the machine is; every SYNC gets its VOLTAGE_CMD. How
     often the drive's answers make the shorter window is timing (scripts/bench/

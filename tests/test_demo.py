@@ -1,6 +1,6 @@
 """`scripts/demo.sh`, the README's first command, as a new user runs it: the shipped
 defaults (configs/demo.yaml) on the local bus, an incipient fault (Sf 0.3 1/s, U 1 rpm/s)
-injected at ~6 s, the report it prints. Its promises are the README's demo table: no
+injected at ~6 s, the report it prints. Its promises are the demo table of docs/performance.md: no
 SAFE_STOP, no false detection, one switch to the estimate, detected faster than the
 paper, the true speed held once on the estimate.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import re
 
-from tests.conftest import wait_for
+from tests.support.common import wait_for
 
 #: the paper's detection delay for this fault (Sec. IV: Sf 0.3 at its 8 rpm threshold),
 #: which the default must beat

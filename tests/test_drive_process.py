@@ -16,8 +16,8 @@ import pytest
 
 from hw.faults import incipient_offset
 from smofc_protocol.protocol import DBC_PATH, multiframe
-from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
-from tests.drive_fixture import NO_FRICTION, start_drive
+from tests.support.common import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
+from tests.support.stack import NO_FRICTION, start_drive
 
 RPM = 60 / (2 * math.pi)
 #: one encoder count over a 2 ms sample at 40,000 counts/rev, rpm
@@ -356,9 +356,9 @@ def test_shipped_config_is_the_builtin_default():
 def test_drive_over_socketcan_vcan0(vcan0, procs, tmp_path):
     """The production path: the same drive with the can: section of configs/can-socketcan.yaml
     answers every SYNC (it answered none: every frame on vcan0 was taken as its own)."""
-    from tests.conftest import GUEST, START_S
-    from tests.helpers import BusNode
-    from tests.test_socketcan import GUEST_TIMING, PERIOD
+    from tests.support.common import GUEST, START_S
+    from tests.support.bus_node import BusNode
+    from tests.support.guest import GUEST_TIMING, PERIOD
 
     # in the guest (Python 17-25x slower) the drive runs as in the stack there, and this
     # test's own SYNC master at the stack's period there (tests/test_socketcan.py)

@@ -11,7 +11,7 @@ import pytest
 
 from smofc.experiments import analysis as A
 from smofc.experiments.runner import Outcome
-from tests.conftest import run_cli
+from tests.support.common import run_cli
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
@@ -92,8 +92,8 @@ def test_the_reduced_experiment_writes_report_figures_and_results(tmp_path):
 
 
 def test_experiment_cli_errors_are_one_line():
-    r = run_cli(["experiment", "paper", "--out", "/tmp/x", "--jobs", "0"])
-    assert r.returncode == 2 and "--jobs: 0 is out of range" in r.stderr
+    r = run_cli(["experiment", "paper", "--out", "/tmp/x", "--workers", "0"])
+    assert r.returncode == 2 and "--workers: 0 is out of range" in r.stderr
     r = run_cli(["experiment", "everything", "--out", "/tmp/x"])
     assert r.returncode == 2 and r.stderr.count("\n") == 1
 
@@ -105,7 +105,7 @@ def test_robustness_experiment_quick(tmp_path):
     the false-alarm bound is the Poisson one (0 in T hours: -ln(0.05)/T = 3.0/T)."""
     import json as _json
 
-    from smofc.experiments.robustness import poisson_upper
+    from smofc.sweep.stats import poisson_upper
 
     out = tmp_path / "rob"
     r = run_cli(["experiment", "robustness", "--quick", "--out", str(out)], timeout=600)
@@ -134,19 +134,19 @@ def test_robustness_experiment_quick(tmp_path):
 def test_the_poisson_bound_holds_for_many_alarms():
     """Above ~745 expected events exp(-mu) underflows; the bound must stay above the rate
     (normal approximation: n + 1.645 sqrt(n))."""
-    from smofc.experiments.robustness import poisson_upper
+    from smofc.sweep.stats import poisson_upper
 
     n, hours = 3299, 1.2
     assert poisson_upper(n, hours) == pytest.approx((n + 1.645 * math.sqrt(n) + 1) / hours, rel=0.01)
 
 
 def test_the_paper_preset_reproduces_the_committed_report():
-    """The default changed (issue 14); the reproduction runs the paper preset and must give
+    """The default changed; the reproduction runs the paper preset and must give
     the committed docs/paper-report/results.json figures exactly (lockstep is
     deterministic): four experiments re-run at the committed U."""
     from smofc.experiments import catalog as C
     from smofc.experiments.runner import run_job
-    from tests.conftest import ROOT
+    from tests.support.common import ROOT
 
     committed = json.loads((ROOT / "docs/paper-report/results.json").read_text())
     u = committed["calibration"]["u_rpm_s"]

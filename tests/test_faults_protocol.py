@@ -159,11 +159,13 @@ def test_decode_never_raises_and_never_returns_a_non_finite_value(arb, data, ext
             assert math.isfinite(v) and s.minimum - 1e-6 <= v <= s.maximum + 1e-6
 
 
-def test_readme_protocol_table_is_generated_from_the_dbc():
+def test_the_protocol_and_fault_tables_of_the_docs_are_generated_from_the_dbc_and_the_fault_table():
+    """scripts/gen_docs.py --check (the docs' protocol, fault, config and CLI references:
+    tests/test_docs.py checks that it can fail)."""
     import subprocess
     import sys
 
-    from tests.conftest import ROOT
+    from tests.support.common import ROOT
 
-    r = subprocess.run([sys.executable, "scripts/gen_protocol_table.py", "--check"], cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "scripts/gen_docs.py", "--check"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

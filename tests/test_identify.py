@@ -1,4 +1,4 @@
-"""`smofc identify` against `smofc drive` as a real process on the local bus (issue 15).
+"""`smofc identify` against `smofc drive` as a real process on the local bus.
 
 The drive's plant is scaled by factors drawn within +-30 % (R, L, Kt = Kb, J, B and the
 Coulomb/static friction together); the identification must find them within the issue's
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import statistics
 import subprocess
@@ -19,36 +18,10 @@ import time
 import pytest
 import yaml
 
-from hw.plant import FrictionParams, MotorParams
 from smofc_common.config import deep_merge
-from tests.conftest import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
-from tests.drive_fixture import start_drive
-from tests.test_daemon import start_daemon, wait_running
-
-NOMINAL, FRICTION = MotorParams(), FrictionParams()
-#: the issue's accuracy, relative
-BOUNDS = {"R": 0.03, "Kt": 0.03, "Kb": 0.03, "J": 0.05, "L": 0.15, "B": 0.15, "Tc": 0.15}
-
-
-def draw(seed: int) -> dict[str, float]:
-    rng = random.Random(seed)
-    return {k: rng.uniform(0.7, 1.3) for k in ("r", "l", "k", "j", "b", "c")}
-
-
-def plant_config(f: dict[str, float]) -> dict:
-    """The drawn motor, its winding held at ambient: the fits are judged against fixed
-    constants (a winding warming through the run moves them: B came out +1.3 %, outside
-    its noise interval; identify does not model the warming)."""
-    return {"plant": {"scale": {"r_scale": f["r"], "l_scale": f["l"], "k_scale": f["k"], "j_scale": f["j"],
-                                "b_scale": f["b"]},
-                      "friction": {"Tc": FRICTION.Tc * f["c"], "Ts": FRICTION.Ts * f["c"]},
-                      "thermal": {"enabled": False}}}
-
-
-def truth(f: dict[str, float]) -> dict[str, float]:
-    return {"R": NOMINAL.R * f["r"], "L": NOMINAL.L * f["l"], "Kt": NOMINAL.Kt * f["k"], "Kb": NOMINAL.Kb * f["k"],
-            "J": NOMINAL.J * f["j"], "B": NOMINAL.B * f["b"], "Tc": FRICTION.Tc * f["c"]}
-
+from tests.support.common import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
+from tests.support.motors import check_accuracy, draw, plant_config, truth
+from tests.support.stack import start_daemon, start_drive, wait_running
 
 def identify(procs, node, tmp_path, channel, args=(), name="identify", timeout=120.0, extra=None):
     """Run `smofc identify` while the test's node records the drive's frames; return
@@ -81,17 +54,6 @@ def check_limits(node, max_current: float, max_voltage: float, max_speed: float 
     assert max(abs(v["speed_meas"]) for _, v in node.seen["DRIVE_ENCODER"]) <= max_speed
 
 
-def check_accuracy(res: dict, f: dict[str, float]) -> None:
-    true = truth(f)
-    bad = {}
-    for k, tol in BOUNDS.items():
-        est, (lo, hi) = res["params"][k], res["intervals"][k]
-        err = est / true[k] - 1.0
-        if abs(err) > tol or not lo <= true[k] <= hi:
-            bad[k] = f"{est:.6g} vs true {true[k]:.6g} ({err * 100:+.2f} %, bound {tol * 100:g} %) in [{lo:.6g}, {hi:.6g}]"
-    assert not bad, bad
-
-
 def check_outputs(res: dict, out) -> None:
     """What a run writes besides the fits: its time, limits, derived settings, report, figure."""
     assert res["duration_s"] <= 60.0
@@ -108,10 +70,11 @@ def test_identify_dry_run_finds_a_motor_within_the_bounds_and_writes_no_configur
     f = draw(3)
     drive, node = start_drive(procs, tmp_path, channel, plant_config(f))
     with node:
-        code, log, out = identify(procs, node, tmp_path, channel, ("--dry-run",))
+        code, log, out = identify(procs, node, tmp_path, channel, ("--dry-run", "--json"))
         assert code == 0, log[-3000:]
         check_limits(node, 2.0, 12.0)
     res = json.loads((out / "identification.json").read_text())
+    assert json.loads(log.strip().splitlines()[-1]) == res  # --json: the same on stdout, last
     check_accuracy(res, f)
     check_outputs(res, out)
     assert not (out / "identified.yaml").exists()
@@ -251,5 +214,5 @@ def test_sim_accepts_the_identified_configuration(tmp_path):
     cfg = write_config(tmp_path, "identified.yaml", {"can": {"interface": "localbus", "channel": "x"}, "core": core})
     sc = load_scenario("fault-free", core=core)
     assert sc.core.model.R == 1.2 and sc.core.fdi.cusum_drift_rpm == 0.9 and sc.core.observer.k2 == 90.0
-    r = run_cli(["sim", "--scenario", "fault-free", "--duration", "2", "--config", str(cfg), "--out", str(tmp_path / "s")])
+    r = run_cli(["sim", "fault-free", "--duration", "2", "--config", str(cfg), "--out", str(tmp_path / "s")])
     assert r.returncode == 0, r.stderr

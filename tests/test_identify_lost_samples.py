@@ -22,7 +22,7 @@ from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.identify.analysis import analyse
 from smofc_daemon.identify.experiments import L_HALVES, Experiments, Limits
-from tests.test_identify import check_accuracy, draw, plant_config
+from tests.support.motors import check_accuracy, draw, plant_config
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep

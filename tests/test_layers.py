@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.support.common import ROOT
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
@@ -62,3 +62,29 @@ def test_the_rule_is_checked_on_real_imports():
     would pass on an empty tree)."""
     assert "smofc_protocol" in imports_of("smofc_daemon")["smofc_daemon/daemon/node.py"]
     assert "hw" in imports_of("smofc")["smofc/sim/lockstep.py"]
+
+
+def _test_imports(path: Path) -> set[str]:
+    """The modules under tests/ that ``path`` imports."""
+    mods = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("tests"):
+            mods.add(node.module)
+        elif isinstance(node, ast.Import):
+            mods |= {a.name for a in node.names if a.name.startswith("tests")}
+    return mods
+
+
+def test_tests_take_their_helpers_from_tests_support_only():
+    """No test module imports another test module or conftest.py (pytest's, not ours to
+    import): what several use is in tests/support/; scripts that model the suite's setups
+    (the guest's timing, the identified motors) import it from there too."""
+    bad = {}
+    for path in sorted((ROOT / "tests").glob("test_*.py")) + sorted((ROOT / "scripts").rglob("*.py")):
+        wrong = {m for m in _test_imports(path) if not m.startswith("tests.support")}
+        if wrong:
+            bad[str(path.relative_to(ROOT))] = sorted(wrong)
+    assert not bad, bad
+    # and the check sees such an import
+    probe = ROOT / "tests" / "test_layers.py"
+    assert "tests.support.common" in _test_imports(probe)

@@ -14,7 +14,7 @@ import time
 import can
 import pytest
 
-from tests.conftest import ROOT, wait_for
+from tests.support.common import ROOT, wait_for
 
 
 def _child(code: str, *args: str) -> subprocess.Popen:

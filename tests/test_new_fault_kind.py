@@ -1,5 +1,5 @@
 """A new fault kind is one row of hw/faults.py FAULT_KINDS and one value in the DBC's two
-fault value tables (issue 13): a copy of this tree gets a throw-away kind that way and
+fault value tables: a copy of this tree gets a throw-away kind that way and
 nothing else, and then ``smofc inject`` offers it, the drive decodes and applies it from
 FAULT_INJECT frames and reports it in DRIVE_HEARTBEAT, and ``smofc sim`` runs it."""
 
@@ -15,7 +15,7 @@ import textwrap
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.support.common import ROOT
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
@@ -102,7 +102,7 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
 
     # smofc sim runs it from --set keys (its parameters and their defaults from the row)
     out = tmp_path / "sim"
-    r = run(["-m", "smofc.cli", "sim", "--scenario", "fault-free", "--set", "fault.kind=square", "--set", "fault.at=5",
+    r = run(["-m", "smofc.cli", "sim", "fault-free", "--set", "fault.kind=square", "--set", "fault.at=5",
              "--set", "fault.half_period=1", "--duration", "8", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)

@@ -25,10 +25,10 @@ from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED, R_IMPLAUSIBLE, R_MISSING, ControllerNode
-from tests.conftest import ROOT, SMOFC, assert_one_line_error, run_cli, wait_for, write_config
-from tests.drive_fixture import start_drive
-from tests.node_harness import NodeHarness
-from tests.test_daemon import RUNNING, SAFE_STOP, start_daemon, wait_running
+from tests.support.common import ROOT, SMOFC, assert_one_line_error, run_cli, write_config
+from tests.support.stack import start_drive
+from tests.support.node_harness import NodeHarness
+from tests.support.stack import RUNNING, SAFE_STOP, start_daemon, wait_running
 
 C = Codec()
 ALL_IDS = sorted(C.ids.values()) + [0x7FF, 0x000]
@@ -93,7 +93,7 @@ def start_stack(procs, tmp_path, channel, drive_extra, daemon_extra):
         cfg_d[k] = {**cfg_d.get(k, {}), **v}
     path = write_config(tmp_path, "drive.yaml", cfg_d)
     stats = tmp_path / "drive-stats.json"
-    from tests.helpers import BusNode
+    from tests.support.bus_node import BusNode
 
     node = BusNode(channel)
     drive = procs.start(SMOFC + ["drive", "--config", str(path), "--stats-json", str(stats)], name="drive")
@@ -101,7 +101,7 @@ def start_stack(procs, tmp_path, channel, drive_extra, daemon_extra):
     cfg = {"can": {"interface": "localbus", "channel": channel}, **daemon_extra}
     dpath = write_config(tmp_path, "daemon.yaml", cfg)
     tj = tmp_path / "daemon.json"
-    daemon = procs.start(SMOFC + ["run", "--config", str(dpath), "--timing-json", str(tj)], name="daemon")
+    daemon = procs.start(SMOFC + ["run", "--config", str(dpath), "--stats-json", str(tj)], name="daemon")
     wait_running(node, daemon)
     return node, drive, daemon, stats, tj
 
@@ -138,7 +138,7 @@ def test_real_truth_keeps_the_drives_frames_and_drops_an_impostor():
 
 
 def test_live_fuzz_of_every_id_loses_nothing_and_obeys_nothing(bus_env, channel, procs, tmp_path):
-    """Issue 7: >= 100,000 random frames on every ID into a running drive + daemon with
+    """>= 100,000 random frames on every ID into a running drive + daemon with
     every remote command gated off: both stay up and end RUNNING (a stop only for samples
     missing, this VM's stall, which auto_recover takes up), the motor follows the
     reference, no fault is activated, and each receiver's counters equal what its own
@@ -344,7 +344,7 @@ def test_stale_samples_flooding_a_used_id_are_counted_and_never_used(bus_env, ch
     newest a broken or replaying node could have) with values the loop would act on: 0 rpm
     (a residual of ~100 rpm: a detection if one were taken, with the paper's policy that
     follows single samples) and 3 A. Every one counted stale; the loop stays RUNNING on the
-    sensor with no detection, and the true speed stays on the reference (5 %, issue 4's
+    sensor with no detection, and the true speed stays on the reference (5 %, the
     tracking bound). ``auto_recover`` rides out a stall of this VM under the load (a
     SAFE_STOP for samples_missing is not what is tested here)."""
     node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}},
@@ -415,7 +415,7 @@ def test_nothing_of_the_stack_listens_on_a_network_address(bus_env, channel, pro
 
 
 def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
-    """CI's soak (the 30-minute figures are in the README): the full stack with an abrupt
+    """CI's soak (the 30-minute figures are in docs/reliability.md): the full stack with an abrupt
     fault every 15 s, each cleared after 4 s. What it measures it asserts, sample-exact
     from its own recording (scripts/soak.py reads it back): every fault's first sample
     switched to the estimate within 2 samples (the promise of the two-tick test,
@@ -426,7 +426,7 @@ def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
     constant; RSS within 3 MB of its start (the ring-creep defect it once found grew the
     RSS by 4.8 MB a minute: the 10.5 MB ring touched over its 131 s lap); and its minute
     of recording complete (every sample of every stream, one row per period, 0 dropped)."""
-    from tests.test_telemetry import STREAMS, TRUE_SPEED, read_rrd
+    from tests.support.rrd import STREAMS, TRUE_SPEED, read_rrd
 
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "soak.py"), "--minutes", "1", "--every", "15",
                         "--out", str(tmp_path / "soak")], capture_output=True, text=True, timeout=300, cwd=ROOT)
@@ -474,6 +474,11 @@ def test_daemon_config_errors_of_every_kind_are_one_line_exit_2(tmp_path, yaml_t
     (["drive", "--stats-json"], "expected one argument"),
     (["inject", "abrupt", "--magnitude", "lots"], "--magnitude"),
     (["status", "--listen", "-1"], "--listen: -1 is out of range"),
+    # one name for one thing across the CLIs: an old name is refused naming the new one
+    (["run", "--timing-json", "x.json"], "--timing-json: renamed --stats-json"),
+    (["experiment", "paper", "--jobs", "2"], "--jobs: renamed --workers"),
+    (["sim", "--scenario", "abrupt"], "--scenario: renamed the first argument: smofc sim NAME"),
+    (["run", "--preset", "best"], "--preset: 'best' is not allowed (allowed: one of robust, paper)"),
 ])
 def test_cli_argument_errors_are_one_line_exit_2(args, needle):
     assert_one_line_error(run_cli(args), needle)

@@ -1,8 +1,8 @@
-"""The default configuration is the robust one (issue 14): no false alarm on a motor that
+"""The default configuration is the robust one: no false alarm on a motor that
 is not the nominal one, and it still detects. Lockstep runs of the built-in defaults (no
 key given) through the same core as the daemon.
 
-The grid is issue 14's section 1 (one plant error at a time, each on every built-in
+The grid is the section 1 (one plant error at a time, each on every built-in
 reference profile): R -20 % / +30 % (a copper winding ~75 K warmer), Kb = Kt +-5 %,
 J -30 % / +50 %, B x0.5 / x3, Coulomb and static friction +-50 %, a 0.07 N m load step
 (30 % of the torque at the amplifier's 4 A). Zero false alarms is the requirement; the
@@ -60,7 +60,7 @@ def test_a_disconnected_sensor_is_detected_within_two_samples():
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_incipient_fault_is_detected_no_later_than_by_the_paper_detector(seed):
     """Sf 0.3, U 1 rpm/s at 5 s on the nominal plant: detected, no false alarm before it,
-    and no later than the paper preset's threshold detector on the same run (issue 14;
+    and no later than the paper preset's threshold detector on the same run (
     both on the 2 ms sample grid). The paper's own first crossing is noise-assisted (its
     ideal delay is 4.08 s), so this is the strict form of the comparison."""
     s = run("incipient", seed=seed)
@@ -71,7 +71,7 @@ def test_the_incipient_fault_is_detected_no_later_than_by_the_paper_detector(see
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_the_incipient_fault_is_detected_in_at_most_0_6x_the_paper_detectors_delay(seed):
-    """Issue 14's trade-off target on the same run: the default against the paper's
+    """The trade-off target on the same run: the default against the paper's
     detector (a threshold on the raw residual) at its best, the lowest level without a
     false alarm over the grid with the current-transient bound it needs (16 rpm/A): 6 rpm
     (docs/robustness-report: 5 rpm raises two), everything else the default: <= 0.6x its
@@ -135,7 +135,7 @@ def test_intermittent_bursts_are_one_detection_each():
 
 
 def test_bad_values_of_the_new_keys_are_one_line_exit_2(tmp_path):
-    from tests.conftest import assert_one_line_error, run_cli
+    from tests.support.common import assert_one_line_error, run_cli
 
     for args, needle in [(["--set", "fdi.instant_factor=0.5"], "fdi.instant_factor: 0.5 is not allowed"),
                          (["--set", "fdi.s_deadband_ma=-1"], "fdi.s_deadband_ma: -1"),
@@ -146,7 +146,7 @@ def test_bad_values_of_the_new_keys_are_one_line_exit_2(tmp_path):
                          (["--set", "fdi.model_gap_gain=-1"], "fdi.model_gap_gain: -1"),
                          (["--preset", "best"], "preset: 'best' is not allowed (allowed: one of robust, paper)"),
                          (["--set", "preset=paper"], "preset: is set at load")]:
-        r = run_cli(["sim", "--scenario", "fault-free", *args, "--out", str(tmp_path / "x")])
+        r = run_cli(["sim", "fault-free", *args, "--out", str(tmp_path / "x")])
         assert_one_line_error(r, needle)
     r = run_cli(["run", "--preset", "best", "--can-channel", "nobody"])
     assert_one_line_error(r, "preset: 'best' is not allowed")
@@ -157,7 +157,7 @@ def test_the_shipped_paper_config_and_the_cli_flag_give_the_paper_preset():
     file gives still win over the preset; the built-in default is the robust preset."""
     from smofc_common.config import from_dict, load
     from smofc_daemon.daemon.config import DaemonConfig
-    from tests.conftest import ROOT
+    from tests.support.common import ROOT
 
     paper = load(DaemonConfig, ROOT / "configs/paper.yaml").core
     assert paper.preset == "paper" and paper.fdi.policy == "paper" and not paper.rls.enabled

@@ -13,7 +13,7 @@ from smofc.sim.scenario import set_key
 from smofc_daemon.core.fdi import ESTIMATED
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
-from tests.conftest import ROOT, run_cli
+from tests.support.common import ROOT, run_cli
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
@@ -61,7 +61,7 @@ def test_abrupt_disconnect_is_detected_within_two_samples_and_tracked_on_the_est
 
 @pytest.mark.parametrize("period", [0.001, 0.0005])
 def test_the_same_core_runs_at_1_and_2_khz(period):
-    """The period is configuration (issue 4: 1 kHz and 2 kHz): gains in continuous time,
+    """The period is configuration (1 kHz and 2 kHz): gains in continuous time,
     observer and controllers discretised with the configured step. Same criteria as at
     500 Hz: detection within 2 samples, dip under 5 % of the reference."""
     r = sim("abrupt", period=period, duration=14)
@@ -97,7 +97,7 @@ def test_incipient_delays_grow_with_the_threshold_and_cusum_is_earlier():
 def test_resistance_drift_needs_online_identification(drift):
     """+-30 % R over 60 s: RLS keeps zero false alarms, the fixed model does not."""
     # the paper preset with its RLS switched on (no rate limit): R +-30 % in 60 s is
-    # 0.5 %/s, faster than the default's rate limit (README "The default is robust")
+    # 0.5 %/s, faster than the default's rate limit (docs/guide/core.md, "The default is robust")
     with_rls = sim("drift", "paper", r_drift=drift)
     fixed = sim("drift", "paper", r_drift=drift, rls__enabled="false")
     assert with_rls.summary["detections"] == 0
@@ -139,7 +139,7 @@ def test_every_controller_survives_the_abrupt_fault(kind):
 
 def test_sim_cli_writes_signals_and_summary(tmp_path):
     out = tmp_path / "run"
-    r = run_cli(["sim", "--scenario", "abrupt", "--set", "fault.at=3", "--duration", "5", "--out", str(out)])
+    r = run_cli(["sim", "abrupt", "--set", "fault.at=3", "--duration", "5", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     for key in ("fault_at_s", "detected_at_s", "detections", "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm",
@@ -147,7 +147,7 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         assert key in s
     assert s["fault_at_s"] == 3.0 and s["sim_seconds"] == pytest.approx(5.0)
     header = (out / "signals.csv").read_text().splitlines()[0]
-    # issue 3's columns, and exactly the per-tick record the core declares (issue 13)
+    # the columns, and exactly the per-tick record the core declares
     from smofc.sim.lockstep import SIGNALS
 
     cols = header.split(",")
@@ -159,15 +159,15 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
 @pytest.mark.parametrize(
     "args,needle",
     [
-        (["--scenario", "nope"], "scenario: 'nope' is not allowed"),
-        (["--scenario", "abrupt", "--set", "fdi.polcy=robust"], "did you mean 'policy'"),
-        (["--scenario", "abrupt", "--set", "fault.kind=melt"], "fault.kind: 'melt' is out of range"),
-        (["--scenario", "abrupt", "--set", "controller.kind=lqr"], "controller.kind: 'lqr' is out of range (allowed: one of itsm, pi, smc)"),
-        (["--scenario", "abrupt", "--set", "plant.r_scale=-1"], "plant.r_scale: -1.0 is out of range"),
-        (["--scenario", "abrupt", "--set", "noequals"], "--set: 'noequals' is not allowed"),
-        (["--scenario", "abrupt", "--set", "observer.k2=10"], "observer.k2: 10 is too small"),
-        (["--scenario", "abrupt", "--set", "reference.speed_rpm=fast"], "reference.speed_rpm: 'fast' is not allowed"),
-        (["--scenario", "abrupt", "--set", "command_delay_us=2500"],
+        (["nope"], "scenario: 'nope' is not allowed"),
+        (["abrupt", "--set", "fdi.polcy=robust"], "did you mean 'policy'"),
+        (["abrupt", "--set", "fault.kind=melt"], "fault.kind: 'melt' is out of range"),
+        (["abrupt", "--set", "controller.kind=lqr"], "controller.kind: 'lqr' is out of range (allowed: one of itsm, pi, smc)"),
+        (["abrupt", "--set", "plant.r_scale=-1"], "plant.r_scale: -1.0 is out of range"),
+        (["abrupt", "--set", "noequals"], "--set: 'noequals' is not allowed"),
+        (["abrupt", "--set", "observer.k2=10"], "observer.k2: 10 is too small"),
+        (["abrupt", "--set", "reference.speed_rpm=fast"], "reference.speed_rpm: 'fast' is not allowed"),
+        (["abrupt", "--set", "command_delay_us=2500"],
          "command_delay_us: 2500 is out of range (allowed: >= 0 and <= the period, 2000 us)"),
     ],
 )
@@ -182,31 +182,31 @@ def test_scenario_file_with_a_base(tmp_path):
     f = tmp_path / "mine.yaml"
     f.write_text("base: incipient\nduration: 8\nfault: {slope: 0.7}\nplant: {r_scale: 1.2}\n")
     out = tmp_path / "o"
-    r = run_cli(["sim", "--scenario", str(f), "--out", str(out)])
+    r = run_cli(["sim", str(f), "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["sim_seconds"] == pytest.approx(8.0) and s["fault_kind"] == "incipient"
 
 
 @pytest.mark.slow
-def test_the_readme_s_lockstep_figures_are_what_a_run_gives_now(tmp_path):
-    """scripts/readme_figures.py --check re-runs every lockstep figure the README quotes;
-    and it can fail: a README with one figure changed is refused, naming it."""
-    script = [sys.executable, str(ROOT / "scripts" / "readme_figures.py"), "--check"]
+def test_the_simulator_guide_s_lockstep_figures_are_what_a_run_gives_now(tmp_path):
+    """scripts/sim_figures.py --check re-runs every lockstep figure docs/guide/simulator.md
+    quotes; and it can fail: a page with one figure changed is refused, naming it."""
+    script = [sys.executable, str(ROOT / "scripts" / "sim_figures.py"), "--check"]
     r = subprocess.run(script, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "guide" / "simulator.md").read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| fault-free 100 rpm |"))
-    bad = tmp_path / "README.md"
+    bad = tmp_path / "simulator.md"
     bad.write_text(text.replace(row, row.replace("tracking RMS 0.", "tracking RMS 9.")))
-    r = subprocess.run(script + ["--readme", str(bad)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    r = subprocess.run(script + ["--page", str(bad)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 1 and "fault-free 100 rpm" in r.stderr, r.stderr
 
 
 def test_a_scenario_is_the_drive_s_and_the_daemon_s_own_configs(tmp_path):
     """``drive:`` takes configs/drive.yaml as it is and ``core:`` the daemon's core section:
-    the scenario is built from the same dataclasses (issue 13), and the short keys of
-    issue 3 name the same fields as the full ones."""
+    the scenario is built from the same dataclasses, and the short keys
+    name the same fields as the full ones."""
     import yaml
 
     from hw.config import DriveConfig

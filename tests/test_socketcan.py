@@ -40,9 +40,10 @@ import pytest
 import yaml
 
 from smofc_common.config import deep_merge
-from tests.conftest import GUEST, ROOT, SMOFC, START_S, Procs, require_vcan0, wait_for
+from tests.support.common import GUEST, ROOT, SMOFC, START_S, Procs, require_vcan0, wait_for
 from smofc_protocol.protocol import Codec, multiframe
-from tests.helpers import BusNode
+from tests.support.bus_node import BusNode
+from tests.support.guest import GUEST_TIMING, PERIOD
 
 pytestmark = pytest.mark.vcan
 
@@ -50,23 +51,6 @@ CAN = yaml.safe_load((ROOT / "configs" / "can-socketcan.yaml").read_text())["can
 SC = ["--can-interface", CAN["interface"], "--can-channel", CAN["channel"]]
 RUNNING, SAFE_STOP = 2, 3
 DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
-#: the detector's allowances at the guest's period: the default's are drawn at 2 ms. The
-#: simulator at the guest's timing (scripts/guest_detector.py: 20 ms, 1 ms sub-step, 4.3-14
-#: ms latency, seeds 1-3, a sensor disconnected at 16 s and reconnected at 24 s): the
-#: default raises none at 4.3 and 8 ms of latency, but 5-8 false alarms in the 16 s before
-#: the fault at 14 ms (the guest's SYNC -> command reaches it) and re-admits the sensor
-#: 0.6-4.0 s after it is back; these raise none at any of them and re-admit in 0.30-0.52 s,
-#: the disconnect detected in one sample as with the default
-GUEST_FDI = {"cusum_drift_rpm": 5.0, "fast_drift_rpm": 20.0}
-#: the guest's period and what scales with it (module docstring); none natively
-GUEST_TIMING = {
-    "drive": {"drive": {"cmd_timeout": 0.6, "realtime_priority": 70, "presync_us": 5000},
-              "plant": {"substep_us": 1000}},
-    "daemon": {"core": {"period": 0.02, "fdi": GUEST_FDI}, "loop": {"collect_window": 0.012, "missing_limit": 25,
-                                                  "drive_heartbeat_timeout": 2.0},
-               "realtime": {"priority": 80}},
-}
-PERIOD = 0.02 if GUEST else 0.002
 #: a tool's run: its start (imports) and its own listening
 TOOL_S = 120.0 if GUEST else 30.0
 #: the true speed's bound, fault-free on the sensor: 10 % of the reference at 2 ms (the
@@ -75,7 +59,7 @@ TOOL_S = 120.0 if GUEST else 30.0
 #: the drive's plant at 20 ms, 1 ms sub-step, 10 % of ticks preceded by 1-3 skipped
 #: cycles, about as often as the guest's loop overruns) keeps it within 80.5-119.6 rpm
 #: (94.0-106.6 without the skips; the simulator at the guest's latency, smofc sim
-#: --scenario fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000 --set
+#: fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000 --set
 #: command_delay_us=4300, within 10.7 rpm over seeds 1-3)
 TRACK_BOUND_RPM = 29.4 if GUEST else 10.0
 #: on the estimate after an abrupt fault: 5 % at 2 ms (tests/test_daemon.py; the
@@ -126,7 +110,7 @@ class Stack:
         assert self.node.wait_for("DRIVE_HEARTBEAT", START_S) is not None, self.log(self.drive)
 
     def start_daemon(self, *extra: str):
-        self.daemon = self.procs.start(SMOFC + ["run", "--config", self.daemon_cfg, "--timing-json",
+        self.daemon = self.procs.start(SMOFC + ["run", "--config", self.daemon_cfg, "--stats-json",
                                                 str(self.tmp / "timing.json"), *extra], name="daemon")
         self.wait_state(RUNNING, START_S)
 
@@ -456,7 +440,7 @@ def test_identify_as_the_sync_master_over_socketcan_ends_with_its_reason_at_0_v(
 def test_the_recording_holds_the_true_speed_its_tap_read_over_socketcan(stack):
     """The daemon started after the kill recorded for Rerun (--rerun save=); its telemetry
     process read DRIVE_TRUTH on vcan0 itself (the loop does not carry it)."""
-    from tests.test_telemetry import read_rrd
+    from tests.support.rrd import read_rrd
 
     rows, _ = read_rrd(stack.tmp / "run.rrd")
     assert rows.get("/speed/true", 0) > 0 and rows.get("/speed/measured", 0) > 0, rows

@@ -10,9 +10,9 @@ import time
 import yaml
 
 from smofc_common.config import deep_merge
-from tests.conftest import ROOT, SMOFC, run_cli, write_config
-from tests.helpers import BusNode
-from tests.test_daemon import RUNNING, SAFE_STOP, wait_running
+from tests.support.common import ROOT, SMOFC, run_cli, write_config
+from tests.support.bus_node import BusNode
+from tests.support.stack import SAFE_STOP, wait_running
 
 DISABLED, ENABLED, WATCHDOG = 0, 1, 2
 R_ESTOP = 4
@@ -40,7 +40,7 @@ def _start(procs, tmp_path, channel, daemon_loop=None):
 
 def test_shipped_defaults_an_estop_holds_under_auto_recover_a_clear_restarts_and_sigterm_leaves_the_drive_disabled(
         bus_env, channel, procs, tmp_path):
-    """Issue 12's log, over the bus: with auto_recover (as the soak runs) an ESTOP lasted one
+    """A log once seen, over the bus: with auto_recover (as the soak runs) an ESTOP lasted one
     tick. Now it holds until the one CLEAR, the restart takes no detection, and SIGTERM
     leaves the drive DISABLED (it took the 0 V enable-0 command), not WATCHDOG."""
     node, drive, daemon = _start(procs, tmp_path, channel, {"auto_recover": True})

@@ -1,4 +1,4 @@
-"""``smofc sweep`` (issue 16): studies on Dask, their table, resume, a lost worker, bad input.
+"""``smofc sweep``: studies on Dask, their table, resume, a lost worker, bad input.
 
 The sweeps here run the real command (``python -m smofc.cli sweep``) on a real Dask
 LocalCluster, or on a scheduler and workers this test starts with Dask's own ``dask
@@ -24,7 +24,7 @@ from smofc.sim.lockstep import SUMMARY_KEYS, TIMING_KEYS
 from smofc.sweep import stats
 from smofc.sweep.store import STORE, Store
 from smofc.sweep.study import load_study, parse
-from tests.conftest import ROOT, SMOFC, _alive, assert_one_line_error, run_cli, wait_for
+from tests.support.common import ROOT, SMOFC, _alive, assert_one_line_error, run_cli, wait_for
 
 #: computation only, but not marked lockstep: a study runs on every CPU itself (two Dask
 #: workers), and beside the other computation-only tests on both CPUs the part took 285 s

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT, SMOFC, write_config
+from tests.support.common import ROOT, SMOFC, write_config
 
 UNITS = ("smofc.service", "smofc-drive.service")
 
 
 def _installed_copy(tmp_path: Path) -> list[Path]:
     """The units with ExecStart pointing at this checkout's venv (verify checks that the
-    binary exists; on a rig it is /usr/local/bin/smofc, see the README)."""
+    binary exists; on a rig it is /usr/local/bin/smofc, see docs/guide/daemon.md)."""
     exe = ROOT / ".venv" / "bin" / "smofc"
     out = []
     for u in UNITS:

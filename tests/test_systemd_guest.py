@@ -3,14 +3,13 @@
 scripts/test.sh boots a guest with systemd as init (scripts/vm/run.sh --systemd) and
 runs this module there as systemd's own transient unit; ``scripts/install-service.sh
 venv`` ran on the host before (the guest has no package registry), and this module runs
-``scripts/install-service.sh system``, the README's recipe, itself. vcan0 is created by
+``scripts/install-service.sh system``, the recipe of docs/guide/daemon.md, itself. vcan0 is created by
 systemd-networkd from configs/networkd, not by the harness, and the units wait for its
 device unit. The guest's slowness is given two things, said where they are set: the
 20 ms period of tests/test_socketcan.py, and start and stop timeouts (imports ~40x slower)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import time
 from pathlib import Path
@@ -19,9 +18,9 @@ import pytest
 import yaml
 
 from smofc_common.config import deep_merge
-from tests.conftest import ROOT, wait_for
-from tests.helpers import BusNode
-from tests.test_socketcan import GUEST_TIMING
+from tests.support.common import ROOT, wait_for
+from tests.support.bus_node import BusNode
+from tests.support.guest import GUEST_TIMING
 
 pytestmark = pytest.mark.systemd
 
@@ -110,7 +109,7 @@ def test_sigkill_of_the_daemon_restarts_it_and_the_motor_waits_for_the_latch_ack
                     GUEST_START_TIMEOUT_S, step=1.0), (prop(CTRL, "NRestarts"), prop(CTRL, "ActiveState"))
     assert prop(CTRL, "StatusText").startswith("RUNNING")
     # the new daemon energised the motor only after its enable = 0 commands released the
-    # latch (README: a controller that merely resumes cannot re-energise the motor)
+    # latch (docs/guide/daemon.md: a controller that merely resumes cannot re-energise the motor)
     drive_log = journal(DRIVE)
     tail = drive_log[drive_log.rindex("watchdog: no VOLTAGE_CMD"):]
     ack, enabled = tail.find("watchdog latch acknowledged"), tail.find("enabled")

@@ -10,19 +10,16 @@ import shutil
 import signal
 import subprocess
 import time
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from smofc_daemon.telemetry.rerun_sink import SCALARS, TRUE_SPEED
 from smofc_daemon.telemetry.ring import FIELDS, RingReader, RingWriter
-from tests.conftest import ROOT, SMOFC, _alive, run_cli, wait_for, write_config
-from tests.drive_fixture import start_drive
-from tests.test_daemon import RUNNING, wait_running
+from tests.support.common import ROOT, SMOFC, _alive, run_cli, wait_for, write_config
+from tests.support.rrd import read_rrd
+from tests.support.stack import RUNNING, start_drive, wait_running
 
-STREAMS = list(SCALARS)  # every per-tick stream of the daemon
 
 
 def row(k: float) -> tuple:
@@ -101,26 +98,9 @@ def test_ring_file_is_private(tmp_path):
 
 
 # ----------------------------------------------------------- recordings
-def read_rrd(path: Path) -> tuple[Counter, dict]:
-    """Rows per entity, and the largest sample_time per entity (s)."""
-    from rerun.chunk import RrdReader
-
-    rows, t_max = Counter(), {}
-    for ch in RrdReader(str(path)).stream():
-        if ch.is_static:  # series styles, not samples
-            continue
-        e = str(ch.entity_path)
-        rows[e] += ch.num_rows
-        if "sample_time" in ch.timeline_names:
-            col = ch.to_record_batch().column("sample_time").to_numpy()
-            t = float(np.max(col.astype("int64"))) / 1e9  # durations are nanoseconds
-            t_max[e] = max(t_max.get(e, 0.0), t)
-    return rows, t_max
-
-
 def test_sim_writes_the_same_streams(tmp_path):
     rrd = tmp_path / "sim.rrd"
-    r = run_cli(["sim", "--scenario", "abrupt", "--duration", "12", "--out", str(tmp_path / "o"),
+    r = run_cli(["sim", "abrupt", "--duration", "12", "--out", str(tmp_path / "o"),
                  "--rerun", f"save={rrd}"])
     assert r.returncode == 0, r.stderr
     rows, t_max = read_rrd(rrd)
@@ -138,7 +118,7 @@ def start_daemon_with(procs, tmp_path, channel, telemetry: dict, extra=None, nam
         cfg[k] = v
     path = write_config(tmp_path, f"{name}.yaml", cfg)
     tj = tmp_path / f"{name}-timing.json"
-    p = procs.start(SMOFC + ["run", "--config", str(path), "--timing-json", str(tj)], name=name)
+    p = procs.start(SMOFC + ["run", "--config", str(path), "--stats-json", str(tj)], name=name)
     p.timing_json = tj
     return p
 
@@ -214,7 +194,7 @@ def _inet_sockets(pid: int) -> set[int]:
 
 
 def test_a_dead_viewer_costs_the_loop_nothing_and_is_reported_once(bus_env, channel, procs, tmp_path):
-    """The loop does not notice (README, Telemetry): it holds no connection to the viewer
+    """The loop does not notice (docs: Live view): it holds no connection to the viewer
     (only its telemetry process does; the loop writes to shared memory), and after the
     viewer is killed every tick the loop runs is whole: each SYNC it sends is followed
     by its CTRL_STATUS for the same counter, and it stays RUNNING. What the viewer costs

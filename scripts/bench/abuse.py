@@ -1,6 +1,6 @@
 """The loop's timing under abuse, next to the same loop unabused, in one run (JSON).
 
-Issue 7: a flood of 10,000 frames/s on IDs the stack does not use must cause no overrun;
+a flood of 10,000 frames/s on IDs the stack does not use must cause no overrun;
 under a live fuzz of every ID the SYNC rate must stay within 1 %. For each variant the
 real stack runs for the same time (interleaved repetitions; this VM drifts): alone, beside
 the flood generator sending on another channel (its CPU cost alone), beside a flood of
@@ -8,7 +8,7 @@ unused IDs on the stack's channel, beside a random-frame fuzz of every ID. Repor
 run against the periods elapsed (the SYNC rate), overruns (and those of our own
 execution), wake-up p99, samples missed.
 
-``--malformed`` (issue 11) instead: the stack with its default configs, beside 4,000
+``--malformed`` instead: the stack with its default configs, beside 4,000
 malformed frames/s (random payloads of a wrong length) on the IDs the stack consumes,
 against the same generator sending to another channel (its CPU cost alone), interleaved;
 target: the SYNC rate lower by less than 1 %.
@@ -53,7 +53,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--reps", type=int, default=2)
-    ap.add_argument("--malformed", action="store_true", help="the issue-11 variant (module docstring)")
+    ap.add_argument("--malformed", action="store_true", help="wrong-length frames on the used IDs instead (module docstring)")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="smofc-abuse-"))
     if a.malformed:

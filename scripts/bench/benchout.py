@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -22,9 +23,19 @@ def build_c(source: str, tmp: Path, libs: tuple[str, ...] = ()) -> Path:
     return exe
 
 
+def _rel(arg: str) -> str:
+    """A path under the tree as the tree names it (scripts/bench/x.py, not /abs/.../x.py)."""
+    try:
+        return str(Path(arg).resolve().relative_to(HERE.parents[1]))
+    except ValueError:
+        return arg
+
+
 def emit(result: dict, out: str | None) -> int:
     """Print ``result`` as JSON; also write it to ``out`` ($VARS expanded: the guest's
     ``$SMOFC_VM_OUT``) when given. Returns 0, the benchmark's exit code."""
+    # the command that made it, first: a result says how to reproduce it
+    result = {"command": " ".join(["python", *[_rel(a) for a in sys.argv]]), **result}
     text = json.dumps(result, indent=2)
     print(text)
     if out:

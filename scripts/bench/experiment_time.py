@@ -1,7 +1,7 @@
 """How long `smofc experiment paper` takes, and how well it uses the cores (JSON).
 
-Issue 6: the whole command under 2 minutes on this 2-core machine. Runs it once with all
-cores and once with one (`--jobs 1`, the same work serially) and reports wall and CPU
+the whole command under 2 minutes on this 2-core machine. Runs it once with all
+cores and once with one (`--workers 1`, the same work serially) and reports wall and CPU
 seconds and the speed-up.
 
 Usage: python scripts/bench/experiment_time.py [--out DIR] [--skip-serial]
@@ -41,7 +41,7 @@ def main() -> int:
     out = Path(a.out or tempfile.mkdtemp(prefix="smofc-exp-"))
     res = {"cores": os.cpu_count(), "all_cores": timed(["experiment", "paper", "--out", str(out / "all")])}
     if not a.skip_serial:
-        res["one_core"] = timed(["experiment", "paper", "--out", str(out / "one"), "--jobs", "1"])
+        res["one_core"] = timed(["experiment", "paper", "--out", str(out / "one"), "--workers", "1"])
         res["speedup"] = round(res["one_core"]["wall_s"] / res["all_cores"]["wall_s"], 2)
     res["target_wall_s"] = 120
     print(json.dumps(res, indent=2))

@@ -14,7 +14,7 @@ Reported for each: ticks, missed windows (the stack: missed samples), overruns, 
 and SYNC -> answers p50/p99/p99.9 (a missing answer counts as the whole window); for the
 stack also SAFE_STOPs, the longest WAIT_DRIVE and the state transitions; then the ratios
 stack / bare-Python floor (the mean of its two runs, which bracket the stack's in time;
-each run's ratio and C's are listed too) and the targets of issue 11.
+each run's ratio and C's are listed too) and the loop's targets against the floor.
 
 ``--neighbour bursty|busy --procs N`` runs ``noisy_neighbour.py`` for the whole run, so
 the floor and the stack see the same neighbour.
@@ -244,7 +244,7 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
     env = {**os.environ, "SMOFC_BUS_DIR": str(tmp / f"bus-{tag}")}
     tj, sj = tmp / f"timing-{tag}.json", tmp / f"drive-{tag}.json"
     dargs = SMOFC + ["drive", "--stats-json", str(sj)]
-    rargs = SMOFC + ["run", "--timing-json", str(tj)]
+    rargs = SMOFC + ["run", "--stats-json", str(tj)]
     if period_us != 2000:
         run_config = {**(run_config or {}), "core": {**(run_config or {}).get("core", {}), "period": period_us / 1e6},
                       "loop": {**(run_config or {}).get("loop", {}), "collect_window": 0.6 * period_us / 1e6}}
@@ -300,7 +300,7 @@ def _ratio(a, b):
 
 def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
     """Stack against the bare-Python floor, the mean of its runs before and after the
-    stack's (issue 11's targets); against each run and against C for reference."""
+    stack's (the targets); against each run and against C for reference."""
     def mean(xs):
         return round(sum(xs) / len(xs), 5)
 
@@ -325,7 +325,7 @@ def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
     r["ratio_wake_p99"] = _ratio(st["wake"]["p99_us"], flw["wake_p99_us"])
     r["ratio_sync_to_cmd_p99"] = _ratio(st["sync_to_cmd"]["p99_us"], flw["sync_to_cmd_p99_us"])
     r["ratio_exec_p99"] = _ratio(st["exec"]["p99_us"], flw["exec_p99_us"])
-    #: issue 4's targets against the floor (issue 11): wake-up p99 and SYNC -> command
+    #: the targets against the floor: wake-up p99 and SYNC -> command
     #: p99 within 2x the floor's, our own execution (the tick without its waits) within
     #: 2x plus the control core's own p99 (the floor computes nothing), no overrun of our
     #: own (execution alone beyond a period)

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from smofc_common.config import deep_merge  # noqa: E402
-from tests.helpers import BusNode  # noqa: E402
+from tests.support.bus_node import BusNode  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 CAN = {"interface": "socketcan", "channel": "vcan0"}
@@ -57,7 +57,7 @@ def candidate(period: float, window: float, seconds: float, d: Path, substep_us:
     try:
         with BusNode(CAN["channel"], interface=CAN["interface"], raw=True) as node:
             node.wait_for("DRIVE_HEARTBEAT", 300)
-            ctrl = subprocess.Popen(SMOFC + ["run", "--config", str(ctrl_cfg), "--timing-json", str(d / "t.json")],
+            ctrl = subprocess.Popen(SMOFC + ["run", "--config", str(ctrl_cfg), "--stats-json", str(d / "t.json")],
                                     stdout=open(d / "run.log", "w"), stderr=subprocess.STDOUT, cwd=ROOT)
             node.wait_for("CTRL_HEARTBEAT", 300, pred=lambda v: v["state"] == 2)
             node.pump(time.monotonic() + 6.0)  # past the ramp

@@ -3,10 +3,10 @@
 For each scheduling variant (normal; SCHED_FIFO 80) it runs cyclictest (Debian
 rt-tests, installed if missing) at the same period and priority, then the real stack
 (smofc drive + smofc run on a private local bus) for the same time, and reads the
-daemon's own statistics (`smofc run --timing-json`). Also the loop at 1 kHz and 2 kHz
+daemon's own statistics (`smofc run --stats-json`). Also the loop at 1 kHz and 2 kHz
 (normal scheduling), the loop with no drive, and the opt-in pinned + polling profile.
 cyclictest runs twice: alone, and beside the running stack (the machine's own latency
-under the same load). Targets from issue 4: wake-up p99 <= 2x cyclictest's; exec
+under the same load). Targets: wake-up p99 <= 2x cyclictest's; exec
 p99 <= 100 us; SYNC -> VOLTAGE_CMD p99 <= 500 us; no overrun of our own at 2 kHz.
 
 Usage: python scripts/bench/loop_timing.py [--seconds 15]
@@ -79,7 +79,7 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
         d = subprocess.Popen(SMOFC + ["drive", "--config", str(tmp / f"d-{tag}.yaml")], env=env, cwd=ROOT,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(1.5)
-    r = subprocess.Popen(SMOFC + ["run", "--config", str(tmp / f"r-{tag}.yaml"), "--timing-json", str(tj)], env=env,
+    r = subprocess.Popen(SMOFC + ["run", "--config", str(tmp / f"r-{tag}.yaml"), "--stats-json", str(tj)], env=env,
                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     side = None
     if beside is not None:

@@ -1,6 +1,6 @@
 """The loop's timing with Rerun streaming off and on, in one run (JSON).
 
-Issue 5: wake-up latency p99 and overruns with streaming on must be within 10 % of off.
+wake-up latency p99 and overruns with streaming on must be within 10 % of off.
 This VM's latency drifts by 2x between runs of a few seconds, so the variants are
 interleaved (off, save, serve, off, save, serve, ...) and compared by their medians over
 the repetitions. Also the cost of one ring push in the loop's process (the only thing the

@@ -1,6 +1,6 @@
 """What one frame send costs the sender on this machine, peer sleeping vs polling (JSON).
 
-Evidence for issue 4's execution-time budget: every tick sends SYNC and VOLTAGE_CMD to
+Evidence for the execution-time budget: every tick sends SYNC and VOLTAGE_CMD to
 the drive, so the tick can be no faster than two sends. A peer process either sleeps in
 ``recv`` (the send has to wake it) or polls with ``recv(0)``. The sender sleeps 2 ms
 between sends as the loop does, then sends once and waits for the answer.

@@ -33,7 +33,7 @@ from hw.config import DriveConfig  # noqa: E402
 from smofc_common.config import from_dict  # noqa: E402
 from smofc_daemon.daemon.config import DaemonConfig  # noqa: E402
 from smofc_daemon.daemon.node import REASONS, RUNNING, STATE_NAMES  # noqa: E402
-from tests.node_harness import NodeHarness  # noqa: E402
+from tests.support.node_harness import NodeHarness  # noqa: E402
 
 RPM_PER_RAD_S = 60 / (2 * math.pi)
 
@@ -41,7 +41,7 @@ RPM_PER_RAD_S = 60 / (2 * math.pi)
 def _timing(name: str) -> tuple[DaemonConfig, DriveConfig]:
     if name == "native":
         return DaemonConfig(), DriveConfig()
-    from tests.test_socketcan import GUEST_TIMING
+    from tests.support.guest import GUEST_TIMING
 
     daemon = {k: v for k, v in GUEST_TIMING["daemon"].items() if k != "realtime"}
     return from_dict(DaemonConfig, daemon), from_dict(DriveConfig, GUEST_TIMING["drive"])

@@ -1,6 +1,6 @@
 """How ``smofc sweep``'s engine scales: runs per second serially (this process), on a Dask
 LocalCluster of 1 and 2 workers, and on the peer it replaced (concurrent.futures'
-process pool, what ``smofc experiment`` used before issue 16); the scheduling overhead
+process pool, what ``smofc experiment`` used before Dask); the scheduling overhead
 per task. JSON on stdout.
 
 The runs are the study's own tasks (smofc/sweep/task.py on RunSpecs of smofc/sweep/study.py):
@@ -12,7 +12,7 @@ what two cores give at all.
 Overhead per task, two ways: (a) a no-op task's round trip through a 1-worker cluster,
 (b) a 1-worker cluster's time per run minus the serial time per run. Every variant is
 timed once a round, in turn, against the serial block of the same round (this VM's speed
-drifts). Targets (issue 16): >= 1.7x on 2 cores against serial; overhead per task < 5 %
+drifts). Targets: >= 1.7x on 2 cores against serial; overhead per task < 5 %
 of a 10 s run.
 
 Usage: python scripts/bench/sweep_scaling.py [--runs 12] [--rounds 8] [--noop 200]

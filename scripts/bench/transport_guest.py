@@ -2,7 +2,7 @@
 
 The stack (drive + daemon, the shipped configs with only ``can:`` swapped) runs for
 ``--seconds`` on each transport in turn, ``--rounds`` times, alternating, and the
-daemon's own ``--timing-json`` gives what it measured: ``read`` (SYNC sent -> both
+daemon's own ``--stats-json`` gives what it measured: ``read`` (SYNC sent -> both
 answers in), ``sync_to_cmd``, ``wake``, overruns and missed samples. Ratios are taken
 per round (vcan0 / localbus) and their median is reported: a VM's speed drifts between
 minutes, never within a round.
@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 from benchout import emit  # noqa: E402  (this directory: sys.path[0] when run as a script)
 from smofc_common.config import deep_merge  # noqa: E402
 from smofc_common.procs import terminate  # noqa: E402
-from tests.test_socketcan import GUEST_TIMING  # noqa: E402
+from tests.support.guest import GUEST_TIMING  # noqa: E402
 
 SMOFC = [sys.executable, "-m", "smofc.cli"]
 TRANSPORTS = {
@@ -66,7 +66,7 @@ def one_run(name: str, period: float, seconds: float, tmp: Path) -> dict:
     logs = [open(d / "drive.log", "wb"), open(d / "daemon.log", "wb")]
     drive = subprocess.Popen(SMOFC + ["drive", "--config", str(paths["drive"])], stdout=logs[0],
                              stderr=subprocess.STDOUT, env=env, cwd=ROOT)
-    daemon = subprocess.Popen(SMOFC + ["run", "--config", str(paths["daemon"]), "--timing-json",
+    daemon = subprocess.Popen(SMOFC + ["run", "--config", str(paths["daemon"]), "--stats-json",
                                        str(d / "timing.json")], stdout=logs[1], stderr=subprocess.STDOUT, env=env,
                               cwd=ROOT)
     try:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import math
 import statistics
 
 import numpy as np
+
+from smofc.sweep.stats import poisson_upper
 
 
 def fit_quadratic(slopes, delays) -> dict:
@@ -59,20 +60,8 @@ def far_per_hour(outcomes: dict, detectors) -> dict:
         alarms = sum(o.summary["detections"] for o in runs)
         out[det] = {"alarms": alarms, "hours": hours, "per_hour": alarms / hours if hours else None,
                     # one-sided 95 % upper bound of a Poisson rate (exact for 0 alarms: 3.0/h)
-                    "upper95_per_hour": _poisson_upper(alarms) / hours if hours else None}
+                    "upper95_per_hour": poisson_upper(alarms, hours) if hours else None}
     return out
-
-
-def _poisson_upper(k: int, conf: float = 0.95) -> float:
-    """Exact one-sided upper confidence limit of a Poisson mean seen as k events."""
-    if k == 0:
-        return -math.log(1.0 - conf)
-    lo, hi = float(k), float(k) + 10.0 * math.sqrt(k + 1) + 10.0
-    for _ in range(100):  # P(X <= k | mu) = 1 - conf, by bisection
-        mid = 0.5 * (lo + hi)
-        p = sum(math.exp(-mid) * mid ** j / math.factorial(j) for j in range(k + 1))
-        lo, hi = (mid, hi) if p > 1.0 - conf else (lo, mid)
-    return 0.5 * (lo + hi)
 
 
 def bursts(sig, thr_rpm: float = 10.0) -> int:

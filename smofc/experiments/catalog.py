@@ -22,7 +22,7 @@ PAPER = {
     "fit": {"a": -0.506, "b": -2.345, "c": 4.871},  # Dd = a Sf^2 + b Sf + c, Sf in [0.3, 1.3]
 }
 
-#: the paper's Fig. 13 range; 11 slopes, 10 seeds each (issue 6: at least that)
+#: the paper's Fig. 13 range; 11 slopes, 10 seeds each (at least that)
 SLOPES = tuple(round(0.3 + 0.1 * n, 1) for n in range(11))
 SEEDS = tuple(range(1, 11))
 #: the calibration target: Dd(Sf = 0.3, 8 rpm) = 4.2 s, searched over U in rpm/s

@@ -1,5 +1,5 @@
 """``smofc experiment robustness``: the default and the paper preset on motors that are not
-the nominal one (issue 14).
+the nominal one.
 
 1. A grid of plant errors x reference profiles: false alarms per hour of fault-free
    running, and the detection delay of an abrupt disconnect and of the incipient fault
@@ -15,7 +15,6 @@ actually run (0 alarms in T hours: 3.0 / T per hour).
 from __future__ import annotations
 
 import json
-import math
 import statistics
 import time
 from dataclasses import dataclass
@@ -24,8 +23,9 @@ from pathlib import Path
 from hw.plant import MotorParams
 from smofc.experiments.runner import Job, run_all
 from smofc.sweep.engine import Engine
+from smofc.sweep.stats import poisson_upper
 
-#: issue 14 section 1: one plant error at a time (the grid tests/test_robust_default.py runs)
+#: one plant error at a time (the grid tests/test_robust_default.py runs)
 PLANT_ERRORS: dict[str, dict[str, object]] = {
     "nominal": {},
     "R -20 %": {"plant.r_scale": 0.8}, "R +30 %": {"plant.r_scale": 1.3},
@@ -158,20 +158,6 @@ def sweep_jobs(plan: Plan) -> list[Job]:
     return jobs
 
 
-def poisson_upper(n: int, hours: float, conf: float = 0.95) -> float:
-    """One-sided upper bound of a Poisson rate with ``n`` events in ``hours`` (per hour)."""
-    def cdf(mu: float) -> float:  # P(X <= n), in logs (exp(-mu) underflows past mu ~ 745)
-        if mu <= 0.0:
-            return 1.0
-        return sum(math.exp(k * math.log(mu) - mu - math.lgamma(k + 1)) for k in range(n + 1))
-
-    lo, hi = 0.0, 10.0 * (n + 3)
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if cdf(mid) > 1.0 - conf else (lo, mid)
-    return hi / hours
-
-
 def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
     cells: dict = {}
     for cfg in CONFIGS:
@@ -214,7 +200,7 @@ def analyse(plan: Plan, grid: dict, sweep: dict) -> dict:
 
 def at_zero(curves: dict) -> dict:
     """Per detector, its fastest incipient detection among the settings with no false alarm
-    over the fault-free grid; and ours against the paper's detector (issue 14: <= 0.6x)."""
+    over the fault-free grid; and ours against the paper's detector (<= 0.6x)."""
     best = {}
     for name, pts in curves.items():
         ok = [p for p in pts if p["false_alarms"] == 0 and p["incipient_missed"] == 0]

@@ -52,7 +52,8 @@ class Result:
 
 
 def simulate(sc: Scenario, sink=None) -> Result:
-    """Run ``sc``; ``sink(k, t, row_dict)`` is called per sample if given (e.g. Rerun)."""
+    """Run ``sc``; ``sink(k, t, out, sm)`` is called per sample if given (e.g. Rerun):
+    the sample's index and time (s), the core's CoreOutput and the drive's sample."""
     drive_cfg = sc.drive_config()
     io = DriveIO(drive_cfg)
     core = ControlCore(sc.core)
@@ -96,11 +97,10 @@ def simulate(sc: Scenario, sink=None) -> Result:
     sig = {"t": [k * h for k in range(done)]}
     sig.update(zip(RECORD, cols.tolist()))
     sig["w_true"] = truth.tolist()
-    res = Result(sc, sig, list(core.fdi.events))
+    res = Result(sc, sig, list(core.events))
     res.summary = summarise(sc, sig, res.events, wall, finite=done == n)
-    if core.rls is not None:
-        res.summary["rls_R_final"] = core.rls.R
-        res.summary["rls_Kb_final"] = core.rls.Kb
+    if core.electrical_identified is not None:
+        res.summary["rls_R_final"], res.summary["rls_Kb_final"] = core.electrical_identified
     res.summary["R_true_final"] = plant.R  # ohm: scaled, warmed, drifted
     if core.thermal is not None:
         res.summary["winding_T_final"] = core.thermal.T  # degC, the core's model

@@ -12,6 +12,8 @@ from smofc_common.config import ConfigError
 
 def add_parser(sub) -> None:
     from smofc.sim.scenario import BUILTIN
+    from smofc_common.cli import renamed
+    from smofc_daemon.core.presets import PRESETS
 
     p = sub.add_parser(
         "sim",
@@ -19,19 +21,21 @@ def add_parser(sub) -> None:
         description="Run a scenario deterministically and faster than real time. Built-in scenarios: "
         + ", ".join(BUILTIN) + ". Writes DIR/signals.csv and DIR/summary.json.",
     )
-    p.add_argument("--scenario", required=True, metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
+    p.add_argument("scenario", metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key, e.g. fault.at=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
     p.add_argument("--config", metavar="FILE", help="a daemon config whose core: section (the model, gains, "
                                                   "detector: e.g. smofc identify's identified.yaml) goes over the "
                                                   "scenario's, before --preset and --set")
-    p.add_argument("--preset", metavar="NAME", help="core preset before the --set keys: robust (the default) or paper")
+    p.add_argument("--preset", choices=list(PRESETS), help="core preset before the --set keys (default: robust)")
     p.add_argument("--seed", type=int, help="random seed of the drive's sensors")
     p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--out", default="out/sim", metavar="DIR", help="output directory (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="run even if the observer gains fail their start-up check")
     p.add_argument("--rerun", metavar="SPEC", default="off",
-                   help="also send the signals to Rerun: off, spawn, connect[=URL], serve[=HOST], save=FILE.rrd")
+                   help="also send the signals to Rerun: off, spawn, connect[=URL], serve[=HOST], save=FILE.rrd "
+                        "(default: %(default)s)")
+    renamed(p, "--scenario", "the first argument: smofc sim NAME|FILE.yaml")
     p.set_defaults(func=_run)
 
 

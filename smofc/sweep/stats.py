@@ -53,6 +53,20 @@ def wilson(k: int, n: int) -> list[float] | None:
     return [max(0.0, c - h), min(1.0, c + h)]
 
 
+def poisson_upper(n: int, hours: float, conf: float = 0.95) -> float:
+    """One-sided upper bound of a Poisson rate with ``n`` events in ``hours`` (per hour)."""
+    def cdf(mu: float) -> float:  # P(X <= n), in logs (exp(-mu) underflows past mu ~ 745)
+        if mu <= 0.0:
+            return 1.0
+        return sum(math.exp(k * math.log(mu) - mu - math.lgamma(k + 1)) for k in range(n + 1))
+
+    lo, hi = 0.0, 10.0 * (n + 3)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cdf(mid) > 1.0 - conf else (lo, mid)
+    return hi / hours
+
+
 def summarise(study: Study, rows: list[dict]) -> list[dict]:
     """One entry per point of the study (in its order) with the rows it has so far."""
     by_point: dict[tuple, list[dict]] = defaultdict(list)

@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 from smofc_common.cli import fail
-from smofc_common.config import ConfigError
 
 
 def add_parser(sub) -> None:
@@ -23,7 +22,7 @@ def add_parser(sub) -> None:
                     "intervals per point), DIR/fig_*.png for one- and two-axis studies, and DIR/runs.jsonl (every "
                     "finished run as it arrives, what --resume reads). Examples: configs/studies/.")
     p.add_argument("study", metavar="STUDY.yaml")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", default="out/sweep", metavar="DIR", help="output directory (default: %(default)s)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://HOST:8786 "
                                                           "(default: a LocalCluster on this machine)")
     p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: every core)")

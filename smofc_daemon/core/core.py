@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, field, fields
+from typing import Protocol
 
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.controllers import make_cascade
@@ -66,6 +67,48 @@ RECORD_UNITS: dict[str, str] = {f.name: f.metadata["unit"] for f in fields(CoreO
 record = operator.attrgetter(*RECORD)
 
 
+class CoreInterface(Protocol):
+    """What the node (smofc_daemon/daemon/node.py) and the simulator (smofc/sim/lockstep.py)
+    ask of a core, and all they ask: ControlCore, and the commissioning's sequence behind
+    the same node (identify/experiments.py), implement it."""
+
+    reference: Reference | None  #: the speed reference in use (a restart rejoins it)
+
+    def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
+             periods: int = 1) -> CoreOutput:
+        """One sample (rad/s, A at t s) -> the command."""
+
+    def update(self) -> None:
+        """Bookkeeping after the command of step() has left."""
+
+    def missing_sample_voltage(self, last_v: float) -> float:
+        """The command of a tick without samples, V."""
+
+    def set_reference(self, reference: Reference) -> None: ...
+
+    def restart(self, i: float, w: float, on_estimate: bool = False) -> None:
+        """Start from a measured state: current ``i`` (A), speed ``w`` (rad/s);
+        ``on_estimate``: the feedback starts on the estimate (a detection not cleared)."""
+
+    def take_winding(self, old: "CoreInterface", t: float) -> None:
+        """A restart at ``t`` s after ``old`` stopped: the winding keeps its heat."""
+
+    def clear(self, t: float) -> tuple[FdiEvent | None, str]:
+        """An operator clear: (the event, '') or (None, why not)."""
+
+    @property
+    def mode(self) -> int:
+        """The feedback in use: SENSOR or ESTIMATED (core/fdi.py)."""
+
+    @property
+    def w_hat(self) -> float:
+        """The speed estimate, rad/s."""
+
+    @property
+    def R_identified(self) -> float | None:
+        """The resistance the online identification holds, ohm (None: none runs)."""
+
+
 class ControlCore:
     def __init__(self, cfg: CoreConfig):
         self.cfg = cfg
@@ -92,6 +135,35 @@ class ControlCore:
 
     def set_reference(self, reference: Reference) -> None:
         self.reference = reference
+
+    def restart(self, i: float, w: float, on_estimate: bool = False) -> None:
+        """Start from a measured state (CoreInterface.restart): the observer at ``i`` A and
+        ``w`` rad/s."""
+        if on_estimate:
+            self.fdi.mode = ESTIMATED
+        self.observer.reset(i, w)
+
+    @property
+    def mode(self) -> int:
+        return self.fdi.mode
+
+    @property
+    def w_hat(self) -> float:
+        return self.observer.w_hat
+
+    @property
+    def R_identified(self) -> float | None:
+        return self.rls.R if self.rls is not None else None
+
+    @property
+    def events(self) -> list[FdiEvent]:
+        """The detector's events so far (detections, re-admissions, clears)."""
+        return self.fdi.events
+
+    @property
+    def electrical_identified(self) -> tuple[float, float] | None:
+        """(R ohm, Kb V s/rad) the online identification holds (None: none runs)."""
+        return (self.rls.R, self.rls.Kb) if self.rls is not None else None
 
     def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
              periods: int = 1) -> CoreOutput:
@@ -210,4 +282,4 @@ class ControlCore:
         return self.fdi.clear(self.tick, t), ""
 
 
-__all__ = ["ControlCore", "CoreOutput", "RECORD", "RECORD_UNITS", "record", "SENSOR", "ESTIMATED"]
+__all__ = ["ControlCore", "CoreInterface", "CoreOutput", "RECORD", "RECORD_UNITS", "record", "SENSOR", "ESTIMATED"]

@@ -1,9 +1,9 @@
-"""Named presets of the control core: what ``core.preset`` (``--set preset=NAME`` in the
-simulator, ``core: {preset: NAME}`` in a daemon config, ``configs/paper.yaml``) puts under
-the keys a config gives.
+"""Named presets of the control core: what ``core.preset`` (``--preset NAME`` of ``smofc
+sim`` and ``smofc run``, ``core: {preset: NAME}`` in a config, ``configs/paper.yaml``) puts
+under the keys a config gives.
 
 ``robust`` is the default and is the dataclass defaults themselves (core/config.py): it
-holds zero false alarms over the plant-error grid of issue 14 (R -20 .. +30 %, Kb = Kt
+holds zero false alarms over the plant-error grid (R -20 .. +30 %, Kb = Kt
 +-5 %, J -30 .. +50 %, B x0.5 .. x3, friction +-50 %, load steps to 0.07 N m, every
 reference profile; tests/test_robust_default.py). ``paper`` is the paper's configuration
 (Sec. III-IV: fixed model, absolute 8 rpm threshold followed sample by sample) as the

@@ -17,7 +17,7 @@ class LoopConfig:
                               "slept runs the tick ~4x slower (measured); costs wake_early/period of a core", min=0, max=0.001)
     spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
     missing_limit: int = param(10, "", "consecutive missing/stale samples -> SAFE_STOP, the last command held meanwhile (10: "
-                               "20 ms at 500 Hz, the drive's own watchdog; README: Supervision)", min=1, max=1000)
+                               "20 ms at 500 Hz, the drive's own watchdog; docs: the real-time daemon, Supervision)", min=1, max=1000)
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
     start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
@@ -36,7 +36,7 @@ class LoopConfig:
 
 @dataclass
 class RealtimeConfig:
-    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; see README for why that is the default)", min=0, max=99)
+    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; docs: Performance, why that is the default)", min=0, max=99)
     nice: int = param(-10, "", "CFS nice value with normal scheduling (another process's start-up burst must not starve the loop)", min=-20, max=19)
     cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on")
     lock_memory: bool = param(False, doc="mlockall")
@@ -51,7 +51,7 @@ class SecurityConfig:
 
 @dataclass
 class TelemetryConfig:
-    rerun: str = param("off", doc="off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (README: Live view)")
+    rerun: str = param("off", doc="off | spawn | connect[=URL] | serve[=HOST] | save=FILE.rrd (docs: Live view)")
     capacity: int = param(65536, "samples", "shared-memory ring between loop and telemetry process (131 s at 500 Hz)",
                           min=1024, max=1 << 22)
     batch: float = param(0.1, "s", "how often the telemetry process sends to Rerun", gt=0, max=5)

@@ -118,7 +118,7 @@ class Daemon:
         return self.node.status_text(self.timing.overruns)
 
     def stats(self) -> dict:
-        """Everything counted (``--timing-json``): the node's, the transport's."""
+        """Everything counted (``--stats-json``): the node's, the transport's."""
         return {**self.node.stats(), "bus": {**bus_counters(self.bus), **self.io.counters()}}
 
     # ------------------------------------------------------------------ tick

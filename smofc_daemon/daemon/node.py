@@ -42,12 +42,13 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes
+from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, cycle_time_s, enum_codes
 from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.core.fdi import ESTIMATED, MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
+from smofc_daemon.daemon.events import EV_DETECTION, EV_NONE, EV_READMISSION, EV_RUNNING, EV_SAFE_STOP
 
 log = logging.getLogger("smofc.daemon")
 
@@ -61,13 +62,14 @@ R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN,
                "drive_latched", "shutdown", "implausible_samples", "bus_lost")
 DRIVE_OK_STATES = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED")  # WATCHDOG, ESTOP, FAULT latch
 DRIVE_WATCHDOG, = enum_codes("DRIVE_HEARTBEAT", "state", "WATCHDOG")  #: acknowledged by our enable = 0 commands
+#: CTRL_HEARTBEAT's period (with CTRL_TIMING and CTRL_DIAG), from the DBC, ns
+HEARTBEAT_PERIOD_NS = round(cycle_time_s("CTRL_HEARTBEAT") * 1e9)
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 NAN = float("nan")
 #: SAFE_STOP causes only an operator removes: they latch whatever auto_recover says (a
 #: latched drive too, unless it is only its watchdog: see _latch_cause)
 OPERATOR_REASONS = (R_NONFINITE, R_ESTOP, R_SHUTDOWN, R_IMPLAUSIBLE)
-EV_NONE, EV_DETECTION, EV_READMISSION, EV_SAFE_STOP, EV_RUNNING = range(5)  # = telemetry.ring.EVENT_CODES
-#: state transitions kept for --timing-json
+#: state transitions kept for --stats-json
 MAX_TRANSITIONS = 1000
 
 Frame = tuple[int, bytes]
@@ -237,7 +239,7 @@ class ControllerNode:
     @property
     def mode(self) -> int:
         """The feedback mode reported: the core's while RUNNING, else SAFE_STOP."""
-        return self.core.fdi.mode if self.state == RUNNING else MODE_SAFE_STOP
+        return self.core.mode if self.state == RUNNING else MODE_SAFE_STOP
 
     def status_text(self, overruns: int = 0) -> str:
         mode = MODE_NAMES[self.mode] if self.state in (RUNNING, SAFE_STOP) else "-"
@@ -257,10 +259,10 @@ class ControllerNode:
         # own last estimate, not from the reading it distrusts (a soak found the restart
         # on a disconnected sensor: the observer seeded at 0 rpm while the motor turned,
         # the fault detected again only 52 samples later)
-        if restart and old is not None and old.fdi.mode == ESTIMATED:
-            w = old.observer.w_hat
-            self.core.fdi.mode = ESTIMATED
-        self.core.observer.reset(self.i_meas, w)
+        on_estimate = restart and old is not None and old.mode == ESTIMATED
+        if on_estimate:
+            w = old.w_hat
+        self.core.restart(self.i_meas, w, on_estimate)
         self._k_last_sample = None
         if restart:
             t = (k - self._k_start) * self.cfg.core.period
@@ -353,7 +355,7 @@ class ControllerNode:
         bus up. RUNNING on the estimate: the feedback back to the sensor, if the residual
         allows it."""
         if self.state == RUNNING:
-            if self.core.fdi.mode != ESTIMATED:
+            if self.core.mode != ESTIMATED:
                 log.info("clear: nothing to clear (RUNNING on the sensor)")
                 return
             ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period)
@@ -547,19 +549,19 @@ class ControllerNode:
                 mode=self.mode, omega_hat=lo.w_hat if lo else 0.0, residual=lo.residual if lo else 0.0,
                 threshold=lo.threshold if lo else 0.0, counter=counter))]
         # values beyond a signal's range saturate there (the DBC's [min|max])
-        rls = self.core.rls
+        r_hat = self.core.R_identified
         return [(self._id_status, self._pack_status(mode=out.mode, omega_hat=out.w_hat, residual=out.residual,
                                                     threshold=out.threshold, counter=counter)),
                 (self._id_signals, self._pack_signals(w_ref=out.w_ref, i_ref=out.i_ref, voltage=out.V,
-                                                      rls_r=rls.R if rls is not None else 0.0))]
+                                                      rls_r=r_hat if r_hat is not None else 0.0))]
 
     # ------------------------------------------------------------ periodic
     def periodic(self, now_ns: int, timing) -> list[Frame]:
-        """CTRL_HEARTBEAT, CTRL_TIMING, CTRL_DIAG every 100 ms (``timing``: the shell's
+        """CTRL_HEARTBEAT, CTRL_TIMING, CTRL_DIAG every HEARTBEAT_PERIOD_NS (``timing``: the shell's
         smofc_common.timing.LoopTiming)."""
         if now_ns < self._next_hb_ns:
             return []
-        self._next_hb_ns = now_ns + 100_000_000
+        self._next_hb_ns = now_ns + HEARTBEAT_PERIOD_NS
         c, codec, m16 = self.counters, self.codec, 0xFFFF
         e = codec.errors
         tm = timing
@@ -590,7 +592,7 @@ class ControllerNode:
             missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN, latched=1))]
 
     def stats(self, bus=None) -> dict:
-        """Everything counted (``--timing-json``): counters, frames by kind, supervision."""
+        """Everything counted (``--stats-json``): counters, frames by kind, supervision."""
         wait = self.wait_drive_max_s
         if self.state == WAIT_DRIVE and self._wait_since_ns is not None:
             wait = max(wait, (self._now_ns - self._wait_since_ns) / 1e9)

@@ -5,21 +5,23 @@ from __future__ import annotations
 import signal
 import sys
 
-from smofc_common.cli import add_can_overrides, fail, load_with_can
+from smofc_common.cli import add_can_overrides, fail, load_with_can, renamed
+from smofc_daemon.core.presets import PRESETS
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run the real-time controller daemon (SYNC master, observer, FDI, ITSM)",
-                       description="Run the 500 Hz controller daemon on the bus. Default config: the paper's "
-                                   "ramp-and-hold to 100 rpm, threshold 8 rpm (configs/default.yaml).")
+                       description="Run the 500 Hz controller daemon on the bus. Default config: the robust "
+                                   "preset's ramp-and-hold to 100 rpm (configs/default.yaml).")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
-    p.add_argument("--preset", metavar="NAME", help="core preset: robust (the default) or paper (the paper's settings); "
-                                                  "keys of the config's core: section apply on top")
+    p.add_argument("--preset", choices=list(PRESETS), help="core preset (default: robust; paper: the paper's settings); "
+                                                         "keys of the config's core: section apply on top")
     p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
-    p.add_argument("--timing-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")
+    p.add_argument("--stats-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")
     p.add_argument("--rerun", metavar="SPEC", help="live view / recording: off, spawn, connect[=URL], serve[=HOST], "
                                                    "save=FILE.rrd (default: telemetry.rerun of the config, off)")
     add_can_overrides(p)
+    renamed(p, "--timing-json", "--stats-json")
     p.set_defaults(func=_run)
 
 
@@ -80,9 +82,9 @@ def _run(args) -> int:
         bus.shutdown()
         if telemetry is not None:
             telemetry.close()
-        if args.timing_json:
+        if args.stats_json:
             import json
-            with open(args.timing_json, "w") as f:
+            with open(args.stats_json, "w") as f:
                 json.dump({"timing": daemon.timing.summary(), **daemon.stats(),
                            "ticks": daemon.ticks, "period_s": cfg.core.period,
                            "telemetry": telemetry.summary() if telemetry is not None else None}, f, indent=2)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import secrets
 import sys
 import time
@@ -35,6 +37,8 @@ def add_parser(sub) -> None:
 
     p = sub.add_parser("status", help="show drive and controller state, read from the bus")
     p.add_argument("--watch", action="store_true", help="refresh twice a second until Ctrl-C")
+    p.add_argument("--json", action="store_true", help="one JSON object: each frame heard, its signals by name, "
+                                                       "coded ones (states, modes, reasons) as their names")
     p.add_argument("--listen", type=float, default=0.4, metavar="S", help="how long to listen per report (default 0.4 s)")
     _common(p)
     p.set_defaults(func=_status)
@@ -152,6 +156,16 @@ def format_status(last: dict, codec) -> str:
     return "\n".join(lines)
 
 
+def status_json(last: dict, codec) -> dict:
+    """The frames ``last`` holds, their signals decoded, a coded value as its DBC name."""
+    out = {}
+    for name, values in sorted(last.items()):
+        msg = codec.message(name)
+        coded = {sig.name for sig in msg.signals if sig.choices}
+        out[name] = {k: (codec.choices(name, k).get(int(v), v) if k in coded else v) for k, v in values.items()}
+    return out
+
+
 def _status(args) -> int:
     from smofc_protocol.protocol import Codec
 
@@ -164,7 +178,7 @@ def _status(args) -> int:
     try:
         while True:
             last = _collect(bus, codec, args.listen)
-            text = format_status(last, codec)
+            text = json.dumps(status_json(last, codec)) if args.json else format_status(last, codec)
             if args.watch:
                 sys.stdout.write("\x1b[2J\x1b[H" + text + "\n")
                 sys.stdout.flush()

@@ -11,11 +11,14 @@ the drive disabled.
 from __future__ import annotations
 
 import dataclasses
+import json
 import signal
 import sys
 import time
+from pathlib import Path
 
 from smofc_common.cli import add_can_overrides, fail, load_with_can
+from smofc_daemon.identify.limits import Limits
 
 PROG = "smofc identify"
 #: how long the bus is listened to for another SYNC master before anything is sent, s
@@ -35,17 +38,22 @@ def add_parser(sub) -> None:
                                    "DIR/identification.json, DIR/identified.yaml and DIR/report.md.")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config: the bus and the model's first guesses "
                                                   "(default: built-in = configs/default.yaml)")
-    p.add_argument("--out", metavar="DIR", default="identify", help="output directory (default: ./identify)")
+    p.add_argument("--out", metavar="DIR", default="out/identify", help="output directory (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="also print identification.json (the fits, their intervals, "
+                                                       "the limits) on stdout")
     p.add_argument("--dry-run", action="store_true", help="measure and report; do not write identified.yaml")
-    p.add_argument("--max-current", type=float, default=2.0, metavar="A", help="never beyond +-A (default 2.0)")
-    p.add_argument("--max-voltage", type=float, default=12.0, metavar="V", help="never beyond +-V (default 12.0)")
-    p.add_argument("--max-speed", type=float, default=1500.0, metavar="RPM", help="never beyond +-RPM (default 1500)")
+    d = Limits()
+    p.add_argument("--max-current", type=float, default=d.max_current, metavar="A",
+                   help="never beyond +-A (default: %(default)s)")
+    p.add_argument("--max-voltage", type=float, default=d.max_voltage, metavar="V",
+                   help="never beyond +-V (default: %(default)s)")
+    p.add_argument("--max-speed", type=float, default=d.max_speed_rpm, metavar="RPM",
+                   help="never beyond +-RPM (default: %(default)s)")
     add_can_overrides(p)
     p.set_defaults(func=_run)
 
 
 def _limits(args, cfg):
-    from smofc_daemon.identify.experiments import Limits
 
     m = cfg.core.model
     for name, val, hi, why in (("--max-current", args.max_current, m.i_max, "core.model.i_max"),
@@ -193,6 +201,9 @@ def _run(args) -> int:
         out = report.write(args.out, args.config, cfg, model, obs, pi, fdi, limits, motor_s, exp, core,
                            dry_run=args.dry_run)
         progress(f"wrote {', '.join(str(p) for p in out)} ({motor_s:.1f} s of motor time)")
+        if args.json:  # what a script reads: identification.json itself, on stdout
+            ident = json.loads((Path(args.out) / "identification.json").read_text())
+            sys.stdout.write(json.dumps(ident) + "\n")  # one line
         return 0
     finally:
         bus.shutdown()

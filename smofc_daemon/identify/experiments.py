@@ -32,17 +32,11 @@ from smofc_daemon.core.core import CoreOutput
 from smofc_daemon.core.fdi import SENSOR
 from smofc_daemon.identify import fit
 from smofc_daemon.identify.analysis import l_segment_clean, r_holds
+from smofc_daemon.identify.limits import Limits
 
 
 #: the L phase: square-wave halves free of lost samples it plays for, and its most cycles
 L_HALVES, L_CYCLES = 12, 40
-
-
-@dataclass(frozen=True)
-class Limits:
-    max_current: float = 2.0  #: A: never beyond, in either direction
-    max_voltage: float = 12.0  #: V
-    max_speed_rpm: float = 1500.0  #: rpm
 
 
 class IdentificationError(Exception):
@@ -64,22 +58,14 @@ class Recording:
         return {k: np.asarray(getattr(self, k)) for k in ("t", "w", "i", "v", "d")} | {"tag": np.asarray(self.tag)}
 
 
-class _Observer:
-    """What the node's restart asks of the core's observer (unused: no restart here)."""
-
-    def reset(self, i: float, w: float) -> None:
-        pass
-
-
-class _Fdi:
-    mode = SENSOR
-
-
 class Experiments:
-    """The identification sequence behind the control core's interface."""
+    """The identification sequence behind the control core's interface
+    (core.CoreInterface): the node runs it as it runs a ControlCore."""
 
-    rls = None
     reference = None
+    mode = SENSOR  #: the measured speed is what it records; no detector runs
+    w_hat = 0.0
+    R_identified = None
 
     def __init__(self, core: CoreConfig, limits: Limits, progress=None):
         self.cfg = core
@@ -87,8 +73,6 @@ class Experiments:
         self.limits = limits
         self.progress = progress or (lambda msg: None)
         self.model = core.model  #: the configured model: first guesses only
-        self.observer = _Observer()
-        self.fdi = _Fdi()
         self.rec = Recording()
         self.finished = False
         self.failed: str | None = None
@@ -106,8 +90,14 @@ class Experiments:
     def set_reference(self, reference) -> None:
         pass  # a SPEED_REF during commissioning is ignored
 
+    def restart(self, i: float, w: float, on_estimate: bool = False) -> None:
+        pass  # the sequence starts from whatever the motor does
+
     def take_winding(self, old, t: float) -> None:
         pass  # no restart here (the node's restart asks it of a core)
+
+    def clear(self, t: float):
+        return None, "commissioning runs no detector"
 
     def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
              periods: int = 1) -> CoreOutput:

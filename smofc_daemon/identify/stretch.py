@@ -11,7 +11,7 @@ import numpy as np
 from smofc_common.units import RPM_PER_RAD_S
 from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.identify.analysis import Identified
-from smofc_daemon.identify.experiments import Limits
+from smofc_daemon.identify.limits import Limits
 
 #: after the RLS commissioning window, this long for the ramp's transient to pass, s
 SETTLE_S = 1.0

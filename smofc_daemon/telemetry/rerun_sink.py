@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from smofc_daemon.core.core import RECORD
+from smofc_protocol.protocol import choice_names
 
 log = logging.getLogger("smofc.telemetry")
 
@@ -41,6 +42,13 @@ SCALARS = {
 # a record field without a place above still streams, under core/<name>
 SCALARS.update({f"core/{name}": name for name in RECORD if name not in SCALARS.values()})
 TRUE_SPEED = "speed/true"
+
+
+def _legend(name: str, message: str, signal: str) -> str:
+    """A coded series' legend from its DBC value table: 'state (0 INIT, 1 WAIT_DRIVE, ...)'."""
+    return f"{name} (" + ", ".join(f"{k} {v}" for k, v in enumerate(choice_names(message, signal))) + ")"
+
+
 #: entity -> (name, RGB, width px): the paper's figures draw reference, measured, true and
 #: estimated speed apart; the threshold is the line the residual must stay under
 STYLE = {
@@ -49,8 +57,8 @@ STYLE = {
     "residual/residual": ("residual", (148, 103, 189), 1.5), "residual/threshold": ("threshold", (255, 127, 14), 2.0),
     "current/i_ref": ("i_ref", (120, 120, 120), 1.5), "current/i": ("i", (31, 119, 180), 1.5),
     "voltage/V": ("V", (31, 119, 180), 1.5),
-    "mode/feedback": ("feedback (0 sensor, 1 estimate, 2 safe stop)", (214, 39, 40), 2.0),
-    "mode/state": ("state (0 init, 1 wait, 2 running, 3 safe stop)", (120, 120, 120), 2.0),
+    "mode/feedback": (_legend("feedback", "CTRL_STATUS", "mode"), (214, 39, 40), 2.0),
+    "mode/state": (_legend("state", "CTRL_HEARTBEAT", "state"), (120, 120, 120), 2.0),
     "sliding/sigma_w": ("sigma_w", (31, 119, 180), 1.0), "sliding/sigma_i": ("sigma_i", (214, 39, 40), 1.0),
     "timing/wake_us": ("wake-up", (31, 119, 180), 1.0), "timing/exec_us": ("execution", (214, 39, 40), 1.0),
     "timing/overruns": ("overruns", (120, 120, 120), 1.5),

@@ -55,7 +55,6 @@ TAIL = (
 )
 #: ``mode`` in the ring is the mode reported (SAFE_STOP 2 outside RUNNING, DBC CTRL_STATUS.mode)
 FIELDS = HEAD + RECORD + TAIL
-EVENT_CODES = ("", "detection", "readmission", "safe_stop", "running")
 MAGIC = b"SMOFCRNG"
 HEADER = struct.Struct("<8sQQQQQdQ")
 _Q = struct.Struct("<Q")

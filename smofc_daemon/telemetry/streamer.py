@@ -21,7 +21,8 @@ import numpy as np
 
 from smofc_common.procs import pid_alive
 from smofc_daemon.core.fdi import MODE_NAMES
-from smofc_daemon.telemetry.ring import EVENT_CODES, RingReader
+from smofc_daemon.daemon.events import EVENT_CODES
+from smofc_daemon.telemetry.ring import RingReader
 from smofc_daemon.telemetry.rerun_sink import WEB_PORT, RerunSink, Spec
 
 log = logging.getLogger("smofc.telemetry")

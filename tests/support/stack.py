@@ -1,10 +1,13 @@
-"""Start a real `smofc drive` process on a test's private channel."""
+"""Start the stack's real processes on a test's private channel: `smofc drive`, `smofc run`."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+
 from smofc_common.config import deep_merge
-from tests.conftest import SMOFC, write_config
-from tests.helpers import BusNode
+from tests.support.common import SMOFC, write_config
+from tests.support.bus_node import BusNode
 
 NO_FRICTION = {"friction": {"Tc": 0.0, "Ts": 0.0}, "ripple": []}
 
@@ -28,3 +31,32 @@ def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: 
         node.close()
         raise AssertionError(f"drive sent no heartbeat; log: {open(p.log_path).read()[-2000:]}")
     return p, node
+
+
+RUNNING, SAFE_STOP = 2, 3
+
+
+def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon"):
+    cfg = {"can": {"interface": "localbus", "channel": channel}}
+    for k, v in (extra or {}).items():
+        cfg[k] = v
+    path = write_config(tmp_path, f"{name}.yaml", cfg)
+    kw = {}
+    if env:
+        e = os.environ.copy()
+        e.update(env)
+        kw["env"] = e
+    if kw:
+        log = open(tmp_path / f"{name}.log", "wb")
+        p = subprocess.Popen(SMOFC + ["run", "--config", str(path)], stdout=log, stderr=subprocess.STDOUT, **kw)
+        p.log_path = log.name
+        procs.procs.append(p)
+    else:
+        p = procs.start(SMOFC + ["run", "--config", str(path)], name=name)
+    return p
+
+
+def wait_running(node, p, timeout=20.0):
+    hb = node.wait_for("CTRL_HEARTBEAT", timeout, pred=lambda v: v["state"] == RUNNING)
+    assert hb is not None, open(p.log_path).read()[-3000:]
+    return hb

@@ -1,11 +1,11 @@
-"""The README's lockstep figures, re-run: write them, or check that the README still says them.
+"""The simulator guide's lockstep figures, re-run: write them, or check that the page still says them.
 
-Usage: python scripts/readme_figures.py [--check] [--readme FILE]
+Usage: python scripts/sim_figures.py [--check] [--page FILE]
 
-Runs every lockstep scenario the README's "Lockstep simulator" section quotes (the
-closed-loop figures and the controller comparison) and writes the two tables between
-their markers in README.md. With ``--check``, writes nothing and exits 1 naming each
-figure whose README value differs from the fresh one by more than the tolerance (the
+Runs every lockstep scenario docs/guide/simulator.md quotes (the closed-loop figures and
+the controller comparison) and writes the two tables between their markers there. With
+``--check``, writes nothing and exits 1 naming each figure whose value on the page
+differs from the fresh one by more than the tolerance (the
 test suite runs this): max(0.05 in the printed unit, 2 % of the value). The runs are
 seeded and deterministic, so on one machine the figures repeat to the last digit; the
 tolerance covers floating-point differences between numpy/BLAS builds and printed
@@ -24,9 +24,11 @@ sys.path.insert(0, str(ROOT))
 from smofc.sim.scenario import set_key  # noqa: E402
 from smofc.sim.lockstep import simulate  # noqa: E402
 from smofc.sim.scenario import load_scenario  # noqa: E402
+#: the page the figures are quoted on
+PAGE_NAME = "docs/guide/simulator.md"
 MARKERS = {
-    "closed-loop": ("<!-- sim-figures:begin (scripts/readme_figures.py) -->", "<!-- sim-figures:end -->"),
-    "controllers": ("<!-- controller-table:begin (scripts/readme_figures.py) -->", "<!-- controller-table:end -->"),
+    "closed-loop": ("<!-- sim-figures:begin (scripts/sim_figures.py) -->", "<!-- sim-figures:end -->"),
+    "controllers": ("<!-- controller-table:begin (scripts/sim_figures.py) -->", "<!-- controller-table:end -->"),
 }
 #: (run, scenario, overrides, figures: (label, summary key, unit)), the command to repeat it
 P = {"preset": "paper"}
@@ -78,7 +80,7 @@ def _fmt(v) -> str:
 def _command(scenario: str, overrides: dict) -> str:
     sets = "".join(f" --preset {v}" if k == "preset" else f" --set {k}={str(v).lower() if isinstance(v, bool) else v}"
                    for k, v in overrides.items())
-    return f"`smofc sim --scenario {scenario}{sets} --out DIR`"
+    return f"`smofc sim {scenario}{sets} --out DIR`"
 
 
 def closed_loop_table() -> str:
@@ -110,7 +112,7 @@ def _block(text: str, name: str) -> tuple[int, int]:
     begin, end = MARKERS[name]
     a, b = text.find(begin), text.find(end)
     if a < 0 or b < a:
-        raise SystemExit(f"README.md: markers of the {name} table not found ({begin} ... {end})")
+        raise SystemExit(f"{PAGE_NAME}: markers of the {name} table not found ({begin} ... {end})")
     return a + len(begin), b
 
 
@@ -134,7 +136,7 @@ def _close(a: str, b: str) -> bool:
 
 def main() -> int:
     args = sys.argv[1:]
-    readme = Path(args[args.index("--readme") + 1]) if "--readme" in args else ROOT / "README.md"
+    readme = Path(args[args.index("--page") + 1]) if "--page" in args else ROOT / PAGE_NAME
     text = readme.read_text()
     fresh = {name: fn() for name, fn in TABLES.items()}
     if "--check" in args:
@@ -147,9 +149,9 @@ def main() -> int:
                 continue
             for (row, q), (_, n) in zip(quoted, now):
                 if len(q) != len(n) or not all(_close(x, y) for x, y in zip(q, n)):
-                    bad.append(f"{name} / {row}: README says {q}, a run now gives {n}")
+                    bad.append(f"{name} / {row}: the page says {q}, a run now gives {n}")
         if bad:
-            print("README.md lockstep figures drifted (python scripts/readme_figures.py rewrites them):\n  "
+            print(f"{PAGE_NAME} lockstep figures drifted (python scripts/sim_figures.py rewrites them):\n  "
                   + "\n  ".join(bad), file=sys.stderr)
             return 1
         return 0
