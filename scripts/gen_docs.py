@@ -52,6 +52,33 @@ def fault_table() -> str:
     return "\n".join(rows)
 
 
+def cause_table() -> str:
+    from smofc_daemon.daemon.supervision import CAUSES, REASONS
+    rows = ["| cause | raised when | ends by itself with `loop.auto_recover: true` |", "|---|---|---|"]
+    for r, c in CAUSES.items():
+        if c.operator:
+            ends = "never: `smofc clear`"
+        else:
+            ends = ("yes, unless it is the second stop within `loop.recover_holdoff` of an automatic recovery "
+                    "(then it latches, said once in the log)" + (f", or {c.unless}" if c.unless else "")
+                    + "; without `auto_recover`: `smofc clear`")
+        rows.append(f"| `{REASONS[r]}` | {_cell(c.doc)} | {_cell(ends)} |")
+    return "\n".join(rows)
+
+
+def transition_table() -> str:
+    from smofc_daemon.daemon.supervision import REASONS, RULES, STOP, WIRE_STATE, STATE_NAMES
+    rows = ["| group | in | on | to | reason | when |", "|---|---|---|---|---|---|"]
+    for r in RULES:
+        to = "RECOVERING or LATCHED (the cause's table)" if r.target == STOP else r.target
+        src = "any" if set(r.sources) == set(WIRE_STATE) else ", ".join(r.sources)
+        rows.append(f"| {r.group} | {src} | `{r.on}` | {to} | {REASONS[r.reason] if r.reason else ''} | "
+                    f"{_cell(r.doc)} |")
+    rows += ["", "On the wire (CTRL_HEARTBEAT): " + ", ".join(
+        f"{s} = {STATE_NAMES[w]}" for s, w in WIRE_STATE.items()) + "; LATCHED sets `latched`."]
+    return "\n".join(rows)
+
+
 def protocol_table() -> str:
     db = load_dbc()
     rows = ["| ID | message | DLC | sender | period | signal | bits | scale | range | unit | values |",
@@ -168,6 +195,8 @@ PARTS = {
     "reference/cli.md": [("cli-reference", "the argparse parsers", cli_reference)],
     "reference/protocol.md": [("protocol-table", "smofc_protocol/imdu.dbc", protocol_table)],
     "guide/drive.md": [("fault-table", "hw/faults.py FAULT_KINDS", fault_table)],
+    "guide/daemon.md": [("cause-table", "smofc_daemon/daemon/supervision.py CAUSES", cause_table),
+                        ("transition-table", "smofc_daemon/daemon/supervision.py RULES", transition_table)],
 }
 
 

@@ -490,5 +490,5 @@ def test_a_current_spike_is_refused_as_implausible():
     h = NodeHarness()
     h.run_until(lambda n: n.state == RUNNING, 80)
     cmd = h.tick(current=30.0)
-    assert h.node.counters.implausible_samples == 1 and h.node._missing_in_row == 1
+    assert h.node.counters.implausible_samples == 1 and h.node.supervisor.missing_in_row == 1
     assert h.node.out is None and math.isfinite(cmd["voltage"])

@@ -13,25 +13,15 @@ A frame is ``(arbitration id, data)``; times are CLOCK_MONOTONIC nanoseconds han
 by the shell (tests hand in exact ones). The node never sleeps, reads a clock or touches
 a socket, so every supervision rule can be tested in exact time with no bus.
 
-States INIT -> WAIT_DRIVE -> RUNNING, and SAFE_STOP (0 V, enable 0, reason reported) on a
-lost drive heartbeat, ``missing_limit`` consecutive missing or stale samples (the reason
-names the run: implausible if any tick of it refused an implausible sample), a
-non-finite value, an ESTOP, a latched drive (its watchdog or ESTOP: not fought), or a
-lost bus (the shell's word: the CAN controller is bus-off or the link is down; it is
-judged first, since it explains the missing samples that follow).
-
-Leaving SAFE_STOP takes ``start_ticks`` good ticks (both samples, a live drive heartbeat)
-counted from the stop and, for an operator's cause, from the CLEAR that removed it; and
-either an operator CLEAR, or ``auto_recover`` for a transient cause (samples missing,
-heartbeat lost, the drive's watchdog, the bus lost). ESTOP, non-finite output, implausible samples and
-a drive in ESTOP/FAULT latch (``latched``) until a CLEAR whatever ``auto_recover`` says,
-and so does any stop within ``recover_holdoff`` of an automatic recovery (no flapping).
-A CLEAR while the cause is present is refused, not kept for later. A CLEAR to a RUNNING
-loop whose detector latched on the estimate (``fdi.latch``) returns the feedback to the
-sensor if the residual allows it (below the level of an automatic re-admission), else it
-is refused; refusals are logged and counted (``refused_clears``). The core restarts
-from the measured speed and current (observer state) and its reference rejoins from the
-measured speed over ``restart_ramp_s``: no speed step, no detection from the restart.
+Supervision (the states, the causes of a stop, when a stop ends) is one state machine,
+``supervision.Supervisor``, with its rules in one table (``supervision.RULES``); the node
+feeds it each tick's samples, the drive's heartbeats and the operator's commands, and
+restarts the core when it enters RUNNING. The core restarts from the measured speed and
+current (observer state) and its reference rejoins from the measured speed over
+``restart_ramp_s``: no speed step, no detection from the restart. A CLEAR to a RUNNING loop
+whose detector latched on the estimate (``fdi.latch``) returns the feedback to the sensor
+if the residual allows it (below the level of an automatic re-admission), else it is
+refused; refusals are logged and counted (``refused_clears``).
 """
 
 from __future__ import annotations
@@ -42,35 +32,23 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, cycle_time_s, enum_codes
+from smofc_protocol.protocol import Assembler, Codec, bus_counters, cycle_time_s
 from smofc_common.units import RAD_S_PER_RPM
 from smofc_daemon.core.core import ControlCore, CoreOutput
 from smofc_daemon.core.fdi import ESTIMATED, MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.events import EV_DETECTION, EV_NONE, EV_READMISSION, EV_RUNNING, EV_SAFE_STOP
+from smofc_daemon.daemon.supervision import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST,  # noqa: F401
+                                             R_IMPLAUSIBLE, R_MISSING, R_NONE, R_NONFINITE, R_SHUTDOWN, REASONS,
+                                             RUNNING, SAFE_STOP, STATE_NAMES, WAIT_DRIVE, Supervisor)
 
 log = logging.getLogger("smofc.daemon")
 
-# the wire's enums: codes from the DBC's value tables, named here
-STATE_NAMES = choice_names("CTRL_HEARTBEAT", "state")
-INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = enum_codes("CTRL_HEARTBEAT", "state", "INIT", "WAIT_DRIVE", "RUNNING",
-                                                  "SAFE_STOP")
-REASONS = choice_names("CTRL_HEARTBEAT", "reason")
-R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE, R_BUS_LOST = \
-    enum_codes("CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
-               "drive_latched", "shutdown", "implausible_samples", "bus_lost")
-DRIVE_OK_STATES = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED")  # WATCHDOG, ESTOP, FAULT latch
-DRIVE_WATCHDOG, = enum_codes("DRIVE_HEARTBEAT", "state", "WATCHDOG")  #: acknowledged by our enable = 0 commands
 #: CTRL_HEARTBEAT's period (with CTRL_TIMING and CTRL_DIAG), from the DBC, ns
 HEARTBEAT_PERIOD_NS = round(cycle_time_s("CTRL_HEARTBEAT") * 1e9)
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 NAN = float("nan")
-#: SAFE_STOP causes only an operator removes: they latch whatever auto_recover says (a
-#: latched drive too, unless it is only its watchdog: see _latch_cause)
-OPERATOR_REASONS = (R_NONFINITE, R_ESTOP, R_SHUTDOWN, R_IMPLAUSIBLE)
-#: state transitions kept for --stats-json
-MAX_TRANSITIONS = 1000
 
 Frame = tuple[int, bytes]
 
@@ -119,26 +97,12 @@ class ControllerNode:
         #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
         self.on_transition = on_transition
         self.period_ns = int(round(cfg.core.period * 1e9))
-        self.state = INIT
-        self.reason = R_NONE
         self.core = core_factory(cfg.core)
         self.counters = Counters()
         self.assembler = Assembler()
         self.throttle = Throttle()
-        self.drive_state: int | None = None
-        self.drive_hb_ns: int | None = None
-        self._drive_uptime: float | None = None
         self._clear_target: int | None = None  #: a CLEAR of this tick (its CTRL_COMMAND target)
-        #: when a CLEAR to all was accepted: the drive's state is stale until a heartbeat
-        #: newer than this (ns), since the same CLEAR released the drive's own latch
-        self._drive_cleared_ns: int | None = None
-        self._good_in_row = 0  #: good ticks in a row (samples and a live heartbeat), this one included
-        #: the SAFE_STOP waits for an operator CLEAR (CTRL_HEARTBEAT latched)
-        self.latched = False
-        self._operator_cleared = False  #: a CLEAR was accepted since the stop (the restart is not automatic)
-        self._t_auto_recovered_ns: int | None = None
-        self._missing_in_row = 0
-        self._implausible_in_row = 0  #: of those, ticks whose samples were refused as implausible
+        self.supervisor = Supervisor(cfg.loop, self._transition, lambda restart: self._start_core(self._k, restart))
         self._k_start = 0
         self._last_v = 0.0
         self._last_cmd_delay: float | None = None
@@ -157,12 +121,6 @@ class ControllerNode:
         self.i_meas = NAN
         self.voltage = 0.0  #: the command of this tick, V
         self.event = EV_NONE  #: what telemetry marks on this tick (consumed by the shell)
-        #: supervision history: transitions (k, t s since the first tick, from, to, reason)
-        self.transitions: list[tuple[int, float, str, str, str]] = []
-        self.safe_stops = 0
-        self.wait_drive_max_s = 0.0
-        self._wait_since_ns: int | None = None
-        self._t_first_ns: int | None = None
         self._now_ns = 0
         self._k = 0
         c, lay = self.codec, self.codec.layouts
@@ -175,66 +133,37 @@ class ControllerNode:
         self._decoded = c.decoded
 
     # ------------------------------------------------------------- supervision
-    def _enter(self, state: int, reason: int = R_NONE) -> None:
-        if state == self.state and reason == self.reason:
-            return
-        old = self.state
-        now = self._now_ns
-        if old == WAIT_DRIVE and self._wait_since_ns is not None:
-            self.wait_drive_max_s = max(self.wait_drive_max_s, (now - self._wait_since_ns) / 1e9)
-            self._wait_since_ns = None
-        if state == WAIT_DRIVE:
-            self._wait_since_ns = now
-        if state == SAFE_STOP:
-            if old != SAFE_STOP:
-                self.safe_stops += 1
-                self._operator_cleared = False
-            # the good ticks that may end it are counted from here (the sample of this
-            # tick came before the stop)
-            self._good_in_row = 0
-            self._latch(reason, now)
-        if len(self.transitions) < MAX_TRANSITIONS:
-            t = (now - self._t_first_ns) / 1e9 if self._t_first_ns is not None else 0.0
-            self.transitions.append((self._k, round(t, 4), STATE_NAMES[old], STATE_NAMES[state], REASONS[reason]))
-        self.state, self.reason = state, reason
-        if state == RUNNING:
-            self.latched = False
+    @property
+    def state(self) -> int:
+        """The wire's state (CTRL_HEARTBEAT)."""
+        return self.supervisor.state
+
+    @property
+    def reason(self) -> int:
+        return self.supervisor.reason
+
+    @property
+    def latched(self) -> bool:
+        """The SAFE_STOP waits for an operator CLEAR (CTRL_HEARTBEAT latched)."""
+        return self.supervisor.latched
+
+    @property
+    def drive_state(self) -> int | None:
+        return self.supervisor.drive_state
+
+    @property
+    def transitions(self) -> list[tuple[int, float, str, str, str]]:
+        return self.supervisor.transitions
+
+    @property
+    def safe_stops(self) -> int:
+        return self.supervisor.safe_stops
+
+    def _transition(self, old: int, state: int, reason: int) -> None:
         if state in (SAFE_STOP, RUNNING):
             self.event = EV_SAFE_STOP if state == SAFE_STOP else EV_RUNNING
         if self.on_transition is not None:
             self.on_transition(old, state, reason)
-
-    def _stop(self, reason: int) -> None:
-        """SAFE_STOP for ``reason``; already stopped for it: it happened again (its latch
-        and the count of good ticks start again)."""
-        if self.state == SAFE_STOP and self.reason == reason:
-            self._good_in_row = 0
-            self._latch(reason, self._now_ns)
-        else:
-            self._enter(SAFE_STOP, reason)
-
-    def _latch(self, reason: int, now_ns: int) -> None:
-        why = self._latch_cause(reason, now_ns)
-        if why and not self.latched:
-            self.latched = True
-            self._operator_cleared = False
-            if why != "auto_recover off":
-                log.warning("SAFE_STOP (%s) holds until an operator CLEAR: %s", REASONS[reason], why)
-
-    def _latch_cause(self, reason: int, now_ns: int) -> str:
-        """Why a SAFE_STOP for ``reason`` must wait for an operator CLEAR ("" if it need not)."""
-        if reason in OPERATOR_REASONS:
-            return f"{REASONS[reason]} is an operator's cause"
-        if reason == R_DRIVE_LATCHED and self.drive_state != DRIVE_WATCHDOG:
-            return f"the drive is latched in state {self.drive_state} (its own CLEAR)"
-        if not self.cfg.loop.auto_recover:
-            return "auto_recover off"
-        t = self._t_auto_recovered_ns
-        holdoff = self.cfg.loop.recover_holdoff
-        if t is not None and (now_ns - t) / 1e9 < holdoff:
-            return (f"a second stop {(now_ns - t) / 1e9:.2f} s after an automatic recovery "
-                    f"(loop.recover_holdoff {holdoff:g} s)")
-        return ""
 
     @property
     def mode(self) -> int:
@@ -316,20 +245,8 @@ class ControllerNode:
             else:
                 self.counters.stale_frames += 1
         elif name == "DRIVE_HEARTBEAT":
-            up = float(v["uptime"])
-            if self.drive_hb_ns is not None and self._drive_uptime is not None:
-                # End-to-end check (as AUTOSAR E2E counters): the drive's uptime must
-                # advance with our clock. CAN does not say who sent a frame; a forged or
-                # replayed heartbeat would otherwise latch us (state) or keep a dead drive
-                # alive (liveness). After a silence longer than the timeout any uptime is
-                # taken: a restarted drive starts again from 0.
-                silent = (now_ns - self.drive_hb_ns) / 1e9
-                if silent <= self.cfg.loop.drive_heartbeat_timeout and abs(up - (self._drive_uptime + silent)) > 0.5:
-                    self.counters.implausible_heartbeats += 1
-                    return
-            self._drive_uptime = up
-            self.drive_state = int(v["state"])
-            self.drive_hb_ns = now_ns
+            if not self.supervisor.drive_heartbeat(int(v["state"]), float(v["uptime"]), now_ns):
+                self.counters.implausible_heartbeats += 1
         elif name == "SPEED_REF":
             done = self.assembler.feed(v)
             if done is not None:
@@ -344,58 +261,23 @@ class ControllerNode:
             cmd = self._commands.get(int(v["command"]))
             if cmd == "ESTOP":
                 self._now_ns = now_ns
-                self._stop(R_ESTOP)
+                self.supervisor.event("estop", self._k, now_ns)
             elif cmd == "CLEAR":
                 self._clear_target = int(v["target"])  # judged at the end of the window
 
-    def _on_clear(self, target: int, flowing: bool, k: int) -> None:
-        """An operator CLEAR (``target`` ALL or CTRL) at the end of tick k's window:
-        accepted if the cause of the SAFE_STOP is gone, else refused (and not kept).
-        ``flowing``: samples within ``missing_limit`` ticks, a live drive heartbeat, the
-        bus up. RUNNING on the estimate: the feedback back to the sensor, if the residual
-        allows it."""
-        if self.state == RUNNING:
-            if self.core.mode != ESTIMATED:
-                log.info("clear: nothing to clear (RUNNING on the sensor)")
-                return
-            ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period)
-            if ev is None:
-                self.counters.refused_clears += 1
-                self.throttle.warn("clear", "clear refused: the speed sensor is still faulty (%s)", why)
-                return
-            self.event = EV_READMISSION
-            log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
+    def _clear_running(self, k: int) -> None:
+        """An operator CLEAR to a RUNNING loop: the feedback back to the sensor, if the
+        residual allows it."""
+        if self.core.mode != ESTIMATED:
+            log.info("clear: nothing to clear (RUNNING on the sensor)")
             return
-        if self.state != SAFE_STOP:
-            return
-        present = ""
-        if not flowing:
-            present = f"no samples in the last {self.cfg.loop.missing_limit} ticks with a live drive heartbeat"
-        elif self.drive_state not in DRIVE_OK_STATES + (DRIVE_WATCHDOG,) and target != 0:
-            present = f"the drive is latched (state {self.drive_state}): clear it too (--target all)"
-        if present:
+        ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period)
+        if ev is None:
             self.counters.refused_clears += 1
-            self.throttle.warn("clear", "clear refused: cause still present (%s: %s)", REASONS[self.reason], present)
+            self.throttle.warn("clear", "clear refused: the speed sensor is still faulty (%s)", why)
             return
-        if self.reason in OPERATOR_REASONS:
-            # the cause was removed only now: the good ticks count from here
-            self._good_in_row = 0
-        if target == 0:
-            self._drive_cleared_ns = self._now_ns
-        self.latched = False
-        self._operator_cleared = True
-        log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.loop.start_ticks)
-
-    def _drive_state_stale(self) -> bool:
-        """A CLEAR to all released the drive's latch too, and no drive heartbeat came since:
-        its last state (latched) is not the drive's state now. Judged again at the next."""
-        t = self._drive_cleared_ns
-        if t is None:
-            return False
-        if self.drive_hb_ns is not None and self.drive_hb_ns > t:
-            self._drive_cleared_ns = None
-            return False
-        return True
+        self.event = EV_READMISSION
+        log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
 
     def _on_speed_ref(self, done, k: int) -> None:
         header, params = done
@@ -425,8 +307,6 @@ class ControllerNode:
         VOLTAGE_CMD to send at once (0 V, enable 0 unless RUNNING). ``bus_lost``: the
         shell's transport cannot carry frames now (bus-off, link down)."""
         self._now_ns = now_ns
-        if self._t_first_ns is None:
-            self._t_first_ns = now_ns
         c, lp = self.counters, self.cfg.loop
         enc, cur = self._enc, self._cur
         have = enc is not None and cur is not None
@@ -439,62 +319,16 @@ class ControllerNode:
             have = False
         self.w_meas_rpm = enc["speed_meas"] if have else NAN
         self.i_meas = cur["current"] if have else NAN
-        # supervision of the drive
-        hb_age = None if self.drive_hb_ns is None else (now_ns - self.drive_hb_ns) / 1e9
-        if have:
-            self._missing_in_row = 0
-            self._implausible_in_row = 0
-        else:
-            self._missing_in_row += 1
-            self._implausible_in_row += implausible
+        if not have:
             c.missed_samples += 1
-        hb_live = hb_age is not None and hb_age <= lp.drive_heartbeat_timeout
-        good = have and hb_live and not bus_lost
-        self._good_in_row = self._good_in_row + 1 if good else 0
-        if self.state == RUNNING:
-            if bus_lost:
-                self._enter(SAFE_STOP, R_BUS_LOST)
-            elif self._missing_in_row >= lp.missing_limit:
-                # The reason names the run of bad ticks, not its last tick: on a loaded
-                # host some ticks of a run of implausible samples are merely late, and
-                # "samples_missing" would hide the broken frame source.
-                self._enter(SAFE_STOP, R_IMPLAUSIBLE if self._implausible_in_row else R_MISSING)
-            elif hb_age is not None and hb_age > lp.drive_heartbeat_timeout:
-                self._enter(SAFE_STOP, R_HB_LOST)
-            elif self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES:
-                self._enter(SAFE_STOP, R_DRIVE_LATCHED)
-        elif (self.state == SAFE_STOP and self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES
-              and self.drive_state != DRIVE_WATCHDOG and not (self.reason == R_DRIVE_LATCHED and self.latched)
-              and not self._drive_state_stale()):
-            # the drive latched itself (ESTOP, FAULT) while we were stopped: that needs an
-            # operator whatever stopped us first
-            self._stop(R_DRIVE_LATCHED)
-        if self._clear_target is not None:
-            # judged as the supervision judges a running loop: samples within
-            # missing_limit ticks, not on this very tick (on a loaded host the tick a
-            # CLEAR lands on can miss its window while the samples flow: refused, and the
-            # operator's second CLEAR was not even logged)
-            flowing = self._missing_in_row < lp.missing_limit and hb_live and not bus_lost
-            self._on_clear(self._clear_target, flowing, k)
-            self._clear_target = None
-        ready = self._good_in_row > lp.start_ticks
-        if self.state in (INIT, WAIT_DRIVE):
-            if self.state == INIT:
-                self._enter(WAIT_DRIVE)
-            if ready and self.drive_state in DRIVE_OK_STATES:
-                self._start_core(k, restart=False)
-                self._enter(RUNNING)
-        elif self.state == SAFE_STOP and not self.latched and ready and (
-                self.drive_state in DRIVE_OK_STATES or self.drive_state == DRIVE_WATCHDOG):
-            # WATCHDOG is acknowledged by our enable = 0 commands (the drive is off)
-            automatic = not self._operator_cleared
-            reason = self.reason
-            self._start_core(k, restart=True)
-            self._enter(RUNNING)
-            if automatic:
-                self._t_auto_recovered_ns = now_ns
-            log.info("%s: RUNNING again after SAFE_STOP (%s)", "recovered by itself" if automatic else "cleared",
-                     REASONS[reason])
+        clear = self.supervisor.tick(k, now_ns, have, implausible, bus_lost, self._clear_target)
+        self._clear_target = None
+        if clear:
+            if clear == "running":
+                self._clear_running(k)
+            elif clear.startswith("cause"):
+                self.counters.refused_clears += 1
+                self.throttle.warn("clear", "clear refused: %s", clear)
 
         # update
         out = None
@@ -506,7 +340,7 @@ class ControllerNode:
                                  periods=k - self._k_last_sample if self._k_last_sample is not None else 1)
             self._k_last_sample = k
             if not out.finite:
-                self._enter(SAFE_STOP, R_NONFINITE)
+                self.supervisor.event("non_finite", k, now_ns)
                 out = None
             elif out.event is not None:
                 e = out.event
@@ -583,8 +417,7 @@ class ControllerNode:
     def shutdown_frames(self, overruns: int = 0) -> list[Frame]:
         """0 V with enable off (twice: a frame may be lost), then a last heartbeat. The
         counter is the last SYNC's: the drive applies only the current cycle's command."""
-        self.reason = R_SHUTDOWN if self.reason == R_NONE or self.state != SAFE_STOP else self.reason
-        self.state = SAFE_STOP
+        self.supervisor.shutdown()
         codec = self.codec
         cmd = (self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0))
         return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
@@ -593,9 +426,7 @@ class ControllerNode:
 
     def stats(self, bus=None) -> dict:
         """Everything counted (``--stats-json``): counters, frames by kind, supervision."""
-        wait = self.wait_drive_max_s
-        if self.state == WAIT_DRIVE and self._wait_since_ns is not None:
-            wait = max(wait, (self._now_ns - self._wait_since_ns) / 1e9)
+        wait = self.supervisor.wait_drive_s()
         return {"counters": dataclasses.asdict(self.counters), **self.codec.counts(),
                 "assembler_orphans": self.assembler.orphans, **({"bus": bus_counters(bus)} if bus is not None else {}),
                 "supervision": {"safe_stops": self.safe_stops, "wait_drive_max_s": round(wait, 3),
