@@ -221,29 +221,28 @@ class ControllerNode:
             v = (self._dec_enc if enc else self._dec_cur)(data)
             if v.__class__ is dict:
                 self._decoded["DRIVE_ENCODER" if enc else "DRIVE_CURRENT"] += 1
-                if v["counter"] == self.last_counter:
-                    if enc:
-                        self._enc = v
-                    else:
-                        self._cur = v
-                else:
-                    self.counters.stale_frames += 1
-                return self._enc is not None and self._cur is not None
+                return self._sample(enc, v)
         d = self.codec.decode_frame(arbitration_id, data, flags)
         if d is not None:
             self.handle(d[0], d[1], now_ns)
         return self._enc is not None and self._cur is not None
 
+    def _sample(self, enc: bool, v: dict) -> bool:
+        """A decoded DRIVE_ENCODER (``enc``) or DRIVE_CURRENT: this tick's sample if its
+        counter is this tick's SYNC's, else stale. True once both samples are in."""
+        if v["counter"] == self.last_counter:
+            if enc:
+                self._enc = v
+            else:
+                self._cur = v
+        else:
+            self.counters.stale_frames += 1
+        return self._enc is not None and self._cur is not None
+
     def handle(self, name: str, v: dict, now_ns: int) -> None:
         """A decoded frame that is not one of this tick's samples."""
         if name in ("DRIVE_ENCODER", "DRIVE_CURRENT"):
-            if v["counter"] == self.last_counter:
-                if name == "DRIVE_ENCODER":
-                    self._enc = v
-                else:
-                    self._cur = v
-            else:
-                self.counters.stale_frames += 1
+            self._sample(name == "DRIVE_ENCODER", v)
         elif name == "DRIVE_HEARTBEAT":
             if not self.supervisor.drive_heartbeat(int(v["state"]), float(v["uptime"]), now_ns):
                 self.counters.implausible_heartbeats += 1
