@@ -175,12 +175,16 @@ def test_a_second_observer_is_one_class_in_the_registry(monkeypatch):
 
 
 def test_config_choices_are_the_registries():
-    """observer.kind and controller.kind offer exactly what the registries build."""
-    from smofc_daemon.core.config import ControllerConfig
+    """observer.kind, controller.kind and the detector's parts offer exactly what the registries build."""
+    from smofc_daemon.core import fdi
+    from smofc_daemon.core.config import ControllerConfig, FdiConfig
 
     meta = lambda cls, name: next(f for f in dataclasses.fields(cls) if f.name == name).metadata  # noqa: E731
     assert set(meta(ObserverConfig, "kind")["choices"]) == set(observer_mod.OBSERVERS)
     assert set(meta(ControllerConfig, "kind")["choices"]) == set(CASCADES)
+    assert set(meta(FdiConfig, "threshold_mode")["choices"]) == set(fdi.THRESHOLD_MODELS)
+    assert set(meta(FdiConfig, "detector")["choices"]) == set(fdi.DETECTORS)
+    assert set(meta(FdiConfig, "policy")["choices"]) == set(fdi.POLICIES)
 
 
 def test_every_record_field_reaches_the_ring_and_rerun():

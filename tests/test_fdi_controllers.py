@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -319,3 +320,42 @@ def test_anti_windup_every_integral_holds_through_a_long_saturation_and_the_rele
     undershoot_clean = 1000.0 - min(clean)
     assert undershoot <= 2.0 * max(undershoot_clean, 0.0) + 10.0, (undershoot, undershoot_clean)
     assert abs(speeds[-1] - 1000.0) < 50.0
+
+
+class _Audit:
+    """An FdiConfig that records which keys are read."""
+
+    def __init__(self, cfg):
+        object.__setattr__(self, "_cfg", cfg)
+        object.__setattr__(self, "read", set())
+
+    def __getattr__(self, name):
+        self.read.add(name)
+        return getattr(self._cfg, name)
+
+
+@pytest.mark.parametrize("mode", ["absolute", "relative", "adaptive"])
+@pytest.mark.parametrize("detector", ["threshold", "cusum"])
+@pytest.mark.parametrize("policy", ["paper", "robust"])
+def test_each_part_of_the_detector_reads_only_its_own_keys(mode, detector, policy):
+    """Threshold model, detector and policy are registered parts with their own keys
+    (fdi.py KEYS): run through a detection, a re-admission and a clear, the detector reads
+    no key but the chosen parts' and the shared ones; every FdiConfig key is one part's
+    or shared, none two parts'."""
+    from smofc_daemon.core import fdi
+
+    parts = [*fdi.THRESHOLD_MODELS.values(), *fdi.DETECTORS.values(), *fdi.POLICIES.values()]
+    owned = [k for p in parts for k in p.KEYS]
+    chooser = {"threshold_mode", "detector", "policy"}
+    assert len(owned) == len(set(owned)) and not set(owned) & set(fdi.SHARED_KEYS)
+    assert set(owned) | set(fdi.SHARED_KEYS) | chooser == {f.name for f in dataclasses.fields(FdiConfig)}
+    audit = _Audit(FdiConfig(threshold_mode=mode, detector=detector, policy=policy))
+    det = FaultDetector(audit)
+    for k, e in enumerate([0.0] * 200 + [60.0] * 200 + [0.0] * 400):
+        det.update(k, k * 0.002, 0.002, 100.0 + e, 100.0, 100.0, s_obs=0.02, i_meas=0.3)
+    assert [ev.kind for ev in det.events][:2] == ["detection", "readmission"], det.events
+    det.mode = ESTIMATED
+    det.clear(800, 1.6)
+    allowed = (set(fdi.THRESHOLD_MODELS[mode].KEYS) | set(fdi.DETECTORS[detector].KEYS)
+               | set(fdi.POLICIES[policy].KEYS) | set(fdi.SHARED_KEYS) | chooser)
+    assert audit.read <= allowed, audit.read - allowed
