@@ -28,16 +28,12 @@ resumes after a stall can therefore never re-energise the motor by itself. ESTOP
 released only by CLEAR.
 
 :class:`DriveNode` is the logic with no I/O (frames and times in, frames out);
-:func:`run` is the thin real-time shell around it.
+``hw/drive_shell.py`` ``DriveShell`` is the real-time shell around it.
 """
 
 from __future__ import annotations
 
-import gc
 import logging
-import os
-import signal
-import time
 from dataclasses import dataclass
 
 import can
@@ -46,12 +42,10 @@ from hw.config import DriveConfig
 from hw.faults import KIND_BY_CODE, FaultError, make_fault
 from hw.drive_io import DriveIO
 from hw.plant import PlantState
-from smofc_protocol.protocol import Assembler, Codec, bus_counters, choice_names, enum_codes, flag_masks
+from smofc_protocol.protocol import Assembler, Codec, choice_names, enum_codes, flag_masks
 from hw.sensors import wrap_signed
 from hw.sync_clock import SyncClock
-from smofc_common.frameio import FrameIO, message_flags
-from smofc_common.sdnotify import Notifier
-from smofc_common.timing import LoopTiming
+from smofc_common.frameio import message_flags
 
 log = logging.getLogger("smofc.drive")
 
@@ -411,133 +405,3 @@ class DriveNode:
         self.finish_sync()
         self._advance(now)
         self.state, self.v_cmd = DISABLED, 0.0
-
-
-def open_bus(can_kwargs: dict) -> can.BusABC:
-    return can.Bus(**can_kwargs)
-
-
-def run(cfg: DriveConfig, bus: can.BusABC | None = None, stats_json: str | None = None) -> int:
-    """Serve the protocol until SIGTERM/SIGINT. Returns the exit code."""
-    from smofc_common.rt import apply_realtime, freeze_gc
-
-    stop = False
-
-    def _stop(signum, _frame):
-        nonlocal stop
-        stop = True
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
-    own_bus = bus is None
-    node = DriveNode(cfg)
-    bus = bus or open_bus({"can_filters": node.codec.can_filters(), **cfg.can})
-    io = FrameIO(bus)
-    send, recv, send_many = io.send, io.recv, io.send_many
-    apply_realtime(cfg.drive.realtime_priority, cfg.drive.cpus or None, nice=cfg.drive.nice)
-    freeze_gc()
-    mono, wall = time.monotonic, time.time
-    t0 = mono()
-
-    latency = LoopTiming()
-    sync_id = node.codec.ids["SYNC"]
-    yield_cpu = os.sched_yield if cfg.drive.yield_after_answers else None
-    spin = cfg.drive.spin_us * 1e-6
-    log.info("drive up on %s (injection %s)", bus.channel_info,
-             "allowed" if cfg.drive.allow_fault_injection else "refused")
-    for a, d in node.heartbeat(0.0):
-        send(a, d)
-    notifier = Notifier()
-    notifier.ready("drive up")
-    wd_every = notifier.watchdog_usec / 2e6 if notifier.watchdog_usec else 0.0
-    next_wd = 0.0
-    pending = None  #: a frame read by the last look before judging the watchdog
-    wakeups = 0  #: turns of the loop: frames and deadlines (what the drive's CPU goes on)
-    try:
-        while not stop:
-            wakeups += 1
-            now = mono() - t0
-            wait = min(node.next_deadline() - now, MAX_SLEEP_S)
-            if spin > 0:
-                # Busy-poll from `spin` before the SYNC we expect until that cycle's
-                # VOLTAGE_CMD is in. A frame sent to a polling process costs its sender no
-                # wake-up; costs (spin + SYNC->command time) / period of a core: pin the
-                # drive and the daemon to different CPUs.
-                t_sync = node.sync_clock.next_sync()
-                if not node.command_in and node.sync_counter is not None:
-                    wait = 0.0
-                elif t_sync is not None:
-                    wait = 0.0 if now >= t_sync - spin else min(wait, t_sync - spin - now)
-            fr = pending if pending is not None else recv(wait if wait > 0.0 else 0.0)
-            pending = None
-            # Drain what is queued before judging the watchdog: a stall of this process
-            # must not look like a silent controller.
-            drained = 0
-            while fr is not None:
-                ts, arb, flags, data = fr
-                # the frame's bus time in drive time (bus stamps are CLOCK_REALTIME)
-                t_read = wall()
-                age = t_read - ts
-                now = mono() - t0
-                t_bus = now - age if 0.0 <= age < 1.0 else now
-                out = node.handle_frame(arb, data, flags, t_bus)
-                if out:
-                    # the SYNC's answers, handed over at once: the controller is woken
-                    # once for both (on a shared CPU it would run between two sends)
-                    send_many(out)
-                    t_sent = wall()
-                    # The answers woke the controller; if it shares this CPU, let it run
-                    # now rather than after our bookkeeping (on its own CPU: a no-op call)
-                    if yield_cpu is not None:
-                        yield_cpu()
-                    if arb == sync_id:
-                        latency.read.add(age * 1e6)  # SYNC on the bus -> read by us
-                        latency.exec.add((t_sent - ts) * 1e6)  # -> answers sent
-                node.finish_sync()
-                drained += 1
-                # bounded, so that a flood cannot starve the heartbeat and the watchdog
-                fr = recv(0.0) if drained < 256 else None
-            now = mono() - t0
-            if drained < 256:
-                # The clock first, then one more look: a wait that timed out while this
-                # process was stopped returns nothing with the stall's frames queued, and
-                # the watchdog must not be judged at `now` before they are read at their
-                # bus times (tests/test_supervision_process.py stops the drive to check).
-                pending = recv(0.0)
-                if pending is not None:
-                    continue
-            node.advance_idle(now)
-            io.maintain()  # who joined the bus: between frames, never inside an answer
-            change = io.state_change()
-            if change is not None:
-                # the drive needs no cause of its own: without commands its watchdog acts
-                (log.info if change == "ok" else log.warning)("CAN bus: %s (%s)", change, io.counters())
-            hb_due = now >= node.next_heartbeat
-            out = node.poll(now)
-            if hb_due:
-                gc.collect(0)  # young generation only: tens of microseconds, once per heartbeat
-            if wd_every and now >= next_wd:
-                next_wd = now + wd_every
-                notifier.watchdog()  # from the loop itself: a stalled drive gets restarted
-            for a, d in out:
-                send(a, d)
-    finally:
-        node.safe_stop(mono() - t0)
-        try:
-            for a, d in node.heartbeat(mono() - t0):
-                send(a, d)
-        except Exception:  # noqa: BLE001 - the bus may already be gone; 0 V is set anyway
-            pass
-        if own_bus:
-            bus.shutdown()
-        log.info("drive stopped at 0 V; SYNC read latency %s, answer time %s", latency.read.summary(),
-                 latency.exec.summary())
-        if stats_json:
-            import json
-
-            with open(stats_json, "w") as f:
-                json.dump({**node.stats(), "bus": {**bus_counters(bus), **io.counters()},
-                           "timing": {"sync_read": latency.read.summary(), "sync_to_answers": latency.exec.summary(),
-                                      "wakeups": wakeups, "run_s": round(mono() - t0, 3)}},
-                          f, indent=2)
-    return 0

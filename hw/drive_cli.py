@@ -17,7 +17,37 @@ def add_parser(sub) -> None:
 
 
 def _run(args) -> int:
-    from hw.config import DriveConfig
-    from hw.drive import run
+    import json
+    import signal
 
-    return run(load_with_can(DriveConfig, args), stats_json=args.stats_json)
+    import can
+
+    from hw.config import DriveConfig
+    from hw.drive import DriveNode
+    from hw.drive_shell import DriveShell
+    from smofc_common.cli import fail
+    from smofc_common.rt import apply_realtime, freeze_gc
+
+    cfg = load_with_can(DriveConfig, args)
+    node = DriveNode(cfg)
+    try:
+        bus = can.Bus(**{"can_filters": node.codec.can_filters(), **cfg.can})
+    except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
+        fail("smofc drive", f"cannot open the bus {cfg.can}: {exc}", code=1)
+    shell = DriveShell(cfg, bus, node=node)
+
+    def _stop(signum, _frame):
+        shell.stop_requested = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    d = cfg.drive
+    apply_realtime(d.realtime_priority, d.cpus or None, nice=d.nice)
+    freeze_gc()
+    try:
+        return shell.run()
+    finally:
+        bus.shutdown()
+        if args.stats_json:
+            with open(args.stats_json, "w") as f:
+                json.dump(shell.stats(), f, indent=2)
