@@ -313,7 +313,9 @@ class DriveNode:
         if not self.cfg.drive.allow_fault_injection:
             self.counters.refused_inject += 1
             self._flags_since_hb |= F_INJECT_REFUSED
-            log.warning("FAULT_INJECT refused: allow_fault_injection is false (%d refused)", self.counters.refused_inject)
+            log.warning(
+                "FAULT_INJECT refused: allow_fault_injection is false (%d refused)", self.counters.refused_inject
+            )
             return
         kind = KIND_BY_CODE[int(header["kind"])]
         try:

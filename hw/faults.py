@@ -124,11 +124,13 @@ class KindSpec:
 FAULT_KINDS: dict[str, KindSpec] = {
     "clear": KindSpec("remove the active fault", None),
     "abrupt": KindSpec(
-        "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude", _abrupt,
+        "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude",
+        _abrupt,
         (ParamSpec("magnitude", "rpm", "step offset; omit it for a disconnected sensor", -1e5, 1e5, required=False),),
     ),
     "incipient": KindSpec(
-        "slowly growing offset, dF/dt = Sf F + U, F(0) = 0: F = U/Sf (e^(Sf tau) - 1) (paper eq. 3)", _incipient,
+        "slowly growing offset, dF/dt = Sf F + U, F(0) = 0: F = U/Sf (e^(Sf tau) - 1) (paper eq. 3)",
+        _incipient,
         (
             ParamSpec("slope", "1/s", "Sf, the growth rate", 0.0, 20.0, lo_open=True, default=0.3),
             # U = 1 rpm/s calibrates the paper's lost U: the ideal-observer delay
@@ -137,19 +139,29 @@ FAULT_KINDS: dict[str, KindSpec] = {
         ),
     ),
     "intermittent": KindSpec(
-        "bursts of +magnitude; burst and gap lengths exponential of mean on / off", _Bursts,
+        "bursts of +magnitude; burst and gap lengths exponential of mean on / off",
+        _Bursts,
         (
             ParamSpec("magnitude", "rpm", "offset during a burst", -1e5, 1e5, default=30.0),
             ParamSpec("on", "s", "mean burst length", 0.0, 1e4, lo_open=True, default=0.3),
             ParamSpec("off", "s", "mean gap length", 0.0, 1e4, lo_open=True, default=1.0),
-            ParamSpec("seed", "", "seed of the burst times (omitted: the drive's)", 0, 2**24, integer=True, required=False,
-                      default=0),
+            ParamSpec(
+                "seed",
+                "",
+                "seed of the burst times (omitted: the drive's)",
+                0,
+                2**24,
+                integer=True,
+                required=False,
+                default=0,
+            ),
         ),
     ),
-    "drift": KindSpec("F = rate tau", _drift,
-                      (ParamSpec("rate", "rpm/s", "drift rate", -1e5, 1e5, default=10.0),)),
+    "drift": KindSpec("F = rate tau", _drift, (ParamSpec("rate", "rpm/s", "drift rate", -1e5, 1e5, default=10.0),)),
     "gain": KindSpec("reading times g", _gain, (ParamSpec("g", "", "gain (1 = healthy)", 0.0, 10.0, default=0.5),)),
-    "noise": KindSpec("extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", 0.0, 1e4, default=5.0),)),
+    "noise": KindSpec(
+        "extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", 0.0, 1e4, default=5.0),)
+    ),
     "stuck": KindSpec("reading frozen at its value at the start", _stuck),
 }
 

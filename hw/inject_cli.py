@@ -22,7 +22,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "inject",
         help="inject a speed-sensor fault into the drive",
-        description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see smofc_protocol/imdu.dbc). "
+        description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see "
+                    "smofc_protocol/imdu.dbc). "
         "The fault acts on speed_meas only.",
     )
     kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=OneLineParser)
@@ -38,7 +39,8 @@ def add_parser(sub) -> None:
                            help=f"{ps.doc}, in {rng}{req}")
         k.add_argument("--at", type=_number, default=0.0, metavar="SECONDS",
                        help="start this many seconds after the drive receives it (default 0: at once)")
-        k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus 'imdu')")
+        k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus "
+                                                        "'imdu')")
         k.add_argument("--no-confirm", action="store_true", help="do not wait for the drive's DRIVE_DIAG")
         add_can_overrides(k)
         k.set_defaults(func=_run)
@@ -76,12 +78,16 @@ def _run(args) -> int:
     spec = FAULT_KINDS[args.kind]
     values = [getattr(args, ps.name) for ps in spec.params]
     try:
-        fault = make_fault(args.kind, {ps.name: v for ps, v in zip(spec.params, values) if v is not None}, start=args.at)
+        fault = make_fault(
+            args.kind, {ps.name: v for ps, v in zip(spec.params, values) if v is not None}, start=args.at
+        )
     except FaultError as exc:
         fail(prog, str(exc))
     params = [fault.params[ps.name] for ps in spec.params if ps.name in fault.params]
     codec = Codec(accept={"DRIVE_DIAG"})
-    frames = multiframe(codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": fault.code, "delay": fault.start}, params)
+    frames = multiframe(
+        codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": fault.code, "delay": fault.start}, params
+    )
 
     bus = can.Bus(**can_kwargs(_can_section(args.config), args))
     try:

@@ -129,7 +129,8 @@ class PlantParams:
     def validate(self, prefix: str) -> None:
         if self.friction.Ts < self.friction.Tc:
             key = f"{prefix}.friction.Ts" if prefix else "friction.Ts"
-            raise ConfigError(f"{key}: {self.friction.Ts!r} is out of range (allowed: >= friction.Tc = {self.friction.Tc})")
+            raise ConfigError(f"{key}: {self.friction.Ts!r} is out of range (allowed: >= friction.Tc = "
+                              f"{self.friction.Tc})")
 
 
 def expm(a: np.ndarray) -> np.ndarray:

@@ -27,12 +27,14 @@ def main() -> int:
     if "--json" in sys.argv:
         print(json.dumps(rows, indent=2))
         return 0
-    print("| scenario | controller | detection delay (s) | recovery (s) | peak deviation (rpm) | RMS after detection (rpm) | RMS whole run (rpm) |")
+    print("| scenario | controller | detection delay (s) | recovery (s) | peak deviation (rpm) | RMS after detection "
+          "(rpm) | RMS whole run (rpm) |")
     print("|---|---|---|---|---|---|---|")
     f = lambda v: "—" if v is None else f"{v:.2f}"  # noqa: E731
     for r in rows:
         print(f"| {r['scenario']} | {r['controller']} | {f(r['detection_delay_s'])} | {f(r['recovery_time_s'])} | "
-              f"{f(r['post_fault_peak_deviation_rpm'])} | {f(r['tracking_rms_after_detection_rpm'])} | {f(r['tracking_rms_rpm'])} |")
+              f"{f(r['post_fault_peak_deviation_rpm'])} | {f(r['tracking_rms_after_detection_rpm'])} | "
+              f"{f(r['tracking_rms_rpm'])} |")
     return 0
 
 

@@ -66,7 +66,8 @@ def main() -> int:
             if detect is not None:
                 err_after.append(v["speed_true"] - w_ref)
     early = [x for x in switches if onset is None or x < onset]
-    print(f"{'switches to the estimate':<34}{len(switches)} (before the fault: {len(early)} at {[round(x, 2) for x in early]})")
+    print(f"{'switches to the estimate':<34}{len(switches)} (before the fault: {len(early)} at "
+          f"{[round(x, 2) for x in early]})")
     rms = math.sqrt(sum(e * e for e in err) / len(err)) if err else float("nan")
     peak = max((abs(e) for e in err), default=float("nan"))
     print(f"{'fault onset (s)':<34}{onset if onset is None else round(onset, 2)}")
@@ -83,12 +84,23 @@ def main() -> int:
         import json
 
         with open(json_out, "w") as f:
-            json.dump({"switches": len(switches), "false_detections": len(early), "onset_s": onset, "detect_s": detect,
-                       "delay_s": None if onset is None or detect is None else round(detect - onset, 3),
-                       "error_rms_rpm": round(rms, 3), "error_peak_rpm": round(peak, 3),
-                       "error_peak_after_detection_rpm": round(peak_after, 3), "safe_stops": safe_stops,
-                       "overruns": hb["overruns"] if hb else None, "missed_samples": hb["missed_samples"] if hb else None},
-                      f, indent=2)
+            json.dump(
+                {
+                    "switches": len(switches),
+                    "false_detections": len(early),
+                    "onset_s": onset,
+                    "detect_s": detect,
+                    "delay_s": None if onset is None or detect is None else round(detect - onset, 3),
+                    "error_rms_rpm": round(rms, 3),
+                    "error_peak_rpm": round(peak, 3),
+                    "error_peak_after_detection_rpm": round(peak_after, 3),
+                    "safe_stops": safe_stops,
+                    "overruns": hb["overruns"] if hb else None,
+                    "missed_samples": hb["missed_samples"] if hb else None,
+                },
+                f,
+                indent=2,
+            )
     return 0 if detect is not None else 1
 
 

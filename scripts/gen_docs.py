@@ -100,7 +100,8 @@ def protocol_table() -> str:
             vals = ", ".join(f"{k}={v}" for k, v in s.choices.items()) if s.choices else ""
             lead = f"| 0x{m.frame_id:03X} | {name} | {m.length} | {', '.join(m.senders)} | {period} " if first \
                 else "| | | | | "
-            rows.append(f"{lead}| `{s.name}`{mux} | {s.start}\\|{s.length} {kind} | {s.scale:g} | {rng} | {s.unit or ''} | {vals} |")
+            rows.append(f"{lead}| `{s.name}`{mux} | {s.start}\\|{s.length} {kind} | {s.scale:g} | {rng} | "
+                        f"{s.unit or ''} | {vals} |")
             first = False
     return "\n".join(rows)
 

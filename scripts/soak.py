@@ -172,11 +172,21 @@ def main() -> int:
         "core": {"fdi": {"policy": a.policy}},
         "telemetry": {"rerun": f"save={out / 'soak.rrd'}"}}))
     dlog, rlog = open(out / "drive.log", "wb"), open(out / "daemon.log", "wb")
-    drive = subprocess.Popen(SMOFC + ["drive", "--config", str(out / "drive.yaml"), "--stats-json",
-                                      str(out / "drive-stats.json")], env=env, cwd=ROOT, stdout=dlog, stderr=subprocess.STDOUT)
+    drive = subprocess.Popen(
+        SMOFC + ["drive", "--config", str(out / "drive.yaml"), "--stats-json", str(out / "drive-stats.json")],
+        env=env,
+        cwd=ROOT,
+        stdout=dlog,
+        stderr=subprocess.STDOUT,
+    )
     time.sleep(1.5)
-    daemon = subprocess.Popen(SMOFC + ["run", "--config", str(out / "daemon.yaml"), "--stats-json",
-                                       str(out / "daemon.json")], env=env, cwd=ROOT, stdout=rlog, stderr=subprocess.STDOUT)
+    daemon = subprocess.Popen(
+        SMOFC + ["run", "--config", str(out / "daemon.yaml"), "--stats-json", str(out / "daemon.json")],
+        env=env,
+        cwd=ROOT,
+        stdout=rlog,
+        stderr=subprocess.STDOUT,
+    )
     procs = {"daemon": daemon, "drive": drive}
     injections: list[float] = []
     samples: list[dict] = []

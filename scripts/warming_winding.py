@@ -1,8 +1,9 @@
 """A warming winding on every built-in profile, fault-free (lockstep, the default core):
 the plant's thermal model on (hw/plant.py ThermalParams, C_th dT/dt = i^2 R - (T -
 T_amb)/R_th), a load that makes the motor work (``--load`` N m from the start), against
-the same run with the winding held at ambient (and the core's thermal model off). The copper warms from 25 degC at the rate
-its own heat gives: at 0.2 N m (~3.6 A, ~13 W) and the nominal motor's 12 J/K, ~1.1 K/s
+the same run with the winding held at ambient (and the core's thermal model off). The
+copper warms from 25 degC at the rate its own heat gives: at 0.2 N m (~3.6 A, ~13 W) and
+the nominal motor's 12 J/K, ~1.1 K/s
 (0.43 %/s of R); with ``--set plant.thermal.C_th=6`` twice that. One JSON line per
 profile: detections (all false alarms here), the estimate's RMS error (rpm) warm and at
 ambient, R's rise over the run (true, and the core's in-use R), its initial rate (%/s,

@@ -39,7 +39,8 @@ def fail(prog: str, message: str, code: int = 2) -> NoReturn:
 
 
 def add_can_overrides(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--can-interface", metavar="NAME", help="python-can interface (overrides can.interface of the config)")
+    p.add_argument("--can-interface", metavar="NAME", help="python-can interface (overrides can.interface of the "
+                                                           "config)")
     p.add_argument("--can-channel", metavar="CHANNEL", help="python-can channel (overrides can.channel of the config)")
 
 

@@ -244,7 +244,8 @@ def check_can_section(can: dict[str, Any], key: str = "can") -> None:
     """The one reader of a ``can:`` section (its keyword arguments go to ``can.Bus``)."""
     iface = can.get("interface")
     if not isinstance(iface, str) or not iface:
-        raise ConfigError(f"{key}.interface: {iface!r} is not allowed (allowed: a python-can interface name, e.g. localbus or socketcan)")
+        raise ConfigError(f"{key}.interface: {iface!r} is not allowed (allowed: a python-can interface name, e.g. "
+                          "localbus or socketcan)")
 
 
 def deep_merge(base: dict, extra: dict) -> dict:

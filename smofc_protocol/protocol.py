@@ -246,7 +246,9 @@ class Codec:
         raise KeyError(f"{message}.{signal} has no value {name!r}")
 
 
-def multiframe(codec: Codec, message: str, token: int, header: dict[str, Any], params: list[float]) -> list[can.Message]:
+def multiframe(
+    codec: Codec, message: str, token: int, header: dict[str, Any], params: list[float]
+) -> list[can.Message]:
     """Frames of one FAULT_INJECT / SPEED_REF request: a header and one frame per parameter."""
     tok = token & 0xF
     frames = [codec.encode(message, frame=0, token=tok, n_params=len(params), **header)]

@@ -38,7 +38,8 @@ class TimeLimitExceeded(BaseException):
 @pytest.fixture(autouse=True)
 def _test_timeout(request):
     def _expired(_signum, _frame):
-        raise TimeLimitExceeded(f"{request.node.nodeid} ran past {TEST_TIMEOUT_S:g} s (tests/support/common.py TEST_TIMEOUT_S)")
+        raise TimeLimitExceeded(f"{request.node.nodeid} ran past {TEST_TIMEOUT_S:g} s (tests/support/common.py "
+                                "TEST_TIMEOUT_S)")
 
     old = signal.signal(signal.SIGALRM, _expired)
     signal.setitimer(signal.ITIMER_REAL, TEST_TIMEOUT_S)

@@ -64,7 +64,9 @@ def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, 
     # sensor is trusted in it), reading, so nothing stale queues up
     node.pump(time.monotonic() + 3.5)
     node.seen.clear()
-    inj = subprocess.Popen(SMOFC + ["inject", "abrupt", "--can-channel", channel, "--no-confirm"], env=os.environ.copy())
+    inj = subprocess.Popen(
+        SMOFC + ["inject", "abrupt", "--can-channel", channel, "--no-confirm"], env=os.environ.copy()
+    )
     procs.procs.append(inj)
     node.pump(time.monotonic() + 4.0)
     assert inj.wait(10) == 0
@@ -123,7 +125,11 @@ def test_drive_killed_gives_safe_stop_after_missing_limit_periods(strict_stack):
     pos = {c: n for n, c in enumerate(syncs)}
     answered = [v["counter"] for _, v in node.seen["DRIVE_ENCODER"] if v["counter"] in pos]
     k_last = max(pos[c] for c in answered)
-    stops = [v["counter"] for _, v in node.seen["CTRL_STATUS"] if v["mode"] == 2 and v["counter"] in pos and pos[v["counter"]] > k_last]
+    stops = [
+        v["counter"]
+        for _, v in node.seen["CTRL_STATUS"]
+        if v["mode"] == 2 and v["counter"] in pos and pos[v["counter"]] > k_last
+    ]
     assert stops, "no SAFE_STOP after the drive died"
     k_stop = pos[stops[0]]
     # SYNC ticks from the last answer to SAFE_STOP: the default limit, not more

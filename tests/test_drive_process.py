@@ -120,7 +120,7 @@ def _effect_run(procs, tmp_path, channel, args, voltage=lambda k, s: 3.0, durati
 
 
 def _onset(pairs, pred):
-    for k, (t, m, w) in enumerate(pairs):
+    for k, (_t, m, w) in enumerate(pairs):
         if pred(m, w):
             return k
     raise AssertionError("the fault never showed in speed_meas")
@@ -130,7 +130,11 @@ def _onset(pairs, pred):
     "kind,args,check",
     [
         ("abrupt", ["abrupt"], lambda tail: all(m == 0.0 for _, m, w in tail) and min(w for *_, w in tail) > 100),
-        ("abrupt-offset", ["abrupt", "--magnitude", "80"], lambda tail: all(abs(m - w - 80) < 2 * COUNT_RPM for _, m, w in tail)),
+        (
+            "abrupt-offset",
+            ["abrupt", "--magnitude", "80"],
+            lambda tail: all(abs(m - w - 80) < 2 * COUNT_RPM for _, m, w in tail),
+        ),
         ("gain", ["gain", "--g", "0.5"], lambda tail: all(abs(m - 0.5 * w) < 2 * COUNT_RPM for _, m, w in tail)),
         ("drift", ["drift", "--rate", "100"], None),
         ("noise", ["noise", "--rms", "40"], None),
@@ -317,14 +321,17 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
 @pytest.mark.parametrize(
     "yaml_text,needle",
     [
-        ("plant:\n  motr: {}\n", "plant.motr: unknown key (allowed: motor, friction, ripple, loads, amplifier, thermal, scale, substep_us); did you mean 'motor'?"),
+        ("plant:\n  motr: {}\n", "plant.motr: unknown key (allowed: motor, friction, ripple, loads, amplifier, "
+                                 "thermal, scale, substep_us); did you mean 'motor'?"),
         ("plant:\n  motor:\n    R: fast\n", "plant.motor.R: 'fast' is not allowed (allowed: a number > 0 (ohm))"),
         ("plant:\n  motor:\n    R: -1\n", "plant.motor.R: -1.0 is out of range (allowed: a number > 0 (ohm))"),
         ("drive:\n  cmd_timeout: 0\n", "drive.cmd_timeout: 0.0 is out of range"),
         ("sensors:\n  adc_bits: 4\n", "sensors.adc_bits: 4 is out of range (allowed: an integer >= 8 and <= 24 (bit))"),
         ("plant: [1, 2\n", "invalid YAML at line"),
-        ("drive:\n  allow_fault_injection: maybe\n", "drive.allow_fault_injection: 'maybe' is not allowed (allowed: true or false)"),
-        ("plant:\n  loads:\n    - {kind: kick}\n", "plant.loads[0].kind: 'kick' is out of range (allowed: one of step, pulse, periodic)"),
+        ("drive:\n  allow_fault_injection: maybe\n", "drive.allow_fault_injection: 'maybe' is not allowed (allowed: "
+                                                     "true or false)"),
+        ("plant:\n  loads:\n    - {kind: kick}\n", "plant.loads[0].kind: 'kick' is out of range (allowed: one of step, "
+                                                   "pulse, periodic)"),
         ("can:\n  channel: x\n", "can.interface: None is not allowed"),
     ],
 )

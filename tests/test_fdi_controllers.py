@@ -27,18 +27,36 @@ def feed(det: FaultDetector, residuals, w_ref=100.0):
 
 
 def test_paper_policy_follows_the_residual_sample_by_sample():
-    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="paper"))
+    det = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="paper"
+        )
+    )
     modes = feed(det, [3.9, 4.1, 3.9, 4.1, 4.2, 3.0])
     assert modes == [SENSOR, ESTIMATED, SENSOR, ESTIMATED, ESTIMATED, SENSOR]
     kinds = [e.kind for e in det.events]
     assert kinds == ["detection", "readmission", "detection", "readmission"]
     e = det.events[0]
-    assert e.tick == 1 and e.t == pytest.approx(0.002) and e.residual_rpm == pytest.approx(4.1) and "threshold 4.00" in e.reason
+    assert (
+        e.tick == 1
+        and e.t == pytest.approx(0.002)
+        and e.residual_rpm == pytest.approx(4.1)
+        and "threshold 4.00" in e.reason
+    )
 
 
 def test_robust_policy_debounces_holds_and_readmits():
-    cfg = FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.01,
-                    hysteresis=0.5, readmit_s=0.1, instant_factor=None)
+    cfg = FdiConfig(
+        residual_filter_s=0.0,
+        threshold_rpm=4.0,
+        threshold_mode="absolute",
+        detector="threshold",
+        policy="robust",
+        debounce_s=0.01,
+        hysteresis=0.5,
+        readmit_s=0.1,
+        instant_factor=None,
+    )
     det = FaultDetector(cfg)
     # a 4-sample spike (8 ms < 10 ms debounce) is ignored
     assert feed(det, [5.0] * 4 + [0.0])[-1] == SENSOR and not det.events
@@ -52,8 +70,17 @@ def test_robust_policy_debounces_holds_and_readmits():
 
 
 def test_latch_needs_an_operator_clear():
-    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold", policy="robust", debounce_s=0.0,
-                                  latch=True))
+    det = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0,
+            threshold_rpm=4.0,
+            threshold_mode="absolute",
+            detector="threshold",
+            policy="robust",
+            debounce_s=0.0,
+            latch=True,
+        )
+    )
     assert feed(det, [5.0] + [0.0] * 2000)[-1] == ESTIMATED
     assert det.clear_refusal() == ""  # the residual is back at 0: the sensor may return
     ev = det.clear(2001, 4.002)
@@ -64,8 +91,18 @@ def test_a_clear_is_refused_while_the_residual_says_the_sensor_is_bad():
     """Latched on a 5 rpm residual (threshold 4, hysteresis 0.5): while it stays at 3 rpm
     (above the 2 rpm re-admission level, below the threshold: no alarm) a clear is
     refused; at 1 rpm it is accepted."""
-    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=4.0, threshold_mode="absolute", detector="threshold",
-                                  policy="robust", debounce_s=0.0, hysteresis=0.5, latch=True))
+    det = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0,
+            threshold_rpm=4.0,
+            threshold_mode="absolute",
+            detector="threshold",
+            policy="robust",
+            debounce_s=0.0,
+            hysteresis=0.5,
+            latch=True,
+        )
+    )
     assert feed(det, [5.0] + [3.0] * 10)[-1] == ESTIMATED
     assert "re-admitted below 2.00 rpm" in det.clear_refusal()
     feed(det, [1.0])
@@ -74,8 +111,16 @@ def test_a_clear_is_refused_while_the_residual_says_the_sensor_is_bad():
 
 
 def test_relative_threshold_has_a_floor():
-    det = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_mode="relative", detector="threshold", policy="paper", threshold_percent=8.0,
-                                  threshold_floor_rpm=4.0))
+    det = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0,
+            threshold_mode="relative",
+            detector="threshold",
+            policy="paper",
+            threshold_percent=8.0,
+            threshold_floor_rpm=4.0,
+        )
+    )
     assert det.threshold(100.0) == pytest.approx(8.0)
     assert det.threshold(-500.0) == pytest.approx(40.0)
     assert det.threshold(10.0) == pytest.approx(4.0)
@@ -84,9 +129,22 @@ def test_relative_threshold_has_a_floor():
 def test_cusum_accumulates_a_small_persistent_residual():
     """3 rpm forever is never above an 8 rpm threshold; the CUSUM (nu 2, H 1 rpm s)
     alarms after (1 rpm s)/(3 - 2 rpm) = 1 s."""
-    thr = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=8.0, threshold_mode="absolute", detector="threshold", policy="paper"))
-    cus = FaultDetector(FdiConfig(residual_filter_s=0.0, threshold_rpm=8.0, threshold_mode="absolute", detector="cusum", cusum_drift_rpm=2.0,
-                                  cusum_h_rpm_s=1.0, policy="paper"))
+    thr = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0, threshold_rpm=8.0, threshold_mode="absolute", detector="threshold", policy="paper"
+        )
+    )
+    cus = FaultDetector(
+        FdiConfig(
+            residual_filter_s=0.0,
+            threshold_rpm=8.0,
+            threshold_mode="absolute",
+            detector="cusum",
+            cusum_drift_rpm=2.0,
+            cusum_h_rpm_s=1.0,
+            policy="paper",
+        )
+    )
     assert ESTIMATED not in feed(thr, [3.0] * 1000)
     modes = feed(cus, [3.0] * 1000)
     k = modes.index(ESTIMATED)

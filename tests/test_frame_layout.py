@@ -105,4 +105,7 @@ def test_strict_encode_names_the_signal_the_value_and_the_range():
     with pytest.raises(ValueError, match=r"VOLTAGE_CMD.voltage: 150.0 is out of range \(allowed: -100(\.0)? .. 100"):
         CODEC.encode("VOLTAGE_CMD", voltage=150.0, counter=1, enable=1)
     # not strict: clipped to the DBC's range
-    assert CODEC.decode(CODEC.encode("VOLTAGE_CMD", strict=False, voltage=150.0, counter=1, enable=1))[1]["voltage"] == 100.0
+    assert (
+        CODEC.decode(CODEC.encode("VOLTAGE_CMD", strict=False, voltage=150.0, counter=1, enable=1))[1]["voltage"]
+        == 100.0
+    )

@@ -14,6 +14,8 @@ for any controller."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -88,3 +90,17 @@ def test_tests_take_their_helpers_from_tests_support_only():
     # and the check sees such an import
     probe = ROOT / "tests" / "test_layers.py"
     assert "tests.support.common" in _test_imports(probe)
+
+
+@pytest.mark.quick
+def test_the_tree_passes_its_lint():
+    """ruff with pyproject.toml's [tool.ruff]: pyflakes, pycodestyle, bugbear, lines within
+    120; a line too long (given on stdin) fails it."""
+    def run(*args: str, input: str | None = None) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "ruff", "check", "-q", "--no-cache", *args], input=input,
+                              capture_output=True, text=True, cwd=ROOT)
+
+    r = run(".")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run("--stdin-filename", "smofc_common/x.py", "-", input="X = '" + "x" * 130 + "'\n")
+    assert r.returncode == 1 and "E501" in r.stdout, r.stdout + r.stderr

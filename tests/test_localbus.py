@@ -350,7 +350,11 @@ def test_frames_sent_together_arrive_in_one_record_in_order_each_filtered(bus_en
         assert got_a[0][0] == got_a[1][0]  # one bus time
         assert FrameIO(a).recv(0.1) is None
         msgs = [b.recv(0.5) for _ in range(3)]
-        assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [(0x180, b"enc"), (0x181, b"cur"), (0x190, b"truth")]
+        assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [
+            (0x180, b"enc"),
+            (0x181, b"cur"),
+            (0x190, b"truth"),
+        ]
         assert tx.tx_filtered == 1  # 0x190 not sent to a
         # a record with a frame and half of another: malformed, nothing of it delivered
         link = next(s for n, s in tx._peers.items() if n == b._name)

@@ -49,12 +49,19 @@ DRIVE_SIDE = textwrap.dedent('''
         node.handle(f, 400 * 0.002)
     rows = [cycle(k) for k in range(401, 600)]
     hb = [C.decode_frame(*m)[1] for m in node.heartbeat(1.2) if C.decode_frame(*m)[0] == "DRIVE_HEARTBEAT"]
-    print(json.dumps({"rows": rows, "fault_kind": hb[0]["fault_kind"], "errors": C.errors, "code": FAULT_CODES["square"]}))
+    print(json.dumps({"rows": rows, "fault_kind": hb[0]["fault_kind"], "errors": C.errors,
+                      "code": FAULT_CODES["square"]}))
 ''')
 
 
 def _copy_tree(dst):
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     for f in files:
         if f.startswith(("docs/", "tests/browser/")) or not (ROOT / f).is_file():
             continue
@@ -98,7 +105,9 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
     offsets = [m - w for m, w in d["rows"]]
     # +40 rpm for 0.1 s, then -40: within two encoder counts (0.75 rpm each at 2 ms)
     # and the fixed-window lag of a ~0 rpm/s hold
-    assert all(abs(o - 40.0) < 2.0 for o in offsets[5:45]) and all(abs(o + 40.0) < 2.0 for o in offsets[55:95]), offsets[:100]
+    assert all(abs(o - 40.0) < 2.0 for o in offsets[5:45]) and all(abs(o + 40.0) < 2.0 for o in offsets[55:95]), (
+        offsets[:100]
+    )
 
     # smofc sim runs it from --set keys (its parameters and their defaults from the row)
     out = tmp_path / "sim"

@@ -26,7 +26,7 @@ def electrical_run(wfun, cfg: ObserverConfig, duration: float, noise: float = 0.
     dt = H / 40
     ad = math.exp(-m.R / m.L * dt)
     i, t, out = 0.0, 0.0, []
-    for k in range(int(round(duration / H))):
+    for _ in range(int(round(duration / H))):
         v = 2.0 + 1.0 * math.sin(3.0 * t) + 0.5 * math.sin(17.0 * t)
         for _ in range(40):
             w = wfun(t + dt / 2)

@@ -260,7 +260,7 @@ def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, t
     code = "import can, time; b = can.Bus(interface='localbus', channel=%r); time.sleep(60)" % channel
     with node:
         wait_running(node, daemon)
-        for round_ in range(3):
+        for _ in range(3):
             p = subprocess.Popen([sys.executable, "-c", code], env=os.environ.copy())
             procs.procs.append(p)
             time.sleep(0.5)

@@ -35,7 +35,9 @@ def run(rls: ResistanceIdentifier, data, trusted=True):
 def test_r_converges_to_the_true_resistance():
     """R 20 % above the model: the error decays with the ~1 s memory (h/(1 - lambda)), so
     after 2 s it is still above 5 % of the gap and after 12 s (e^-12) R_true to 1e-4."""
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None), H)
+    rls = ResistanceIdentifier(
+        M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None), H
+    )
     data = samples(1.2 * M.R, M.Kb, 6000)
     run(rls, data[:1001])
     assert abs(rls.R - 1.2 * M.R) > 0.05 * 0.2 * M.R
@@ -46,7 +48,9 @@ def test_r_converges_to_the_true_resistance():
 
 def test_r_and_kb_together_need_speed_excitation():
     """identify_kb: with speed and current both varying, R and Kb both converge."""
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=True, tracking_forgetting=None, max_rate_per_s=None), H)
+    rls = ResistanceIdentifier(
+        M, RlsConfig(enabled=True, identify_kb=True, tracking_forgetting=None, max_rate_per_s=None), H
+    )
     run(rls, samples(0.9 * M.R, 1.05 * M.Kb, 5000, w=lambda t: 50.0 + 30.0 * math.sin(1.3 * t)))
     assert rls.R == pytest.approx(0.9 * M.R, rel=1e-3) and rls.Kb == pytest.approx(1.05 * M.Kb, rel=1e-3)
 
@@ -55,7 +59,9 @@ def test_tracks_a_drift_with_a_memory_of_about_one_second():
     """lambda 0.998 at 2 ms: memory h/(1 - lambda) = 1 s. R steps +10 % at 2 s: 4 s
     later (4 memories, e^-4 = 2 %) the error is under 5 % of the step; 0.2 s after the
     step it has not yet followed (less than 90 %)."""
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None), H)
+    rls = ResistanceIdentifier(
+        M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None), H
+    )
     run(rls, samples(M.R, M.Kb, 1000))
     data = samples(1.1 * M.R, M.Kb, 2100)
     run(rls, data[1:101])
@@ -66,18 +72,28 @@ def test_tracks_a_drift_with_a_memory_of_about_one_second():
 
 
 def test_untrusted_samples_and_small_currents_do_not_move_it():
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05), H)
+    rls = ResistanceIdentifier(
+        M,
+        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05),
+        H,
+    )
     moved = run(rls, samples(1.3 * M.R, M.Kb, 200), trusted=False)
     assert not any(moved) and rls.frozen and rls.R == M.R and rls.updates == 0
     # |i_mid| below min_current: no information on R, no update
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05), H)
+    rls = ResistanceIdentifier(
+        M,
+        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05),
+        H,
+    )
     moved = run(rls, samples(1.3 * M.R, M.Kb, 200, i=lambda t: 0.02 * math.sin(9.0 * t)))
     assert not any(moved) and rls.R == M.R and not rls.frozen
 
 
 def test_estimates_stay_within_the_bounds():
     """R three times the model: clamped at R0 (1 + bounds)."""
-    rls = ResistanceIdentifier(M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, bounds=0.5), H)
+    rls = ResistanceIdentifier(
+        M, RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, bounds=0.5), H
+    )
     run(rls, samples(3.0 * M.R, M.Kb, 2000))
     assert rls.R == pytest.approx(1.5 * M.R)
 

@@ -18,7 +18,8 @@ from tests.support.common import ROOT, run_cli
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
 
-LOADS = "[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, {kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]"
+LOADS = ("[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, "
+         "{kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]")
 
 
 def sim(name: str, preset: str | None = None, **sets):
@@ -162,7 +163,8 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         (["nope"], "scenario: 'nope' is not allowed"),
         (["abrupt", "--set", "fdi.polcy=robust"], "did you mean 'policy'"),
         (["abrupt", "--set", "fault.kind=melt"], "fault.kind: 'melt' is out of range"),
-        (["abrupt", "--set", "controller.kind=lqr"], "controller.kind: 'lqr' is out of range (allowed: one of itsm, pi, smc)"),
+        (["abrupt", "--set", "controller.kind=lqr"], "controller.kind: 'lqr' is out of range (allowed: one of itsm, "
+                                                     "pi, smc)"),
         (["abrupt", "--set", "plant.r_scale=-1"], "plant.r_scale: -1.0 is out of range"),
         (["abrupt", "--set", "noequals"], "--set: 'noequals' is not allowed"),
         (["abrupt", "--set", "observer.k2=10"], "observer.k2: 10 is too small"),

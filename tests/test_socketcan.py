@@ -14,7 +14,8 @@ starts (25 missing samples, 0.5 s, before SAFE_STOP: a guest stalled the drive's
 for 10 periods while `smofc inject clear` started, and the 10 first chosen, the
 native default, stopped the loop); the drive and the daemon run under
 SCHED_FIFO at the shipped units' priorities (70, 80), since a tool starting beside the
-loop otherwise takes the guest's CPU from it for over 100 ms (measured: `smofc status` stopped the loop on missing samples); the
+loop otherwise takes the guest's CPU from it for over 100 ms (measured: `smofc status`
+stopped the loop on missing samples); the
 plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms before the
 SYNC, not 2 (measured side by side in one guest, scripts/bench/guest_period.py: 1
 overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms, the drive at 0.46 of a CPU, against

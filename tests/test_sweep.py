@@ -163,7 +163,8 @@ BAD = [
     ({"base": "incipient", "axes": {"fdi.threshold_rpm": [6, -1]}}, "axes.fdi.threshold_rpm: -1"),
     ({"base": "incipient", "axes": {"fault.slope": {"from": 0.3, "to": 1.3}}}, "axes.fault.slope.steps: missing"),
     ({"base": "incipient", "axes": {"fault.slope": {"from": 0.3, "to": 1.3, "steps": 0}}}, "axes.fault.slope.steps: 0"),
-    ({"base": "incipient", "axes": {"fault.slope": {"from": 0.3, "to": 1.3, "step": 5}}}, "axes.fault.slope.step: unknown key"),
+    ({"base": "incipient", "axes": {"fault.slope": {"from": 0.3, "to": 1.3, "step": 5}}}, "axes.fault.slope.step: "
+                                                                                          "unknown key"),
     ({"base": "incipient", "axes": {"fault.slope": []}}, "axes.fault.slope: []"),
     ({"base": "incipient", "axes": {"fault.slope": [0.3, "x"]}}, "axes.fault.slope:"),
     ({"base": "incipient", "axes": {"seed": [1, 2]}}, "axes.seed: not allowed"),
@@ -398,11 +399,15 @@ def test_a_scheduler_that_does_not_answer_is_one_line_exit_2(tmp_path):
     out = tmp_path / "out"
     port = free_port()  # nothing listens there
     t0 = time.monotonic()
-    r = run_cli(["sweep", str(f), "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2"],
-                timeout=60)
+    r = run_cli(
+        ["sweep", str(f), "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2"],
+        timeout=60,
+    )
     assert_one_line_error(r, f"--scheduler: tcp://127.0.0.1:{port} does not answer within 2 s")
     assert time.monotonic() - t0 < 30 and not out.exists()
-    assert_one_line_error(run_cli(["sweep", str(f), "--out", str(out), "--scheduler", "nonsense"]), "--scheduler: 'nonsense'")
+    assert_one_line_error(
+        run_cli(["sweep", str(f), "--out", str(out), "--scheduler", "nonsense"]), "--scheduler: 'nonsense'"
+    )
     assert_one_line_error(run_cli(["sweep", str(f), "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}",
                                    "--workers", "2"]), "--scheduler")
     assert_one_line_error(run_cli(["sweep", str(f), "--out", str(out), "--workers", "0"]), "--workers: 0")

@@ -133,8 +133,11 @@ def test_systemctl_stop_leaves_the_drive_at_0_v_with_enable_off(installed):
     # Only heartbeats stamped after the stop: the tap's socket still holds older ones.
     installed.clear()
     installed.pump(time.monotonic() + 1.5)
-    states = {v["state"] for (_, v), stamp in zip(installed.seen["DRIVE_HEARTBEAT"], installed.stamps["DRIVE_HEARTBEAT"])
-              if stamp >= t_stopped}
+    states = {
+        v["state"]
+        for (_, v), stamp in zip(installed.seen["DRIVE_HEARTBEAT"], installed.stamps["DRIVE_HEARTBEAT"])
+        if stamp >= t_stopped
+    }
     assert states == {DRIVE_DISABLED}, states
     assert "stopped: last command 0 V, enable off" in journal(CTRL)
     sh("systemctl", "stop", DRIVE)

@@ -125,7 +125,10 @@ def test_on_a_warm_winding_faults_are_detected_and_the_estimate_keeps_following_
     cold = run("incipient", **{**sets, "plant.thermal.enabled": "false", "thermal.enabled": "false"},
                duration=70).summary
     assert inc["false_alarms"] == 0 and inc["detection_delay_s"] is not None
-    assert inc["detection_delay_s"] <= 1.5 * cold["detection_delay_s"], (inc["detection_delay_s"], cold["detection_delay_s"])
+    assert inc["detection_delay_s"] <= 1.5 * cold["detection_delay_s"], (
+        inc["detection_delay_s"],
+        cold["detection_delay_s"],
+    )
 
 
 @pytest.mark.slow

@@ -53,7 +53,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--reps", type=int, default=2)
-    ap.add_argument("--malformed", action="store_true", help="wrong-length frames on the used IDs instead (module docstring)")
+    ap.add_argument("--malformed", action="store_true", help="wrong-length frames on the used IDs instead (module "
+                                                             "docstring)")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="smofc-abuse-"))
     if a.malformed:
@@ -74,10 +75,18 @@ def main() -> int:
             r = stack(a.seconds, 0, 0.002, 0.0012, tmp, tag, beside=beside)
             s = r["smofc"] if "smofc" in r else r
             periods = s["ticks"] + s["missed_cycles"]
-            runs[name].append({"ticks": s["ticks"], "periods": periods, "sync_rate_ratio": round(s["ticks"] / periods, 4),
-                               "overruns": s["overruns"], "overruns_exec": s["overruns_exec"],
-                               "wake_p99_us": s["wake"]["p99_us"], "missed_samples": s["missed_samples"],
-                               "abuse": r.get("beside")})
+            runs[name].append(
+                {
+                    "ticks": s["ticks"],
+                    "periods": periods,
+                    "sync_rate_ratio": round(s["ticks"] / periods, 4),
+                    "overruns": s["overruns"],
+                    "overruns_exec": s["overruns_exec"],
+                    "wake_p99_us": s["wake"]["p99_us"],
+                    "missed_samples": s["missed_samples"],
+                    "abuse": r.get("beside"),
+                }
+            )
     med = {n: {k: statistics.median(x[k] for x in rs) for k in ("sync_rate_ratio", "overruns", "overruns_exec",
                                                                  "wake_p99_us", "missed_samples")}
            for n, rs in runs.items()}
@@ -100,7 +109,7 @@ def malformed(seconds: float, reps: int, tmp: Path) -> int:
             gen = fuzzer("used", 4000, tmp, tag, channel=ch, extra=("--wrong-length", "--send-timeout", "0"))
             out: dict = {}
             # the generator starts once the daemon is in its loop, and stops before it
-            th = threading.Timer(2.5, lambda: out.update(gen(seconds - 4.0)))
+            th = threading.Timer(2.5, lambda out=out, gen=gen: out.update(gen(seconds - 4.0)))
             th.start()
             st = floor.stack(seconds, 2000, tmp, tag)
             th.join()

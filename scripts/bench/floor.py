@@ -329,16 +329,20 @@ def compare(st: dict, floors: list[dict], cs: list[dict]) -> dict:
     #: p99 within 2x the floor's, our own execution (the tick without its waits) within
     #: 2x plus the control core's own p99 (the floor computes nothing), no overrun of our
     #: own (execution alone beyond a period)
-    r["issue4"] = {"wake_p99_le_2x": r["ratio_wake_p99"] is not None and r["ratio_wake_p99"] <= 2.0,
-                   "sync_to_cmd_p99_le_2x": r["ratio_sync_to_cmd_p99"] is not None and r["ratio_sync_to_cmd_p99"] <= 2.0,
-                   "exec_p99_le_2x_plus_core": st["exec"]["p99_us"] <= 2 * flw["exec_p99_us"] + st["update"]["p99_us"],
-                   "no_own_overrun": st["overruns_exec"] == 0}
+    r["issue4"] = {
+        "wake_p99_le_2x": r["ratio_wake_p99"] is not None and r["ratio_wake_p99"] <= 2.0,
+        "sync_to_cmd_p99_le_2x": r["ratio_sync_to_cmd_p99"] is not None and r["ratio_sync_to_cmd_p99"] <= 2.0,
+        "exec_p99_le_2x_plus_core": st["exec"]["p99_us"] <= 2 * flw["exec_p99_us"] + st["update"]["p99_us"],
+        "no_own_overrun": st["overruns_exec"] == 0,
+    }
     r["met"] = {
         "missed": st["missed_rate"] <= miss_limit,
         "no_safe_stop": st["safe_stops"] == 0,
         "wait_drive_le_1s": st["wait_drive_max_s"] is not None and st["wait_drive_max_s"] <= 1.0,
-        "sync_to_answers_p50_le_2x": r["ratio_sync_to_answers_p50"] is not None and r["ratio_sync_to_answers_p50"] <= 2.0,
-        "sync_to_answers_p99_le_2x": r["ratio_sync_to_answers_p99"] is not None and r["ratio_sync_to_answers_p99"] <= 2.0,
+        "sync_to_answers_p50_le_2x": r["ratio_sync_to_answers_p50"] is not None
+        and r["ratio_sync_to_answers_p50"] <= 2.0,
+        "sync_to_answers_p99_le_2x": r["ratio_sync_to_answers_p99"] is not None
+        and r["ratio_sync_to_answers_p99"] <= 2.0,
         "overruns_le_0.5pct": st["overrun_rate"] <= 0.005,
     }
     return r
@@ -390,7 +394,9 @@ def main() -> int:
     MISSING_LIMIT[0] = LoopConfig().missing_limit
     CMD_TIMEOUT_US[0] = DriveSection().cmd_timeout * 1e6
     PERIOD_US[0] = a.period_us
-    window_us = a.window_us or (int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us))
+    window_us = a.window_us or (
+        int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us)
+    )
     tmp = Path(tempfile.mkdtemp(prefix="smofc-floor-"))
     nb = None
     if a.neighbour != "none":
@@ -400,7 +406,8 @@ def main() -> int:
         time.sleep(0.5)
     out: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "period_us": a.period_us, "window_us": window_us,
                  "nice": nice, "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
-                 "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} us"}
+                 "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} "
+                                                                                 "us"}
     drive_cfg, run_cfg = _sets(a.drive_set), _sets(a.run_set)
     out["overrides"] = {"drive": a.drive_set, "run": a.run_set}
     try:

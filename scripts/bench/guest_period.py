@@ -75,12 +75,26 @@ def candidate(period: float, window: float, seconds: float, d: Path, substep_us:
                 p.wait(60)
     t = json.loads((d / "t.json").read_text())
     tm = t["timing"]
-    return {"period_s": period, "collect_window_s": window, "substep_us": substep_us, "drive": drive_extra or {}, "truth_mean_rpm": statistics.mean(truth),
-            "truth_min_rpm": min(truth), "truth_max_rpm": max(truth), "samples": len(truth),
-            "nominal": round(seconds / period), "states": states, "overruns": tm["overruns"],
-            "missed_cycles": tm["missed_cycles"], "missed_samples": t["counters"]["missed_samples"],
-            "detections": t["counters"]["detections"], "read_p99_us": tm["read"]["p99_us"],
-            "exec_p99_us": tm["exec"]["p99_us"], "wake_p99_us": tm["wake"]["p99_us"], "cpu_share": cpu}
+    return {
+        "period_s": period,
+        "collect_window_s": window,
+        "substep_us": substep_us,
+        "drive": drive_extra or {},
+        "truth_mean_rpm": statistics.mean(truth),
+        "truth_min_rpm": min(truth),
+        "truth_max_rpm": max(truth),
+        "samples": len(truth),
+        "nominal": round(seconds / period),
+        "states": states,
+        "overruns": tm["overruns"],
+        "missed_cycles": tm["missed_cycles"],
+        "missed_samples": t["counters"]["missed_samples"],
+        "detections": t["counters"]["detections"],
+        "read_p99_us": tm["read"]["p99_us"],
+        "exec_p99_us": tm["exec"]["p99_us"],
+        "wake_p99_us": tm["wake"]["p99_us"],
+        "cpu_share": cpu,
+    }
 
 
 def main() -> int:

@@ -34,8 +34,13 @@ SMOFC = [sys.executable, "-m", "smofc.cli"]
 
 def cyclictest(period_us: int, prio: int, seconds: float) -> dict:
     if shutil.which("cyclictest") is None:
-        subprocess.run(["apt-get", "install", "-y", "-qq", "rt-tests"], check=False,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+        subprocess.run(
+            ["apt-get", "install", "-y", "-qq", "rt-tests"],
+            check=False,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
+        )
     loops = int(seconds * 1e6 / period_us)
     args = ["cyclictest", "-m", "-i", str(period_us), "-l", str(loops), "-q", "-h", "20000", "-t", "1"]
     args += ["-p", str(prio)] if prio else []
@@ -67,12 +72,25 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
     env = os.environ.copy()
     env["SMOFC_BUS_DIR"] = str(tmp / f"bus-{tag}")
     ch = "bench"
-    (tmp / f"d-{tag}.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
-                                                       "drive": {"realtime_priority": max(prio - 10, 0), **(drive_extra or {})}}))
-    (tmp / f"r-{tag}.yaml").write_text(yaml.safe_dump({"can": {"interface": "localbus", "channel": ch},
-                                                       "loop": {"missing_limit": 1000, "collect_window": window, **(loop_extra or {})},
-                                                       "realtime": {"priority": prio, **(rt_extra or {})},
-                                                       "core": {"period": period}, **(run_sections or {})}))
+    (tmp / f"d-{tag}.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "can": {"interface": "localbus", "channel": ch},
+                "drive": {"realtime_priority": max(prio - 10, 0), **(drive_extra or {})},
+            }
+        )
+    )
+    (tmp / f"r-{tag}.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "can": {"interface": "localbus", "channel": ch},
+                "loop": {"missing_limit": 1000, "collect_window": window, **(loop_extra or {})},
+                "realtime": {"priority": prio, **(rt_extra or {})},
+                "core": {"period": period},
+                **(run_sections or {}),
+            }
+        )
+    )
     tj = tmp / f"timing-{tag}.json"
     d = None
     if with_drive:

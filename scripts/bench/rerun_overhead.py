@@ -56,7 +56,9 @@ def main() -> int:
                                "telemetry": r["telemetry"]})
     out: dict = {"seconds": a.seconds, "reps": a.reps, "push": push_cost(), "runs": runs, "median": {}}
     for name, rs in runs.items():
-        out["median"][name] = {k: statistics.median(x[k] for x in rs) for k in ("wake_p99_us", "overruns", "exec_p99_us")}
+        out["median"][name] = {
+            k: statistics.median(x[k] for x in rs) for k in ("wake_p99_us", "overruns", "exec_p99_us")
+        }
     off = out["median"]["off"]
     out["ratio_vs_off"] = {name: {k: round(m[k] / off[k], 2) if off[k] else None for k in m}
                            for name, m in out["median"].items() if name != "off"}

@@ -38,8 +38,11 @@ def main() -> int:
                 sc = set_key(sc, k, v)
             s = simulate(sc).summary
             factors.append(s["sim_seconds"] / s["wall_seconds"])
-        out[name] = {"realtime_factor_median": round(statistics.median(factors), 1),
-                     "realtime_factor_min": round(min(factors), 1), "us_per_tick": round(2000 / statistics.median(factors), 1)}
+        out[name] = {
+            "realtime_factor_median": round(statistics.median(factors), 1),
+            "realtime_factor_min": round(min(factors), 1),
+            "us_per_tick": round(2000 / statistics.median(factors), 1),
+        }
     base = out["default"]["realtime_factor_median"]
     out["ratios_vs_default"] = {n: round(out[n]["realtime_factor_median"] / base, 2) for n in VARIANTS}
     print(json.dumps(out, indent=2))

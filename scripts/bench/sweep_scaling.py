@@ -126,7 +126,9 @@ def main() -> int:
     res["wall_s"] = {k: [round(x, 3) for x in v] for k, v in walls.items()}
     res["runs_per_s"] = {k: round(a.runs / statistics.median(v), 2) for k, v in walls.items()}
     res["speedup_vs_serial"] = {k: round(ratio(k), 3) for k in walls if k != "serial"}
-    res["dask_2_vs_process_pool_2"] = round(statistics.median(p / d for p, d in zip(walls["process_pool_2"], walls["dask_2"])), 3)
+    res["dask_2_vs_process_pool_2"] = round(
+        statistics.median(p / d for p, d in zip(walls["process_pool_2"], walls["dask_2"])), 3
+    )
     res["cpu_floor_speedup_2"] = round(statistics.median(cpu), 3)
     res["startup_s"] = {k: round(v, 2) for k, v in starts.items()}
     res["run_s_serial"] = round(run_s, 4)

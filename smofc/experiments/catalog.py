@@ -1,7 +1,8 @@
 """What ``smofc experiment paper`` runs, and the paper's numbers (its Sec. IV, transcribed in PAPER below).
 
 All runs are the built-in lockstep scenarios (smofc/sim/scenario.py) with the
-default plant, its winding held at ambient (PAPER_PLANT), and the ``paper`` preset: 500 Hz, 5 mA current noise, 40,000 counts/rev,
+default plant, its winding held at ambient (PAPER_PLANT), and the ``paper`` preset: 500 Hz,
+5 mA current noise, 40,000 counts/rev,
 8 rpm threshold, paper policy and threshold detector unless a job says otherwise. U, the incipient fault's
 lost constant, is calibrated once per run of the command (:func:`calibration_jobs`).
 """
@@ -42,8 +43,15 @@ def _s(*pairs) -> tuple[tuple[str, str], ...]:
     return PAPER_PLANT + tuple((k, str(v)) for k, v in pairs)
 
 
-def incipient(slope: float, u: float, seed: int, detector: str = "paper", thr: float = 8.0, duration: float | None = None,
-              extra: tuple = ()) -> tuple[tuple[str, str], ...]:
+def incipient(
+    slope: float,
+    u: float,
+    seed: int,
+    detector: str = "paper",
+    thr: float = 8.0,
+    duration: float | None = None,
+    extra: tuple = (),
+) -> tuple[tuple[str, str], ...]:
     # long enough for the slowest case: ideal Dd = ln(1 + thr Sf/U)/Sf, plus margin
     import math
 

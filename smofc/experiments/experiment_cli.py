@@ -10,8 +10,10 @@ from smofc_common.cli import fail, renamed
 
 def add_parser(sub) -> None:
     p = sub.add_parser("experiment", help="reproduce the paper's experiments (report, figures, results.json)",
-                       description="Run an experiment set in lockstep on a Dask LocalCluster of every core (or --scheduler ADDRESS). paper: the paper's Sec. IV, writing "
-                                   "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd; robustness: "
+                       description="Run an experiment set in lockstep on a Dask LocalCluster of every core (or "
+                                   "--scheduler ADDRESS). paper: the paper's Sec. IV, writing "
+                                   "DIR/report.md, one PNG per experiment, DIR/results.json and DIR/recordings/*.rrd; "
+                                   "robustness: "
                                    "DIR/robustness.md, heat maps, the trade-off figure and DIR/robustness.json.")
     p.add_argument("which", choices=["paper", "robustness"],
                    help="paper: the paper's Sec. IV; robustness: the default against the paper preset on a grid "
@@ -19,7 +21,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="output directory (default: out/WHICH)")
     p.add_argument("--quick", action="store_true", help="a reduced sweep (3 slopes x 2 seeds, 72 s of false-alarm "
                                                         "run, no recordings): for tests, not for the numbers")
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes of the Dask LocalCluster (default: all cores)")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes of the Dask LocalCluster (default: all "
+                                                            "cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://HOST:8786 "
                                                           "(as smofc sweep does)")
     renamed(p, "--jobs", "--workers")

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-COL = {"ref": "0.45", "meas": "tab:blue", "true": "tab:green", "hat": "tab:red", "res": "tab:purple", "thr": "tab:orange"}
+COL = {
+    "ref": "0.45",
+    "meas": "tab:blue",
+    "true": "tab:green",
+    "hat": "tab:red",
+    "res": "tab:purple",
+    "thr": "tab:orange",
+}
 
 
 def pyplot():
@@ -124,17 +131,35 @@ def delay(out: Path, delays: list, fits: dict, paper_fit: dict) -> str:
 def draw_all(out: Path, exps: dict, delays: list, fits: dict, paper_fit: dict, u: float) -> dict:
     e = exps
     return {
-        "abrupt": pair(out, "fig1_abrupt.png", [("abrupt disconnection at 10 s on the ramp", e["abrupt"])], current=True),
-        "incipient": pair(out, "fig2_incipient.png", [
-            (f"Sf 0.3, U {u:.2f}, 8 rpm", e["incipient_thr8"]), ("12 rpm", e["incipient_thr12"]),
-            ("4 rpm, paper policy", e["incipient_thr4"]), ("4 rpm, robust policy", e["incipient_thr4_robust"]),
-            ("8 rpm, noisy sensor 2 rpm RMS", e["incipient_noisy"])], ylim=(60, 130)),
-        "resistance": pair(out, "fig3_resistance.png", [("Sf 0.7, R +20 %, fixed model", e["r120_fixed"]),
-                                                         ("same, online R (RLS)", e["r120_rls"])], ylim=(60, 130)),
+        "abrupt": pair(
+            out, "fig1_abrupt.png", [("abrupt disconnection at 10 s on the ramp", e["abrupt"])], current=True
+        ),
+        "incipient": pair(
+            out,
+            "fig2_incipient.png",
+            [
+                (f"Sf 0.3, U {u:.2f}, 8 rpm", e["incipient_thr8"]),
+                ("12 rpm", e["incipient_thr12"]),
+                ("4 rpm, paper policy", e["incipient_thr4"]),
+                ("4 rpm, robust policy", e["incipient_thr4_robust"]),
+                ("8 rpm, noisy sensor 2 rpm RMS", e["incipient_noisy"]),
+            ],
+            ylim=(60, 130),
+        ),
+        "resistance": pair(
+            out,
+            "fig3_resistance.png",
+            [("Sf 0.7, R +20 %, fixed model", e["r120_fixed"]), ("same, online R (RLS)", e["r120_rls"])],
+            ylim=(60, 130),
+        ),
         "intermittent": pair(out, "fig4_intermittent.png", [("intermittent faults", e["intermittent"])]),
         "reversal": pair(out, "fig5_reversal.png", [("reversal ±500 rpm", e["reversal"])], current=True),
         "controllers": controllers(out, e),
         "delay": delay(out, delays, fits, paper_fit),
-        "drift": pair(out, "fig8_drift.png", [("R +30 % over 60 s, fixed model", e["drift_fixed"]),
-                                              ("same, online R (RLS)", e["drift_rls"])], ylim=(60, 130)),
+        "drift": pair(
+            out,
+            "fig8_drift.png",
+            [("R +30 % over 60 s, fixed model", e["drift_fixed"]), ("same, online R (RLS)", e["drift_rls"])],
+            ylim=(60, 130),
+        ),
     }

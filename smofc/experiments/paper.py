@@ -94,14 +94,16 @@ def run(out: Path, plan: Plan = Plan(), workers: int | None = None, scheduler: s
 def experiment_metrics(exps: dict) -> dict:
     m: dict = {}
     s = lambda k: exps[k].summary  # noqa: E731
-    ev = lambda k, kind: [e for e in exps[k].events if e.kind == kind]  # noqa: E731
     # 1. abrupt on the ramp
     ab = s("abrupt")
     det = ab["detected_at_s"]
-    m["abrupt"] = {"detection_delay_samples": None if det is None else round((det - ab["fault_at_s"]) / 0.002),
-                   "tracking_after_detection": A.tracking_after(exps["abrupt"].signals, det) if det is not None else None,
-                   "current_tracking_rms_a": A.current_tracking(exps["abrupt"].signals, ab["fault_at_s"]),
-                   "detections": ab["detections"], "false_alarms": ab["false_alarms"]}
+    m["abrupt"] = {
+        "detection_delay_samples": None if det is None else round((det - ab["fault_at_s"]) / 0.002),
+        "tracking_after_detection": A.tracking_after(exps["abrupt"].signals, det) if det is not None else None,
+        "current_tracking_rms_a": A.current_tracking(exps["abrupt"].signals, ab["fault_at_s"]),
+        "detections": ab["detections"],
+        "false_alarms": ab["false_alarms"],
+    }
     # 2. incipient
     for k in ("incipient_thr8", "incipient_thr12", "incipient_thr4", "incipient_thr4_robust", "incipient_noisy",
               "incipient_noisy_robust"):
@@ -148,30 +150,82 @@ def experiment_metrics(exps: dict) -> dict:
 
 def paper_table(m: dict, delays: list, fits: dict, rates: dict, cal: dict) -> list[dict]:
     P = C.PAPER
-    mean = lambda det, sf: next((r["mean_s"] for r in delays if r["detector"] == det and abs(r["slope"] - sf) < 1e-9), None)  # noqa: E731
+    def mean(det, sf):
+        return next((r["mean_s"] for r in delays if r["detector"] == det and abs(r["slope"] - sf) < 1e-9), None)
+
     ab = m["abrupt"]
     rows = [
-        A.row("1 abrupt (Fig. 2, 8)", "detection delay, samples", 0, ab["detection_delay_samples"], "paper: 'immediately'"),
-        A.row("1 abrupt (Fig. 2, 8)", "max true-speed error after detection, % of reference", None,
-              (ab["tracking_after_detection"] or {}).get("max_rel_pct"), "paper: keeps tracking"),
-        A.row("2 incipient Sf 0.3 (Fig. 9a)", "Dd at 8 rpm, s (mean of seeds; U calibrated to it)", P["dd_sf03_thr8_s"],
-              mean("paper", 0.3) if mean("paper", 0.3) is not None else cal["mean_dd_s"]),
-        A.row("2 incipient Sf 0.3 (Fig. 9b)", "Dd at 12 rpm, s", P["dd_sf03_thr12_s"], m["incipient_thr12"]["detection_delay_s"]),
-        A.row("2 incipient Sf 0.3 (Fig. 9c)", "switchings at 4 rpm (paper policy)", None, m["incipient_thr4"]["detections"],
-              "paper: repeated reconfiguration"),
-        A.row("2 incipient Sf 0.3", "peak true-speed deviation, rpm", P["incipient_transient_rpm"],
-              m["incipient_thr8"]["peak_deviation_rpm"], "see the report: ~80 rpm is not the fault model's"),
-        A.row("2 incipient, noisy speed sensor (2 rpm RMS)", "Dd at 8 rpm, s", None, m["incipient_noisy"]["detection_delay_s"]),
-        A.row("3 Sf 0.7, R +20 % (Fig. 11)", "Dd, s (online R)", P["dd_sf07_r120_s"], m["r120_rls"]["detection_delay_s"]),
-        A.row("3 Sf 0.7, R +20 % (Fig. 11)", "Dd, s (fixed model)", P["dd_sf07_r120_s"], m["r120_fixed"]["detection_delay_s"],
-              f"{m['r120_fixed']['false_alarms']} false alarms first: not a delay (the bias exceeds 8 rpm)"
-              if m["r120_fixed"]["false_alarms"] else ""),
-        A.row("3 Sf 0.7, R +20 % (Fig. 11)", "false alarms before the fault (online R)", 0, m["r120_rls"]["false_alarms"]),
-        A.row("4 intermittent (Fig. 4, 12)", "detections per fault burst", 1.0,
-              m["intermittent"]["detections"] / m["intermittent"]["bursts"] if m["intermittent"]["bursts"] else None,
-              "paper: fault-in / fault-out"),
-        A.row("5 reversal +-500 rpm (Fig. 7)", "estimate error RMS, rpm", None, m["reversal"]["estimate"]["rms_rpm"],
-              "paper: follows the actual speed"),
+        A.row(
+            "1 abrupt (Fig. 2, 8)", "detection delay, samples", 0, ab["detection_delay_samples"], "paper: 'immediately'"
+        ),
+        A.row(
+            "1 abrupt (Fig. 2, 8)",
+            "max true-speed error after detection, % of reference",
+            None,
+            (ab["tracking_after_detection"] or {}).get("max_rel_pct"),
+            "paper: keeps tracking",
+        ),
+        A.row(
+            "2 incipient Sf 0.3 (Fig. 9a)",
+            "Dd at 8 rpm, s (mean of seeds; U calibrated to it)",
+            P["dd_sf03_thr8_s"],
+            mean("paper", 0.3) if mean("paper", 0.3) is not None else cal["mean_dd_s"],
+        ),
+        A.row(
+            "2 incipient Sf 0.3 (Fig. 9b)",
+            "Dd at 12 rpm, s",
+            P["dd_sf03_thr12_s"],
+            m["incipient_thr12"]["detection_delay_s"],
+        ),
+        A.row(
+            "2 incipient Sf 0.3 (Fig. 9c)",
+            "switchings at 4 rpm (paper policy)",
+            None,
+            m["incipient_thr4"]["detections"],
+            "paper: repeated reconfiguration",
+        ),
+        A.row(
+            "2 incipient Sf 0.3",
+            "peak true-speed deviation, rpm",
+            P["incipient_transient_rpm"],
+            m["incipient_thr8"]["peak_deviation_rpm"],
+            "see the report: ~80 rpm is not the fault model's",
+        ),
+        A.row(
+            "2 incipient, noisy speed sensor (2 rpm RMS)",
+            "Dd at 8 rpm, s",
+            None,
+            m["incipient_noisy"]["detection_delay_s"],
+        ),
+        A.row(
+            "3 Sf 0.7, R +20 % (Fig. 11)", "Dd, s (online R)", P["dd_sf07_r120_s"], m["r120_rls"]["detection_delay_s"]
+        ),
+        A.row(
+            "3 Sf 0.7, R +20 % (Fig. 11)",
+            "Dd, s (fixed model)",
+            P["dd_sf07_r120_s"],
+            m["r120_fixed"]["detection_delay_s"],
+            f"{m['r120_fixed']['false_alarms']} false alarms first: not a delay (the bias exceeds 8 rpm)"
+            if m["r120_fixed"]["false_alarms"]
+            else "",
+        ),
+        A.row(
+            "3 Sf 0.7, R +20 % (Fig. 11)", "false alarms before the fault (online R)", 0, m["r120_rls"]["false_alarms"]
+        ),
+        A.row(
+            "4 intermittent (Fig. 4, 12)",
+            "detections per fault burst",
+            1.0,
+            m["intermittent"]["detections"] / m["intermittent"]["bursts"] if m["intermittent"]["bursts"] else None,
+            "paper: fault-in / fault-out",
+        ),
+        A.row(
+            "5 reversal +-500 rpm (Fig. 7)",
+            "estimate error RMS, rpm",
+            None,
+            m["reversal"]["estimate"]["rms_rpm"],
+            "paper: follows the actual speed",
+        ),
         A.row("5 reversal +-500 rpm (Fig. 7)", "false alarms", 0, m["reversal"]["detections"]),
     ]
     for x in m["controllers"]:
@@ -180,9 +234,18 @@ def paper_table(m: dict, delays: list, fits: dict, rates: dict, cal: dict) -> li
                           f"{_fmt(x['recovery_time_s'])} / {_fmt(x['tracking_rms_after_detection_rpm'])}",
                           "paper: ITSM recovers faster than PI and SMC" if x["controller"] == "itsm" else ""))
     for q, key in (("a", "a"), ("b", "b"), ("c", "c")):
-        rows.append(A.row("7 Dd vs Sf (Fig. 13)", f"fit {q} of Dd = a Sf^2 + b Sf + c", P["fit"][key], fits["paper"][key]))
+        rows.append(
+            A.row("7 Dd vs Sf (Fig. 13)", f"fit {q} of Dd = a Sf^2 + b Sf + c", P["fit"][key], fits["paper"][key])
+        )
     for sf in (0.3, 0.8, 1.3):
-        rows.append(A.row("7 Dd vs Sf (Fig. 13)", f"Dd at Sf {sf}, s (paper: its fit)", A.eval_fit(P["fit"], sf), mean("paper", sf)))
+        rows.append(
+            A.row(
+                "7 Dd vs Sf (Fig. 13)",
+                f"Dd at Sf {sf}, s (paper: its fit)",
+                A.eval_fit(P["fit"], sf),
+                mean("paper", sf),
+            )
+        )
     rows.append(A.row("7 false alarms", "threshold detector, per hour fault-free", None, rates["paper"]["per_hour"]))
     rows.append(A.row("7 false alarms", "CUSUM detector, per hour fault-free", None, rates["cusum"]["per_hour"]))
     return rows

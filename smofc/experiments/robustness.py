@@ -221,8 +221,10 @@ def figures(out: Path, plan: Plan, res: dict) -> list[str]:
     plt = pyplot()
 
     names = []
-    for metric, label, fname in (("false_alarms_per_hour", "false alarms per hour", "fig_robustness_false_alarms.png"),
-                                 ("incipient_delay_s", "incipient detection delay (s)", "fig_robustness_incipient.png")):
+    for metric, label, fname in (
+        ("false_alarms_per_hour", "false alarms per hour", "fig_robustness_false_alarms.png"),
+        ("incipient_delay_s", "incipient detection delay (s)", "fig_robustness_incipient.png"),
+    ):
         fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(plan.rows) + 2.0), constrained_layout=True)
         for ax, cfg in zip(axes, CONFIGS):
             m = np.array([[res["cells"][f"{cfg}/{p}/{r}"][metric] if res["cells"][f"{cfg}/{p}/{r}"][metric] is not None
@@ -294,7 +296,8 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
             for r in plan.profiles:
                 c, cp = res["cells"][f"default/{w}/{r}"], res["cells"][f"paper/{w}/{r}"]
                 lines.append(f"| {w} | {r} | {100 * (c['R_true_end_ohm'] / r0 - 1):+.0f} % | {c['false_alarms']} | "
-                             f"{c['estimate_rms_rpm']:.2f} | {_s(c['abrupt_delay_s'])} | {_s(c['incipient_delay_s'])} | "
+                             f"{c['estimate_rms_rpm']:.2f} | {_s(c['abrupt_delay_s'])} | {_s(c['incipient_delay_s'])} "
+                             "| "
                              f"{cp['false_alarms']} |")
     lines += ["", f"![false alarms]({figs[0]})", "", f"![incipient delay]({figs[1]})", "",
               "## Trade-off: false-alarm rate against incipient delay", "",

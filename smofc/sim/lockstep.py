@@ -144,7 +144,9 @@ def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> di
         ref = max(abs(sig["w_ref"][post[0]]), 1e-9) if post else 1.0
         dev = [sig["w_true"][k] - sig["w_ref"][k] for k in post]
         out["post_fault_peak_deviation_rpm"] = max((abs(x) for x in dev), default=None)
-        out["post_fault_min_true_over_ref"] = min((sig["w_true"][k] / ref for k in post), default=None) if ref > 1e-6 else None
+        out["post_fault_min_true_over_ref"] = (
+            min((sig["w_true"][k] / ref for k in post), default=None) if ref > 1e-6 else None
+        )
         det = after[0].t if after else None
         if det is not None:
             tail = [k for k, tk in enumerate(t) if tk >= det]

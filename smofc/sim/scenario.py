@@ -50,7 +50,9 @@ class FaultConfig:
             self.spec()
         except FaultError as exc:  # "incipient.slope: ..." -> "fault.slope: ..."
             msg = str(exc)
-            raise ConfigError(f"{prefix or 'fault'}.{msg.partition('.')[2] if msg.startswith(self.kind + '.') else msg}") from None
+            raise ConfigError(
+                f"{prefix or 'fault'}.{msg.partition('.')[2] if msg.startswith(self.kind + '.') else msg}"
+            ) from None
 
     def spec(self) -> FaultSpec | None:
         if self.kind == "none":

@@ -155,7 +155,9 @@ class Engine:
                 try:
                     result = fut.result()
                 except KilledWorker as exc:
-                    raise EngineError(f"{label}: run {index[fut.key]} killed every worker it was tried on ({exc})") from None
+                    raise EngineError(
+                        f"{label}: run {index[fut.key]} killed every worker it was tried on ({exc})"
+                    ) from None
                 except Exception as exc:  # noqa: BLE001 - the run's own error, re-raised by Dask here
                     raise EngineError(f"{label}: run {index[fut.key]} raised {type(exc).__name__}: {exc}") from exc
                 yield index[fut.key], result
@@ -177,10 +179,14 @@ def _connect(address: str, timeout_s: float):
     try:
         client = Client(address, timeout=timeout_s)
     except (OSError, TimeoutError) as exc:
-        raise ConfigError(f"--scheduler: {address} does not answer within {timeout_s:g} s "
-                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no reply'})") from None
+        raise ConfigError(
+            f"--scheduler: {address} does not answer within {timeout_s:g} s "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no reply'})"
+        ) from None
     except ValueError as exc:
-        raise ConfigError(f"--scheduler: {address!r} is not allowed ({exc}; allowed: an address like tcp://HOST:8786)") from None
+        raise ConfigError(
+            f"--scheduler: {address!r} is not allowed ({exc}; allowed: an address like tcp://HOST:8786)"
+        ) from None
     if not client.scheduler_info().get("workers"):
         # the runs wait in the scheduler until a worker joins: say so, or it looks like a hang
         sys.stderr.write(f"smofc: the scheduler at {address} has no workers yet; the runs start when one joins "

@@ -79,7 +79,9 @@ class Study:
 
     @property
     def points(self) -> list[tuple[tuple[str, Any], ...]]:
-        return [tuple(zip((a.key for a in self.axes), vals)) for vals in itertools.product(*(a.values for a in self.axes))]
+        return [
+            tuple(zip((a.key for a in self.axes), vals)) for vals in itertools.product(*(a.values for a in self.axes))
+        ]
 
     def plain(self) -> dict:
         """The study as resolved (ranges expanded): written beside the results."""
@@ -134,9 +136,12 @@ def _axis_values(where: str, spec: Any) -> tuple:
     if isinstance(spec, list):
         if not spec:
             raise ConfigError(f"{where}: [] is not allowed (allowed: a non-empty list, or {{from, to, steps}})")
-        kinds = {"number" if isinstance(v, (int, float)) and not isinstance(v, bool) else type(v).__name__ for v in spec}
+        kinds = {
+            "number" if isinstance(v, (int, float)) and not isinstance(v, bool) else type(v).__name__ for v in spec
+        }
         if len(kinds) > 1:
-            raise ConfigError(f"{where}: {spec!r} is not allowed (allowed: values of one kind, got {', '.join(sorted(kinds))})")
+            raise ConfigError(f"{where}: {spec!r} is not allowed (allowed: values of one kind, got "
+                              f"{', '.join(sorted(kinds))})")
         if len(set(map(_raw, spec))) != len(spec):
             raise ConfigError(f"{where}: {spec!r} is not allowed (allowed: each value once)")
         return tuple(spec)
@@ -185,7 +190,8 @@ def _seeds(spec: Any) -> tuple[int, ...]:
 
 def _set(sc: Scenario, section: str, key: str, value: Any) -> Scenario:
     if key in ("seed", "preset", "core.preset"):
-        raise ConfigError(f"{section}{key}: not allowed here (allowed: the seeds: key for seeds, preset: for the preset)")
+        raise ConfigError(f"{section}{key}: not allowed here (allowed: the seeds: key for seeds, preset: for the "
+                          "preset)")
     try:
         return set_key(sc, key, _raw(value))
     except ConfigError as exc:

@@ -25,7 +25,8 @@ class ModelParams:
     Tc: float = param(0.02, "N m", "nominal Coulomb friction (observer feed-forward)", min=0)
     friction_eps: float = param(0.05, "rad/s", "zero-speed smoothing of the friction model", gt=0)
     v_max: float = param(24.0, "V", "amplifier rail: the voltage command saturates here", gt=0)
-    command_delay: float = param(500e-6, "s", "sample -> command latency: the old voltage holds this long into each step", min=0)
+    command_delay: float = param(500e-6, "s", "sample -> command latency: the old voltage holds this long into each "
+                                              "step", min=0)
     i_max: float = param(4.0, "A", "current reference limit", gt=0)
 
 
@@ -36,11 +37,15 @@ class ObserverConfig:
 
     kind: str = param("super_twisting", choices=["super_twisting"])
     k1: float = param(8.0, "(rad/s)/A^0.5", "kappa11: gain of the |s|^1/2 term", gt=0)
-    k2: float = param(80.0, "(rad/s^2)", "kappa12: gain of the integral (sign) term; must exceed the unmodelled acceleration", gt=0)
+    k2: float = param(80.0, "(rad/s^2)", "kappa12: gain of the integral (sign) term; must exceed the unmodelled "
+                                         "acceleration", gt=0)
     k3: float = param(0.0, "1/A^0.5", "kappa13: linear-term weight of phi1/phi2", min=0)
-    acceleration_feedforward: bool = param(True, doc="feed the model acceleration (Kt i - B w - Tc)/J into the integral state")
-    load_adaptation: float = param(20.0, "1/s", "rate at which the persistent part of the unmodelled torque is learnt into a_ff (0: off)", min=0, max=100)
-    max_unmodelled_accel: float = param(20.0, "rad/s^2", "bound C on |dw/dt - a_ff| the gains must dominate (start-up check)", gt=0)
+    acceleration_feedforward: bool = param(True, doc="feed the model acceleration (Kt i - B w - Tc)/J into the "
+                                                     "integral state")
+    load_adaptation: float = param(20.0, "1/s", "rate at which the persistent part of the unmodelled torque is learnt "
+                                                "into a_ff (0: off)", min=0, max=100)
+    max_unmodelled_accel: float = param(20.0, "rad/s^2", "bound C on |dw/dt - a_ff| the gains must dominate (start-up "
+                                                         "check)", gt=0)
 
 
 @dataclass
@@ -52,8 +57,14 @@ class FdiConfig:
                                 doc="adaptive: threshold_rpm widened while the observer is off its sliding set")
     threshold_percent: float = param(8.0, "%", "of |w_ref| (threshold_mode: relative)", gt=0, max=100)
     threshold_floor_rpm: float = param(4.0, "rpm", "lowest relative threshold (low speed)", gt=0)
-    speed_uncertainty_percent: float = param(0.0, "%", "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
-                                             "the identification has not removed leaves in the estimate)", min=0, max=50)
+    speed_uncertainty_percent: float = param(
+        0.0,
+        "%",
+        "adaptive: threshold added per |w_ref| (what a Kb = Kt error "
+        "the identification has not removed leaves in the estimate)",
+        min=0,
+        max=50,
+    )
     resistance_uncertainty_percent: float = param(0.5, "%", "adaptive: the R error the online identification "
                                                   "leaves, as a threshold of this share of R |i| / Kb (i low-passed): "
                                                   "its 10 s memory behind a drift of 0.05 %/s", min=0, max=50)
@@ -135,7 +146,8 @@ class PiGains:
 class SmcGains:
     k_w: float = param(400.0, "rad/s^2", "switching gain of the speed surface", min=0)
     phi_w: float = param(4.0, "rad/s", "boundary layer of the speed surface", gt=0)
-    k_i: float = param(100.0, "A/s", "switching gain of the current surface (k_i h / phi_i < 2 for a stable discrete loop)", min=0)
+    k_i: float = param(100.0, "A/s", "switching gain of the current surface (k_i h / phi_i < 2 for a stable discrete "
+                                     "loop)", min=0)
     phi_i: float = param(0.2, "A", "boundary layer of the current surface", gt=0)
 
 
@@ -170,12 +182,17 @@ class RlsConfig:
 
     enabled: bool = param(True)
     identify_kb: bool = param(True, doc="also identify Kb (needs speed excitation: the start-up ramp gives it)")
-    forgetting: float = param(0.998, "", "lambda during commissioning (memory h/(1 - lambda) = 1 s at 2 ms)", gt=0.9, max=1.0)
-    tracking_forgetting: float | None = param(0.9998, "", "lambda after commissioning (null: forgetting). A memory much "
+    forgetting: float = param(
+        0.998, "", "lambda during commissioning (memory h/(1 - lambda) = 1 s at 2 ms)", gt=0.9, max=1.0
+    )
+    tracking_forgetting: float | None = param(0.9998, "", "lambda after commissioning (null: forgetting). A memory "
+                                                          "much "
                                               "longer than a fault's growth and shorter than the winding's thermal "
                                               "time constant tracks a warming motor without learning a sensor fault "
                                               "into R", gt=0.9, max=1.0)
-    freeze_fraction: float = param(0.5, "", "freeze while the filtered residual exceeds this fraction of the threshold", gt=0, max=1)
+    freeze_fraction: float = param(
+        0.5, "", "freeze while the filtered residual exceeds this fraction of the threshold", gt=0, max=1
+    )
     freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
     max_rate_per_s: float | None = param(0.001, "1/s", "after commissioning the estimates in use follow the "
                                          "least-squares ones at most this fraction of nominal a second (null: no "

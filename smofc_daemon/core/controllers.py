@@ -113,7 +113,14 @@ class ItsmCascade(_Cascade):
         si = ei + self._gi_s * self.I_ei
         self._ei, self._pei, self.sigma_i = ei, pei, si
         # di_ref/dt: the filtered difference of i_ref up to the previous sample.
-        uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + self._gi_u * pei + self._k31 * spow(si, 0.5) + self._k32 * self.I_si
+        uv = (
+            self.di_ref
+            + (m.R / m.L) * i
+            + (m.Kb / m.L) * w_c
+            + self._gi_u * pei
+            + self._k31 * spow(si, 0.5)
+            + self._k32 * self.I_si
+        )
         self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
         return self.v
 

@@ -96,11 +96,13 @@ def _check_super_twisting(model: ModelParams, cfg: ObserverConfig) -> list[str]:
     alp = cfg.k2 / 2.0
     out = []
     if alp <= c:
-        out.append(f"observer.k2: {cfg.k2:g} is too small (allowed: > 2 C = {2 * c:g} for max_unmodelled_accel C = {c:g} rad/s^2)")
+        out.append(f"observer.k2: {cfg.k2:g} is too small (allowed: > 2 C = {2 * c:g} for max_unmodelled_accel C = "
+                   f"{c:g} rad/s^2)")
     else:
         need = math.sqrt(2.0 / (alp - c)) * (alp + c) / math.sqrt(model.Kb / model.L)
         if cfg.k1 <= need:
-            out.append(f"observer.k1: {cfg.k1:g} is too small (allowed: > {need:.3g} for k2 = {cfg.k2:g}, C = {c:g} rad/s^2, Kb/L = {model.Kb / model.L:.3g})")
+            out.append(f"observer.k1: {cfg.k1:g} is too small (allowed: > {need:.3g} for k2 = {cfg.k2:g}, C = {c:g} "
+                       f"rad/s^2, Kb/L = {model.Kb / model.L:.3g})")
     return out
 
 

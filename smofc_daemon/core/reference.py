@@ -108,6 +108,7 @@ def reference_from_params(profile: str, params: dict[str, float], start_s: float
     data: dict = {"profile": profile, "start_s": start_s}
     for k, v in params.items():
         if k not in PROFILE_PARAMS[profile]:
-            raise ConfigError(f"{profile}.{k}: unknown parameter (allowed: {', '.join(PROFILE_PARAMS[profile]) or 'none'})")
+            raise ConfigError(f"{profile}.{k}: unknown parameter (allowed: "
+                              f"{', '.join(PROFILE_PARAMS[profile]) or 'none'})")
         data[k] = int(v) if k == "steps" and float(v).is_integer() else v
     return from_dict(ReferenceConfig, data)

@@ -99,7 +99,8 @@ class ResistanceIdentifier:
     def follow(self) -> None:
         """The estimates the observer uses toward the least-squares ones (R at ambient), at a
         bounded rate after commissioning: a slow drift passes (what the thermal model gets
-        wrong, or a warming winding without one), a fault's fast growth does not. Both move by one common fraction of their way, along the line to
+        wrong, or a warming winding without one), a fault's fast growth does not. Both move by
+        one common fraction of their way, along the line to
         the LS point: at one operating point the data fixes only R i + Kb w and LS wanders
         along the other direction; clamped one by one, the parameter with less way to go
         would arrive first and the estimate would drift (measured: 3 rpm in 60 s at 100 rpm

@@ -13,16 +13,31 @@ from smofc_daemon.core.config import CoreConfig
 @dataclass
 class LoopConfig:
     collect_window: float = param(0.0012, "s", "how long after SYNC the answers are awaited", gt=0, max=0.05)
-    wake_early: float = param(0.0, "s", "sleep until this long before each deadline, then busy-wait to it: on a VM a core that "
-                              "slept runs the tick ~4x slower (measured); costs wake_early/period of a core", min=0, max=0.001)
+    wake_early: float = param(
+        0.0,
+        "s",
+        "sleep until this long before each deadline, then busy-wait to it: on a VM a "
+        "core that "
+        "slept runs the tick ~4x slower (measured); costs wake_early/period of a core",
+        min=0,
+        max=0.001,
+    )
     spin_wait: bool = param(False, doc="busy-poll for the answers within the window (lower latency, ~15 % of a core)")
-    missing_limit: int = param(10, "", "consecutive missing/stale samples -> SAFE_STOP, the last command held meanwhile (10: "
-                               "20 ms at 500 Hz, the drive's own watchdog; docs: the real-time daemon, Supervision)", min=1, max=1000)
+    missing_limit: int = param(
+        10,
+        "",
+        "consecutive missing/stale samples -> SAFE_STOP, the last command held "
+        "meanwhile (10: "
+        "20 ms at 500 Hz, the drive's own watchdog; docs: the real-time daemon, Supervision)",
+        min=1,
+        max=1000,
+    )
     drive_heartbeat_timeout: float = param(0.35, "s", "no DRIVE_HEARTBEAT for this long -> SAFE_STOP", gt=0, max=60)
     status_decimation: int = param(1, "", "CTRL_STATUS/CTRL_SIGNALS every N ticks", min=1, max=10000)
     start_ticks: int = param(50, "", "good samples in a row before RUNNING (at start and on clear)", min=1, max=100000)
     auto_recover: bool = param(False, doc="leave SAFE_STOP by itself once a transient cause is gone (samples missing, "
-                               "drive heartbeat lost, the drive's watchdog after our own stall); ESTOP, non-finite output, "
+                               "drive heartbeat lost, the drive's watchdog after our own stall); ESTOP, non-finite "
+                               "output, "
                                "implausible samples and a drive in ESTOP/FAULT always wait for an operator CLEAR")
     recover_holdoff: float = param(5.0, "s", "a SAFE_STOP within this long of an automatic recovery latches until an "
                                    "operator CLEAR (no flapping)", min=0, max=3600)
@@ -36,9 +51,13 @@ class LoopConfig:
 
 @dataclass
 class RealtimeConfig:
-    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; docs: Performance, why that is the default)", min=0, max=99)
-    nice: int = param(-10, "", "CFS nice value with normal scheduling (another process's start-up burst must not starve the loop)", min=-20, max=19)
-    cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on")
+    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling; docs: Performance, why that is the "
+                                 "default)", min=0, max=99)
+    nice: int = param(-10, "", "CFS nice value with normal scheduling (another process's start-up burst must not "
+                               "starve the loop)", min=-20, max=19)
+    cpus: list[int] = param(
+        [], "", "CPU affinity (empty: all); pin the daemon and the drive apart when spin_wait is on"
+    )
     lock_memory: bool = param(False, doc="mlockall")
     timer_slack_ns: int = param(1000, "ns", min=1, max=10_000_000)
 
@@ -59,8 +78,14 @@ class TelemetryConfig:
                              "so it can never delay the loop; on a saturated machine it drops (counted). false: "
                              "normal scheduling at `nice`, complete recordings under load at some cost to timing")
     nice: int = param(10, "", "nice value of the telemetry process when sched_idle is false", min=-20, max=19)
-    ready_timeout: float = param(5.0, "s", "how long the loop waits for the telemetry process to start before its "
-                                 "first deadline (then it runs without waiting; samples wait in the ring)", min=0, max=120)
+    ready_timeout: float = param(
+        5.0,
+        "s",
+        "how long the loop waits for the telemetry process to start before its "
+        "first deadline (then it runs without waiting; samples wait in the ring)",
+        min=0,
+        max=120,
+    )
 
     def validate(self, prefix: str) -> None:
         from smofc_daemon.telemetry.rerun_sink import Spec, SpecError

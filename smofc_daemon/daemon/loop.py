@@ -70,7 +70,12 @@ class Daemon:
         self.exec_ns = 0
         self._last_t0 = 0
         # flight recorder: the last ticks, preallocated (no per-tick allocation)
-        self._fr_k, self._fr_wake, self._fr_read, self._fr_have = [0] * FLIGHT, [0.0] * FLIGHT, [0.0] * FLIGHT, [0] * FLIGHT
+        self._fr_k, self._fr_wake, self._fr_read, self._fr_have = (
+            [0] * FLIGHT,
+            [0.0] * FLIGHT,
+            [0.0] * FLIGHT,
+            [0] * FLIGHT,
+        )
         self._fr_pos = 0
         self._fr_n = 0
 

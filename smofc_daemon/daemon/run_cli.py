@@ -14,7 +14,8 @@ def add_parser(sub) -> None:
                        description="Run the 500 Hz controller daemon on the bus. Default config: the robust "
                                    "preset's ramp-and-hold to 100 rpm (configs/default.yaml).")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config (default: built-in = configs/default.yaml)")
-    p.add_argument("--preset", choices=list(PRESETS), help="core preset (default: robust; paper: the paper's settings); "
+    p.add_argument("--preset", choices=list(PRESETS), help="core preset (default: robust; paper: the paper's "
+                                                           "settings); "
                                                          "keys of the config's core: section apply on top")
     p.add_argument("--force", action="store_true", help="start even if the observer gains fail their check")
     p.add_argument("--stats-json", metavar="FILE", help="write the loop's timing statistics and counters here at exit")

@@ -39,7 +39,8 @@ def add_parser(sub) -> None:
     p.add_argument("--watch", action="store_true", help="refresh twice a second until Ctrl-C")
     p.add_argument("--json", action="store_true", help="one JSON object: each frame heard, its signals by name, "
                                                        "coded ones (states, modes, reasons) as their names")
-    p.add_argument("--listen", type=float, default=0.4, metavar="S", help="how long to listen per report (default 0.4 s)")
+    p.add_argument("--listen", type=float, default=0.4, metavar="S", help="how long to listen per report (default 0.4 "
+                                                                          "s)")
     _common(p)
     p.set_defaults(func=_status)
 
@@ -119,15 +120,24 @@ def format_status(last: dict, codec) -> str:
     ch = lambda msg, sig, v: codec.choices(msg, sig).get(int(v), str(v))  # noqa: E731
     lines = []
     hb = last.get("DRIVE_HEARTBEAT")
-    lines.append("drive:      " + (f"{ch('DRIVE_HEARTBEAT', 'state', hb['state'])}, fault {ch('DRIVE_HEARTBEAT', 'fault_kind', hb['fault_kind'])}, "
-                                   f"watchdog trips {hb['watchdog_trips']}, flags 0x{int(hb['error_flags']):03x}" if hb else "not heard"))
+    lines.append(
+        "drive:      "
+        + (
+            f"{ch('DRIVE_HEARTBEAT', 'state', hb['state'])}, fault "
+            f"{ch('DRIVE_HEARTBEAT', 'fault_kind', hb['fault_kind'])}, "
+            f"watchdog trips {hb['watchdog_trips']}, flags 0x{int(hb['error_flags']):03x}"
+            if hb
+            else "not heard"
+        )
+    )
     ch_hb = last.get("CTRL_HEARTBEAT")
     if ch_hb:
         reason = ch('CTRL_HEARTBEAT', 'reason', ch_hb['reason'])
         lines.append(f"controller: {ch('CTRL_HEARTBEAT', 'state', ch_hb['state'])}"
                      + (f" ({reason}{', latched: needs smofc clear' if ch_hb.get('latched') else ''})"
                         if reason != "none" else "")
-                     + f", mode {ch('CTRL_HEARTBEAT', 'mode', ch_hb['mode'])}, overruns {ch_hb['overruns']}, missed samples {ch_hb['missed_samples']}")
+                     + f", mode {ch('CTRL_HEARTBEAT', 'mode', ch_hb['mode'])}, overruns {ch_hb['overruns']}, missed "
+                       f"samples {ch_hb['missed_samples']}")
     else:
         lines.append("controller: not heard")
     st, sg, enc = last.get("CTRL_STATUS"), last.get("CTRL_SIGNALS"), last.get("DRIVE_ENCODER")
@@ -137,18 +147,22 @@ def format_status(last: dict, codec) -> str:
         lines.append(f"speed:      w_ref {w_ref}  w_meas {w_meas}  w_hat {st['omega_hat']:.2f} rpm")
         lines.append(f"detection:  residual {st['residual']:.1f} rpm, threshold {st['threshold']:.1f} rpm")
     if sg:
-        lines.append(f"command:    i_ref {sg['i_ref']:.3f} A, V {sg['voltage']:.3f} V" + (f", R_hat {sg['rls_r']:.3f} ohm" if sg["rls_r"] else ""))
+        lines.append(f"command:    i_ref {sg['i_ref']:.3f} A, V {sg['voltage']:.3f} V" + (f", R_hat {sg['rls_r']:.3f} "
+                                                                                          "ohm" if sg["rls_r"] else ""))
     tm = last.get("CTRL_TIMING")
     if tm:
-        lines.append(f"timing:     wake p99 {tm['wake_p99']:.0f} us (max {tm['wake_max']:.0f}), exec p99 {tm['exec_p99']:.0f} us, missed cycles {tm['missed_cycles']}")
+        lines.append(f"timing:     wake p99 {tm['wake_p99']:.0f} us (max {tm['wake_max']:.0f}), exec p99 "
+                     f"{tm['exec_p99']:.0f} us, missed cycles {tm['missed_cycles']}")
     cd, dd, d2 = last.get("CTRL_DIAG"), last.get("DRIVE_DIAG"), last.get("DRIVE_DIAG2")
     if cd:
-        lines.append(f"ctrl rx:    bad length {cd['bad_length']}, bad value {cd['bad_value']}, stale {cd['stale_frames']}, "
+        lines.append(f"ctrl rx:    bad length {cd['bad_length']}, bad value {cd['bad_value']}, stale "
+                     f"{cd['stale_frames']}, "
                      f"refused {cd['refused']}")
     if dd or d2:
         parts = []
         if dd:
-            parts.append(f"bad length {dd['bad_length']}, bad value {dd['bad_value']}, unknown kind {dd['unknown_kind']}, "
+            parts.append(f"bad length {dd['bad_length']}, bad value {dd['bad_value']}, unknown kind "
+                         f"{dd['unknown_kind']}, "
                          f"refused injections {dd['refused_inject']}")
         if d2:
             parts.append(f"stale commands {d2['stale_cmd']}, refused commands {d2['refused_ctrl']}")

@@ -145,6 +145,21 @@ def analyse(a: dict[str, np.ndarray], R: Estimate, V0: float, h: float, L_guess:
         dwdt = (w[k + 10] - w[k - 10]) / (20 * h)
         res.append(Kt.value * i[k] - B.value * w[k] - Tc.value * np.sign(w[k]) - J.value * dwdt)
     ripple = float(np.percentile(np.abs(np.concatenate(res)), 99)) if res else 0.0
-    return Identified(R, L, Kt, Kb, J, B, Tc, V0, ripple,
-                      {"steady": {"V": sv, "i": si, "w": sw}, "J": {"dw": np.array(dw), "torque_integral": np.array(ti)},
-                       "L_segments": segs, "L_rms": l_rms, "tau": L.value / R.value})
+    return Identified(
+        R,
+        L,
+        Kt,
+        Kb,
+        J,
+        B,
+        Tc,
+        V0,
+        ripple,
+        {
+            "steady": {"V": sv, "i": si, "w": sw},
+            "J": {"dw": np.array(dw), "torque_integral": np.array(ti)},
+            "L_segments": segs,
+            "L_rms": l_rms,
+            "tau": L.value / R.value,
+        },
+    )

@@ -46,8 +46,12 @@ def pi_gains(m: Identified) -> dict:
     """Current loop: kp = w_i L, ki = w_i R (the zero cancels the electrical pole); speed
     loop: kp = w_w J/Kt, ki = kp x SPEED_PI_ZERO."""
     kp_w = float(SPEED_BANDWIDTH * m.J.value / m.Kt.value)
-    return {"kp_i": round(float(CURRENT_BANDWIDTH * m.L.value), 5), "ki_i": round(float(CURRENT_BANDWIDTH * m.R.value), 4),
-            "kp_w": round(kp_w, 5), "ki_w": round(kp_w * SPEED_PI_ZERO, 5)}
+    return {
+        "kp_i": round(float(CURRENT_BANDWIDTH * m.L.value), 5),
+        "ki_i": round(float(CURRENT_BANDWIDTH * m.R.value), 4),
+        "kp_w": round(kp_w, 5),
+        "ki_w": round(kp_w * SPEED_PI_ZERO, 5),
+    }
 
 
 def detector(e_rpm: np.ndarray, e_f_rpm: np.ndarray, h: float) -> dict:

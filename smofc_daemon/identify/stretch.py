@@ -55,7 +55,9 @@ class StretchCore(ControlCore):
         out = super().step(t, w_meas, i_meas, command_delay, periods)
         lim = self.limits
         if abs(i_meas) > lim.max_current:
-            self.failed = self.failed or f"the current reached {i_meas:+.3f} A, beyond --max-current {lim.max_current:g} A"
+            self.failed = (
+                self.failed or f"the current reached {i_meas:+.3f} A, beyond --max-current {lim.max_current:g} A"
+            )
         elif abs(out.w_meas) > lim.max_speed_rpm:
             self.failed = self.failed or (f"the speed reached {out.w_meas:+.0f} rpm, beyond --max-speed "
                                           f"{lim.max_speed_rpm:g} rpm")

@@ -158,11 +158,15 @@ class RerunSink:
             for path, field in SCALARS.items():
                 if field not in cols:  # e.g. no loop timing in the lockstep simulator
                     continue
-                self.rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(cols[field], dtype=np.float64)))
+                self.rec.send_columns(
+                    path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(cols[field], dtype=np.float64))
+                )
         if truth is not None and len(truth[0]):
             t, wall, w = truth
             idx = [rr.TimeColumn("sample_time", duration=t), rr.TimeColumn("wall_time", timestamp=wall)]
-            self.rec.send_columns(TRUE_SPEED, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(w, dtype=np.float64)))
+            self.rec.send_columns(
+                TRUE_SPEED, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(w, dtype=np.float64))
+            )
 
     def event(self, t: float, wall: float, text: str, level: str = "WARN") -> None:
         rr = self.rr

@@ -149,9 +149,11 @@ def _event_text(code: int, row) -> str:
     name = EVENT_CODES[code] if 0 <= code < len(EVENT_CODES) else f"event {code}"
     if name == "safe_stop":
         r = int(row["reason"])
-        return f"SAFE_STOP at t = {row['t']:.3f} s (tick {int(row['k'])}): {REASONS[r] if 0 <= r < len(REASONS) else r}; 0 V"
+        why = REASONS[r] if 0 <= r < len(REASONS) else r
+        return f"SAFE_STOP at t = {row['t']:.3f} s (tick {int(row['k'])}): {why}; 0 V"
     return (f"{name} at t = {row['t']:.3f} s (tick {int(row['k'])}): residual {row['residual']:.2f} rpm, "
-            f"threshold {row['threshold']:.2f} rpm, feedback {MODE_NAMES[int(row['mode'])] if 0 <= row['mode'] < len(MODE_NAMES) else '?'}")
+            f"threshold {row['threshold']:.2f} rpm, feedback "
+            f"{MODE_NAMES[int(row['mode'])] if 0 <= row['mode'] < len(MODE_NAMES) else '?'}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -127,7 +127,9 @@ class BusNode:
             s = Sample(counter, time.monotonic())
             self.send("SYNC", counter=counter)
             deadline = t_next + 0.8 * period
-            while (left := deadline - time.monotonic()) > 0 and not ("DRIVE_ENCODER" in s.frames and "DRIVE_CURRENT" in s.frames and "DRIVE_TRUTH" in s.frames):
+            while (left := deadline - time.monotonic()) > 0 and not (
+                "DRIVE_ENCODER" in s.frames and "DRIVE_CURRENT" in s.frames and "DRIVE_TRUTH" in s.frames
+            ):
                 msg = self.bus.recv(timeout=left)
                 if msg is None:
                     break

@@ -81,7 +81,7 @@ class Procs:
         for p in reversed(self.procs):
             self.stop(p)
         for pid in self.pids:  # they exit by themselves once their parent is gone; make sure
-            if wait_for(lambda: not _alive(pid), 10.0):
+            if wait_for(lambda pid=pid: not _alive(pid), 10.0):
                 continue
             try:
                 if os.getpgid(pid) == pid:
@@ -111,7 +111,9 @@ def write_config(tmp_path: Path, name: str, data: dict) -> Path:
 
 
 def run_cli(args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run(SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy())
+    return subprocess.run(
+        SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy()
+    )
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, needle: str) -> None:

@@ -39,5 +39,7 @@ def check_accuracy(res: dict, f: dict[str, float]) -> None:
         est, (lo, hi) = res["params"][k], res["intervals"][k]
         err = est / true[k] - 1.0
         if abs(err) > tol or not lo <= true[k] <= hi:
-            bad[k] = f"{est:.6g} vs true {true[k]:.6g} ({err * 100:+.2f} %, bound {tol * 100:g} %) in [{lo:.6g}, {hi:.6g}]"
+            bad[k] = (
+                f"{est:.6g} vs true {true[k]:.6g} ({err * 100:+.2f} %, bound {tol * 100:g} %) in [{lo:.6g}, {hi:.6g}]"
+            )
     assert not bad, bad
