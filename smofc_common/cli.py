@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
-from typing import NoReturn
+from typing import Any, NoReturn
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -27,7 +27,8 @@ def renamed(p: argparse.ArgumentParser, old: str, new: str) -> None:
     way, and a script written for the old name learns the new one."""
 
     class _Renamed(argparse.Action):
-        def __call__(self, parser, namespace, values, option_string=None):
+        def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                     option_string: str | None = None) -> None:
             parser.error(f"{old}: renamed {new}")
 
     p.add_argument(old, action=_Renamed, nargs="?", help=argparse.SUPPRESS)
@@ -44,7 +45,7 @@ def add_can_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-channel", metavar="CHANNEL", help="python-can channel (overrides can.channel of the config)")
 
 
-def can_kwargs(section: dict, args: argparse.Namespace) -> dict:
+def can_kwargs(section: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
     out = dict(section)
     if getattr(args, "can_interface", None):
         out["interface"] = args.can_interface
@@ -53,7 +54,7 @@ def can_kwargs(section: dict, args: argparse.Namespace) -> dict:
     return out
 
 
-def load_with_can(cls: type, args: argparse.Namespace):
+def load_with_can(cls: type, args: argparse.Namespace) -> Any:
     """Load config ``cls`` from ``args.config`` (None: built-in) with --can-* applied, and
     ``--preset`` (if the command has it) as ``core.preset``."""
     import dataclasses

@@ -69,7 +69,7 @@ def _coerce(value: Any, typ: Any, key: str, meta: dict[str, Any]) -> Any:
             except ConfigError:
                 continue
         raise ConfigError(f"{key}: {value!r} is not allowed (allowed: {_fmt_allowed(meta, typ)})")
-    if dataclasses.is_dataclass(typ):
+    if isinstance(typ, type) and dataclasses.is_dataclass(typ):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: {value!r} is not allowed (allowed: a mapping of {_keys(typ)})")
         return from_dict(typ, value, key)
@@ -248,7 +248,7 @@ def check_can_section(can: dict[str, Any], key: str = "can") -> None:
                           "localbus or socketcan)")
 
 
-def deep_merge(base: dict, extra: dict) -> dict:
+def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     """``base`` with ``extra`` merged in, nested dicts key by key (neither is changed)."""
     import copy
 

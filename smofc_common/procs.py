@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+from typing import Any
+
 import os
 
 
@@ -16,7 +19,7 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def terminate(p, timeout: float) -> None:
+def terminate(p: subprocess.Popen[Any], timeout: float) -> None:
     """SIGTERM a child (a ``subprocess.Popen``) still running, give it ``timeout`` s to stop
     cleanly (the stack's nodes end at 0 V and write their stats on SIGTERM), then SIGKILL."""
     import signal

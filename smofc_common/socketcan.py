@@ -26,6 +26,7 @@ import errno
 import select
 import socket
 import struct
+from typing import Any
 
 from smofc_common.frameio import F_BRS, F_ERR, F_ESI, F_EXT, F_FD, F_OWN, F_RTR, Frame
 
@@ -45,7 +46,7 @@ LINK_ERRNOS = frozenset((errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.ENETUN
 MSG_CONFIRM = getattr(socket, "MSG_CONFIRM", 0x800)
 
 
-def is_socketcan(bus) -> bool:
+def is_socketcan(bus: object) -> bool:
     """A python-can SocketCAN bus (its raw socket is ``bus.socket``)."""
     return type(bus).__name__ == "SocketcanBus" and isinstance(getattr(bus, "socket", None), socket.socket)
 
@@ -54,7 +55,7 @@ class SocketcanFrames:
     """``send_frame``, ``send_frames`` and ``recv_frame`` of the local bus's native API,
     on the raw socket of a python-can ``SocketcanBus``."""
 
-    def __init__(self, bus):
+    def __init__(self, bus: Any) -> None:
         self.sock: socket.socket = bus.socket
         self._fileno = self.sock.fileno()
         self.tx_dropped = 0  #: frames the transmit queue refused (ENOBUFS/EAGAIN)
@@ -117,7 +118,7 @@ class SocketcanFrames:
         return {"tx_dropped": self.tx_dropped, "link_errors": self.link_errors}
 
 
-def parse(cf: bytes, anc, mflags: int) -> Frame:
+def parse(cf: bytes, anc: list[tuple[int, int, bytes]], mflags: int) -> Frame:
     """One ``recvmsg`` result as a frame (module docstring for what ``F_OWN`` means)."""
     can_id, n, fdflags = _HEAD.unpack_from(cf)
     ts = 0.0

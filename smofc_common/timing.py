@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 BIN_US = 10
 BINS = 2000  # 0 .. 20 ms; the last bin holds everything beyond
 #: bins per block: a quantile walks the block totals, then one block (at most 20 + 100
@@ -46,7 +48,7 @@ class Histogram:
             acc += c
         return float(BINS * BIN_US)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         return {"n": self.n, "p50_us": self.percentile(0.5), "p99_us": self.percentile(0.99),
                 "p999_us": self.percentile(0.999), "max_us": round(self.max_us, 1)}
 
@@ -68,7 +70,7 @@ class LoopTiming:
         self.overruns_exec = 0
         self.missed_cycles = 0
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         return {"wake": self.wake.summary(), "read": self.read.summary(), "update": self.update.summary(),
                 "write": self.write.summary(), "exec": self.exec.summary(), "period": self.period.summary(),
                 "sync_to_cmd": self.cmd.summary(),

@@ -32,6 +32,8 @@ import struct
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from cantools.database.can import Database, Message, Signal
+
 _F32 = struct.Struct("<f")
 _F64 = struct.Struct("<d")
 
@@ -70,7 +72,7 @@ class MessageLayout:
     source: str  #: the generated code (for the curious and for the tests)
 
 
-def _signal_layout(s) -> SignalLayout | None:
+def _signal_layout(s: Signal) -> SignalLayout | None:
     if s.byte_order != "little_endian" or s.multiplexer_ids or s.is_multiplexer:
         return None
     conv = s.conversion
@@ -85,7 +87,7 @@ def _signal_layout(s) -> SignalLayout | None:
                         frozenset(int(k) for k in s.choices) if s.choices else None, integer)
 
 
-def compile_message(m) -> MessageLayout | None:
+def compile_message(m: Message) -> MessageLayout | None:
     """Compile a cantools message, or ``None`` if it uses what we do not compile."""
     if m.is_multiplexed() or m.is_container:
         return None
@@ -102,7 +104,7 @@ def compile_message(m) -> MessageLayout | None:
     return MessageLayout(m.name, m.frame_id, m.length, sigs_t, ns["encode"], ns["decode"], src)
 
 
-def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[str, dict]:
+def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[str, dict[str, Any]]:
     """Source of encode() and decode() for one message, and the names it needs."""
     env: dict[str, Any] = {"_isfinite": math.isfinite, "_f32": _F32, "_f64": _F64, "_round": round}
     enc = [f"def encode({', '.join(s.name for s in sigs)}):", "    x = 0"]
@@ -193,9 +195,9 @@ def _to_raw(s: SignalLayout, value: float) -> int:
     return round((value - s.offset) / s.scale)
 
 
-def compile_database(db) -> dict[str, MessageLayout]:
+def compile_database(db: Database) -> dict[str, MessageLayout]:
     """Every message of a cantools database that compiles, by name."""
-    out = {}
+    out: dict[str, MessageLayout] = {}
     for m in db.messages:
         lay = compile_message(m)
         if lay is not None:

@@ -28,7 +28,7 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 import cantools
@@ -43,7 +43,10 @@ ERROR_KINDS = ("unknown_id", "bad_length", "bad_mux", "unknown_kind", "bad_value
 
 
 def load_dbc(path: str | Path = DBC_PATH) -> cantools.database.can.Database:
-    return cantools.database.load_file(str(path))
+    db = cantools.database.load_file(str(path))
+    if not isinstance(db, cantools.database.can.Database):
+        raise TypeError(f"{path}: not a CAN database")
+    return db
 
 
 @functools.lru_cache(maxsize=None)
@@ -127,7 +130,8 @@ class Codec:
         #: on a consumed ID is counted exactly once)
         self.decoded: Counter[str] = Counter()
         self._limits = {
-            m.name: {s.name: _Limits(s.minimum, s.maximum) for s in m.signals if s.minimum is not None}
+            m.name: {s.name: _Limits(s.minimum, s.maximum) for s in m.signals
+                     if s.minimum is not None and s.maximum is not None}
             for m in self.db.messages
         }
         self._choices = {
@@ -140,7 +144,7 @@ class Codec:
         self._rx = {m.frame_id: (m.name, self.layouts[m.name].decode if m.name in self.layouts else None,
                                  m.name in self.accept) for m in self.db.messages}
 
-    def can_filters(self) -> list[dict]:
+    def can_filters(self) -> list[dict[str, Any]]:
         """python-can filters for the IDs this node consumes (kernel filters on SocketCAN,
         sender-side on the local bus): the node is not woken for anything else."""
         return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(self.accept_ids)]
@@ -204,7 +208,7 @@ class Codec:
             self.errors["bad_length"] += 1
             return None
         try:
-            values = m.decode(data, decode_choices=False, scaling=True)
+            values = cast(dict[str, Any], m.decode(data, decode_choices=False, scaling=True))
         except Exception:  # noqa: BLE001 - cantools raises several kinds for bad mux ids
             self.errors["bad_mux"] += 1
             return None
@@ -237,7 +241,7 @@ class Codec:
 
     def choices(self, message: str, signal: str) -> dict[int, str]:
         sig = self.by_name[message].get_signal_by_name(signal)
-        return {int(k): str(v) for k, v in sig.choices.items()}
+        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
 
     def choice_code(self, message: str, signal: str, name: str) -> int:
         for k, v in self.choices(message, signal).items():
@@ -253,7 +257,8 @@ def multiframe(
     tok = token & 0xF
     frames = [codec.encode(message, frame=0, token=tok, n_params=len(params), **header)]
     for n, value in enumerate(params, start=1):
-        frames.append(codec.encode(message, frame=n, token=tok, **{f"param{n}": float(value)}))
+        param: dict[str, Any] = {f"param{n}": float(value)}
+        frames.append(codec.encode(message, frame=n, token=tok, **param))
     return frames
 
 

@@ -104,3 +104,18 @@ def test_the_tree_passes_its_lint():
     assert r.returncode == 0, r.stdout + r.stderr
     r = run("--stdin-filename", "smofc_common/x.py", "-", input="X = '" + "x" * 130 + "'\n")
     assert r.returncode == 1 and "E501" in r.stdout, r.stdout + r.stderr
+
+
+def test_the_core_the_protocol_and_the_common_layer_type_check_strictly(tmp_path):
+    """mypy with pyproject.toml's [tool.mypy] (strict on smofc_daemon/core, smofc_protocol,
+    smofc_common); the same configuration refuses an unannotated function."""
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "cache"), *args],
+                              capture_output=True, text=True, cwd=ROOT)
+
+    r = run()
+    assert r.returncode == 0, r.stdout + r.stderr
+    bad = tmp_path / "untyped.py"
+    bad.write_text("def f(x):\n    return x\n")
+    r = run(str(bad))
+    assert r.returncode == 1 and "no-untyped-def" in r.stdout, r.stdout + r.stderr

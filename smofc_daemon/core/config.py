@@ -6,6 +6,7 @@ Units: SI (rad/s, A, V, s) unless a key says rpm.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from smofc_common.config import ConfigError, deep_merge, param
 from smofc_daemon.core.presets import PRESETS
@@ -236,7 +237,7 @@ class CoreConfig:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
     @staticmethod
-    def prepare(data: dict, prefix: str) -> dict:
+    def prepare(data: dict[str, Any], prefix: str) -> dict[str, Any]:
         """The preset's values under the keys ``data`` gives (from_dict calls this first)."""
         name = data.get("preset", "robust")
         if name not in PRESETS:

@@ -69,7 +69,10 @@ def period_scaling(model: ModelParams, cfg: ControllerConfig, h: float) -> tuple
 
 
 class _Cascade:
-    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float):
+    """A speed/current cascade: ``output`` the voltage of a sample (V), ``update`` its
+    integrals after the command left."""
+
+    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float) -> None:
         self.m, self.cfg, self.h = model, cfg, h
         self.ku, self.ki = period_scaling(model, cfg, h)
         self.i_ref = 0.0
@@ -81,6 +84,14 @@ class _Cascade:
         self._sat_i = 0
         self._sat_v = 0
 
+    def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
+        """The voltage for speed reference ``w_ref`` (rad/s; ``dw_ref`` rad/s^2), the speed
+        fed back ``w_c`` (rad/s) and the current ``i`` (A)."""
+        raise NotImplementedError
+
+    def update(self) -> None:
+        raise NotImplementedError
+
     def _di_ref_update(self) -> None:
         tau = self.cfg.current.di_ref_filter_s
         raw = (self.i_ref - self._i_ref_prev) / self.h
@@ -89,7 +100,7 @@ class _Cascade:
 
 
 class ItsmCascade(_Cascade):
-    def __init__(self, model, cfg, h):
+    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float) -> None:
         super().__init__(model, cfg, h)
         self.I_ew = 0.0  #: Int |e_w|^alpha sign e_w
         self.I_sw = 0.0  #: Int sign sigma_w
@@ -142,13 +153,13 @@ class ItsmCascade(_Cascade):
 class PiCascade(_Cascade):
     """The paper's PI baseline: speed PI -> current reference, current PI -> voltage."""
 
-    def __init__(self, model, cfg, h):
+    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float) -> None:
         super().__init__(model, cfg, h)
         self.I_w = 0.0
         self.I_i = 0.0
         self._kp_i, self._ki_i = cfg.pi.kp_i * self.ku, cfg.pi.ki_i * self.ku * self.ki  #: at this period
 
-    def output(self, w_ref, dw_ref, w_c, i):
+    def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
         p, m = self.cfg.pi, self.m
         e = w_ref - w_c
         self._e, self.sigma_w = e, e
@@ -158,7 +169,7 @@ class PiCascade(_Cascade):
         self.v, self._sat_v = _clamp(self._kp_i * ei + self._ki_i * self.I_i, m.v_max)
         return self.v
 
-    def update(self):
+    def update(self) -> None:
         if not (self._sat_i and sign(self._e) == self._sat_i):
             self.I_w += self.h * self._e
         if not (self._sat_v and sign(self._ei) == self._sat_v):
@@ -169,11 +180,11 @@ class PiCascade(_Cascade):
 class SmcCascade(_Cascade):
     """First-order sliding mode with a boundary layer (sat instead of sign), both loops."""
 
-    def __init__(self, model, cfg, h):
+    def __init__(self, model: ModelParams, cfg: ControllerConfig, h: float) -> None:
         super().__init__(model, cfg, h)
         self._k_i = cfg.smc.k_i * self.ku  #: at this period
 
-    def output(self, w_ref, dw_ref, w_c, i):
+    def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
         g, m = self.cfg.smc, self.m
         e = w_ref - w_c
         self.sigma_w = e
@@ -185,11 +196,11 @@ class SmcCascade(_Cascade):
         self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
         return self.v
 
-    def update(self):
+    def update(self) -> None:
         self._di_ref_update()
 
 
-CASCADES = {"itsm": ItsmCascade, "pi": PiCascade, "smc": SmcCascade}
+CASCADES: dict[str, type[_Cascade]] = {"itsm": ItsmCascade, "pi": PiCascade, "smc": SmcCascade}
 
 
 def make_cascade(model: ModelParams, cfg: ControllerConfig, h: float) -> _Cascade:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, field, fields
-from typing import Protocol
+from typing import Any, Protocol
 
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.controllers import make_cascade
@@ -31,7 +31,7 @@ from smofc_daemon.core.thermal import WindingTemperature
 from smofc_common.units import RPM_PER_RAD_S
 
 
-def _signal(unit: str, doc: str):
+def _signal(unit: str, doc: str) -> Any:
     return field(metadata={"record": True, "unit": unit, "doc": doc})
 
 
@@ -180,7 +180,7 @@ class ControlCore:
         w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
         w_ref, dw_ref = self.reference(t)
         commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
-        if self._commissioning and not commissioning:
+        if self._commissioning and not commissioning and self.rls is not None:
             self.rls.end_commissioning()
         self._commissioning = commissioning
         rls = self.rls
@@ -254,14 +254,16 @@ class ControlCore:
         if rls is not None:
             R, Kb = rls.R, rls.Kb
         else:
-            R, Kb = self.cfg.model.R * self.thermal.factor, self.cfg.model.Kb
+            # the winding's temperature moves R (this is reached with a thermal model only)
+            factor = self.thermal.factor if self.thermal is not None else 1.0
+            R, Kb = self.cfg.model.R * factor, self.cfg.model.Kb
         if moved or abs(R - self._R_applied) > 1e-5 * self._R_applied:
             self.observer.set_electrical(R, Kb)
             self._R_applied = R
 
     def _set_temperature(self) -> None:
         """The thermal model's temperature changed outside a step: R in use follows it."""
-        if self.rls is not None:
+        if self.rls is not None and self.thermal is not None:
             self.rls.set_temperature_factor(self.thermal.factor)
         self._apply_electrical()
 

@@ -70,7 +70,7 @@ class ThresholdModel:
         self.cfg = cfg
         self.base = cfg.threshold_rpm
 
-    def threshold(self, fd: "FaultDetector", w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
+    def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
         raise NotImplementedError
 
@@ -78,7 +78,8 @@ class ThresholdModel:
 class AbsoluteThreshold(ThresholdModel):
     """The paper's: a fixed threshold."""
 
-    def threshold(self, fd, w_ref_rpm, h, s_obs, i_meas, model_gap_rpm, rpm_per_a):
+    def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
+                  model_gap_rpm: float, rpm_per_a: float) -> float:
         self.base = self.cfg.threshold_rpm
         return self.base
 
@@ -88,7 +89,8 @@ class RelativeThreshold(ThresholdModel):
 
     KEYS = ("threshold_percent", "threshold_floor_rpm")
 
-    def threshold(self, fd, w_ref_rpm, h, s_obs, i_meas, model_gap_rpm, rpm_per_a):
+    def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
+                  model_gap_rpm: float, rpm_per_a: float) -> float:
         c = self.cfg
         self.base = max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
         return self.base
@@ -107,7 +109,8 @@ class AdaptiveThreshold(ThresholdModel):
         self.i_slow = 0.0  #: the current low-passed with current_slow_s, A
         self.i_fast = 0.0  #: the current low-passed with residual_filter_s, A
 
-    def threshold(self, fd, w_ref_rpm, h, s_obs, i_meas, model_gap_rpm, rpm_per_a):
+    def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
+                  model_gap_rpm: float, rpm_per_a: float) -> float:
         c = self.cfg
         # Robust residual evaluation: while the observer is thrown off (a load step,
         # an acceleration it does not model), its estimate is off by about
@@ -145,7 +148,7 @@ class Detector:
         #: evidence of a fault, however weak: the online identification must not learn it
         self.evidence = False
 
-    def alarm(self, fd: "FaultDetector", r: float, r_raw: float, thr: float, h: float) -> bool:
+    def alarm(self, fd: FaultDetector, r: float, r_raw: float, thr: float, h: float) -> bool:
         raise NotImplementedError
 
     def reset(self) -> None:
@@ -163,14 +166,14 @@ class ThresholdDetector(Detector):
 
     KEYS = ("hysteresis",)
 
-    def alarm(self, fd, r, r_raw, thr, h):
+    def alarm(self, fd: FaultDetector, r: float, r_raw: float, thr: float, h: float) -> bool:
         self.readmit_level = self.cfg.hysteresis * thr
         return r > thr
 
-    def why(self, r, thr):
+    def why(self, r: float, thr: float) -> str:
         return f"residual {r:.2f} rpm > threshold {thr:.2f} rpm"
 
-    def readmitted(self):
+    def readmitted(self) -> str:
         return f"residual < {self.cfg.hysteresis:g} x threshold"
 
 
@@ -184,7 +187,7 @@ class CusumDetector(Detector):
         self.g = 0.0  #: CUSUM sum, rpm s
         self.g_fast = 0.0  #: the raw residual's CUSUM sum (fast_drift_rpm), rpm s
 
-    def alarm(self, fd, r, r_raw, thr, h):
+    def alarm(self, fd: FaultDetector, r: float, r_raw: float, thr: float, h: float) -> bool:
         c = self.cfg
         # the allowance grows with the adaptive threshold's widening (0 otherwise)
         nu = c.cusum_drift_rpm + (thr - c.threshold_rpm)
@@ -206,16 +209,16 @@ class CusumDetector(Detector):
         self.evidence = self.g > 0.0 or self.g_fast > 0.0
         return alarm
 
-    def reset(self):
+    def reset(self) -> None:
         self.g = self.g_fast = 0.0
 
-    def why(self, r, thr):
+    def why(self, r: float, thr: float) -> str:
         c = self.cfg
         if c.fast_drift_rpm is not None and self.g_fast > c.fast_h_rpm_s:
             return f"raw-residual CUSUM {self.g_fast:.3f} rpm s > {c.fast_h_rpm_s:g} (residual {r:.2f} rpm)"
         return f"CUSUM {self.g:.3f} rpm s > {c.cusum_h_rpm_s:g} (residual {r:.2f} rpm)"
 
-    def readmitted(self):
+    def readmitted(self) -> str:
         return "residual inside the CUSUM allowance"
 
 
@@ -231,7 +234,7 @@ class Policy:
     def __init__(self, cfg: FdiConfig):
         self.cfg = cfg
 
-    def switch(self, fd: "FaultDetector", alarm: bool, tick: int, t: float, r: float, thr: float,
+    def switch(self, fd: FaultDetector, alarm: bool, tick: int, t: float, r: float, thr: float,
                r_raw: float) -> FdiEvent | None:
         raise NotImplementedError
 
@@ -242,7 +245,8 @@ class Policy:
 class PaperPolicy(Policy):
     """Follow the alarm sample by sample (the paper's back-and-forth, Fig. 9c)."""
 
-    def switch(self, fd, alarm, tick, t, r, thr, r_raw):
+    def switch(self, fd: FaultDetector, alarm: bool, tick: int, t: float, r: float, thr: float,
+               r_raw: float) -> FdiEvent | None:
         if alarm and fd.mode == SENSOR:
             fd.mode = ESTIMATED
             return FdiEvent(tick, t, "detection", r, thr, fd.why(r, thr, r_raw))
@@ -262,7 +266,8 @@ class RobustPolicy(Policy):
         self._alarm_since: float | None = None
         self._low_since: float | None = None
 
-    def switch(self, fd, alarm, tick, t, r, thr, r_raw):
+    def switch(self, fd: FaultDetector, alarm: bool, tick: int, t: float, r: float, thr: float,
+               r_raw: float) -> FdiEvent | None:
         c = self.cfg
         if fd.mode == SENSOR:
             if alarm:
@@ -289,7 +294,7 @@ class RobustPolicy(Policy):
                 self._low_since = None
         return None
 
-    def clear(self):
+    def clear(self) -> None:
         self._alarm_since = self._low_since = None
 
 

@@ -52,6 +52,11 @@ class SpeedObserver(Protocol):
 
     def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float): ...
 
+    @property
+    def w_hat(self) -> float:
+        """The speed estimate of the last step, rad/s."""
+        ...
+
     @staticmethod
     def check(model: ModelParams, cfg: ObserverConfig) -> list[str]:
         """Start-up check of the gains: one line per violated condition (empty: fine)."""
@@ -109,7 +114,9 @@ def _check_super_twisting(model: ModelParams, cfg: ObserverConfig) -> list[str]:
 class SuperTwistingObserver:
     """State: i_hat (A) and z (rad/s, = -w_hat). Step: :meth:`update` per sample."""
 
-    check = staticmethod(_check_super_twisting)
+    @staticmethod
+    def check(model: ModelParams, cfg: ObserverConfig) -> list[str]:
+        return _check_super_twisting(model, cfg)
 
     def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float):
         self.cfg = cfg
@@ -210,7 +217,7 @@ class SuperTwistingObserver:
 
 
 #: observer.kind -> class (each a :class:`SpeedObserver`)
-OBSERVERS: dict[str, type] = {"super_twisting": SuperTwistingObserver}
+OBSERVERS: dict[str, type[SpeedObserver]] = {"super_twisting": SuperTwistingObserver}
 
 
 def make_observer(model: ModelParams, cfg: ObserverConfig, h: float) -> SpeedObserver:

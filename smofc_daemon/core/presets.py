@@ -12,7 +12,9 @@ reproduction (``smofc experiment paper``) has always run it.
 
 from __future__ import annotations
 
-PRESETS: dict[str, dict] = {
+from typing import Any
+
+PRESETS: dict[str, dict[str, Any]] = {
     "robust": {},
     "paper": {
         "observer": {"load_adaptation": 3.0},

@@ -7,6 +7,7 @@ test (Fig. 7). Steps have a zero derivative (the impulse is left to the feedback
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from smofc_daemon.core.config import ReferenceConfig
 
@@ -71,7 +72,7 @@ class Rejoin:
     blend into it over ``duration`` s, so that a restart after a SAFE_STOP asks for no speed
     step (bumpless); the profile's own time runs on throughout."""
 
-    def __init__(self, ref, w0: float, t0: float, duration: float):
+    def __init__(self, ref: Reference, w0: float, t0: float, duration: float) -> None:
         self.ref, self.w0, self.t0, self.duration = ref, w0, t0, duration
         self.cfg = ref.cfg
 
@@ -105,10 +106,11 @@ def reference_from_params(profile: str, params: dict[str, float], start_s: float
 
     if profile not in PROFILE_PARAMS:
         raise ConfigError(f"profile: {profile!r} is not allowed (allowed: {', '.join(PROFILE_PARAMS)})")
-    data: dict = {"profile": profile, "start_s": start_s}
+    data: dict[str, Any] = {"profile": profile, "start_s": start_s}
     for k, v in params.items():
         if k not in PROFILE_PARAMS[profile]:
             raise ConfigError(f"{profile}.{k}: unknown parameter (allowed: "
                               f"{', '.join(PROFILE_PARAMS[profile]) or 'none'})")
         data[k] = int(v) if k == "steps" and float(v).is_integer() else v
-    return from_dict(ReferenceConfig, data)
+    rc: ReferenceConfig = from_dict(ReferenceConfig, data)
+    return rc
