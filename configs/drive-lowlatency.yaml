@@ -2,5 +2,6 @@
 # polling from 300 us before each expected SYNC until that cycle's VOLTAGE_CMD is in.
 can: {interface: localbus, channel: imdu}
 drive:
-  cpus: [0]
   spin_us: 300
+realtime:
+  cpus: [0]

@@ -22,9 +22,9 @@ plant:
     - {amplitude: 0.0015, cycles_per_rev: 20, phase: 0.0}   # belt teeth
   loads: []               # e.g. - {kind: step, at: 12.0, magnitude: 0.05}
   amplifier:
-    v_max: 24.0           # V
-    i_max: 4.0            # A
-    tau_current_limit: 2.0e-4  # s
+    max_voltage_v: 24.0   # V
+    max_current_a: 4.0    # A
+    current_limit_tau_s: 2.0e-4  # s
   thermal:
     enabled: true         # R = R0 (1 + alpha (T - T_amb)), C_th dT/dt = i^2 R - (T - T_amb)/R_th
     alpha: 0.00393        # 1/K (copper)
@@ -37,22 +37,26 @@ plant:
 
 sensors:
   encoder_cpr: 40000      # counts/rev: 10,000 lines x4 -> 0.75 rpm per count at 2 ms
-  speed_window: 0.002     # s, count difference over this fixed window gives speed_meas
-  current_noise_rms: 0.005  # A
-  speed_noise_rms: 0.0    # rpm of white noise on speed_meas (a noisy sensor; 0: quantisation only)
+  speed_window_s: 0.002     # s, count difference over this fixed window gives speed_meas
+  current_noise_rms_a: 0.005  # A
+  speed_noise_rms_rpm: 0.0    # rpm of white noise on speed_meas (a noisy sensor; 0: quantisation only)
   adc_bits: 16            # DS1104 16-bit ADC
-  adc_full_scale: 10.0    # A at full scale (+-)
+  adc_full_scale_a: 10.0    # A at full scale (+-)
   seed: 1
 
 drive:
-  cmd_timeout: 0.020      # s without a valid VOLTAGE_CMD -> 0 V, WATCHDOG latched
-  heartbeat_period: 0.1   # s
+  cmd_timeout_s: 0.020      # s without a valid VOLTAGE_CMD -> 0 V, WATCHDOG latched
+  heartbeat_period_s: 0.1   # s
   allow_fault_injection: true
   accept_remote_commands: true   # obey CTRL_COMMAND CLEAR / ESTOP (refused ones are counted)
   send_truth: true        # DRIVE_TRUTH, simulation only
-  realtime_priority: 0    # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, see README)
-  nice: -10               # CFS nice value under normal scheduling
-  cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
   spin_us: 0              # busy-poll from this long before each expected SYNC until its command (0: sleep)
   presync_us: 2000        # latch the next sample once the command is in and the SYNC is due within this long (us)
   yield_after_answers: true  # sched_yield() after the SYNC's answers (a controller on this CPU reads them first)
+
+realtime:                 # the daemon's shape (configs/default.yaml)
+  priority: 0             # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, docs: Performance)
+  nice: -10               # CFS nice value under normal scheduling
+  cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
+  lock_memory: false      # mlockall
+  timer_slack_ns: 50000   # the kernel's default

@@ -4,7 +4,7 @@
 # Measured with scripts/bench/loop_timing.py (row pinned_polling).
 can: {interface: localbus, channel: imdu}
 loop:
-  wake_early: 0.0003
+  wake_early_s: 0.0003
   spin_wait: true
 realtime:
   cpus: [1]

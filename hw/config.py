@@ -3,35 +3,35 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from hw.plant import PlantParams
 from hw.sensors import SensorParams
 from smofc_common.config import DEFAULT_CAN, check_can_section, param
+from smofc_common.rt import KERNEL_TIMER_SLACK_NS, RealtimeConfig
 
 @dataclass
 class DriveSection:
-    cmd_timeout: float = param(0.02, "s", "no valid VOLTAGE_CMD for this long -> 0 V, WATCHDOG latched", gt=0, max=10)
-    heartbeat_period: float = param(0.1, "s", gt=0, max=10)
+    RENAMED: ClassVar[dict[str, str]] = {"cmd_timeout": "cmd_timeout_s", "heartbeat_period": "heartbeat_period_s",
+                                         "realtime_priority": "realtime.priority", "cpus": "realtime.cpus",
+                                         "nice": "realtime.nice"}
+
+    cmd_timeout_s: float = param(0.02, "s", "no valid VOLTAGE_CMD for this long -> 0 V, WATCHDOG latched",
+                                 gt=0, max=10)
+    heartbeat_period_s: float = param(0.1, "s", "DRIVE_HEARTBEAT's period", gt=0, max=10)
     allow_fault_injection: bool = param(True, doc="honour FAULT_INJECT frames")
     accept_remote_commands: bool = param(True, doc="obey CTRL_COMMAND CLEAR / ESTOP frames (refused ones are counted)")
     send_truth: bool = param(True, doc="send DRIVE_TRUTH (simulation only)")
-    realtime_priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling, the measured best on our 2-vCPU "
-                                          "VM; docs: Performance)", min=0, max=99)
-    cpus: list[int] = param([], "", "CPU affinity of the drive process (empty: all)")
-    nice: int = param(-10, "", "CFS nice value with normal scheduling (a start-up burst of another process must not "
-                               "starve the drive)", min=-20, max=19)
-    spin_us: float = param(
-        0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)", min=0, max=2000
-    )
-    presync_us: float = param(2000.0, "us", "latch the next sample (integrate the plant up to the next SYNC's instant) "
-                              "once the cycle's command is in and the SYNC is due within this long: 2000 at 500 Hz = "
-                              "in "
-                              "the command's own wake-up; a frame of another kind arriving in between acts at most "
-                              "this "
-                              "late. Smaller: one more wake-up a period (measured: 10x the overruns beside a bursty "
-                              "neighbour, docs: Performance)", min=0, max=100000)
-    yield_after_answers: bool = param(True, doc="sched_yield() right after the SYNC's answers, so that a controller "
-                                      "sharing this CPU reads them before our bookkeeping runs (docs: Performance)")
+    # a frame sent to a polling process costs its sender no wake-up (docs: Performance)
+    spin_us: float = param(0.0, "us", "busy-poll this long before each expected SYNC (0: always sleep)",
+                           min=0, max=2000)
+    # 2000 at 500 Hz: in the command's own wake-up; a frame of another kind arriving in between acts
+    # at most this late. Smaller: one more wake-up a period (measured: 10x the overruns beside a
+    # bursty neighbour, docs: Performance)
+    presync_us: float = param(2000.0, "us", "latch the next sample once the cycle's command is in and the SYNC is "
+                                            "due within this long", min=0, max=100000)
+    # so that a controller sharing this CPU reads the answers before our bookkeeping runs
+    yield_after_answers: bool = param(True, doc="sched_yield() right after the SYNC's answers")
 
 
 @dataclass
@@ -40,6 +40,8 @@ class DriveConfig:
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     drive: DriveSection = field(default_factory=DriveSection)
+    #: the daemon's shape; the drive keeps the kernel's timer slack
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(timer_slack_ns=KERNEL_TIMER_SLACK_NS))
 
     def validate(self, prefix: str) -> None:
         check_can_section(self.can)

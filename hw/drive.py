@@ -20,7 +20,7 @@ at the SYNC's bus time instead. Frames of other kinds (ESTOP, CLEAR, FAULT_INJEC
 their bus time, or at the plant's present if that is later: at most ``presync_us`` late,
 between a command and the next latch (a real drive acts at its next interrupt).
 
-Safety: no valid VOLTAGE_CMD for ``cmd_timeout`` -> 0 V at once and state WATCHDOG,
+Safety: no valid VOLTAGE_CMD for ``cmd_timeout_s`` -> 0 V at once and state WATCHDOG,
 latched. The latch is released by a CTRL_COMMAND CLEAR, or by the controller sending
 a command with ``enable = 0`` (it acknowledges that the drive is off); only then does
 a command with ``enable = 1`` put voltage on the motor again. A controller that merely
@@ -142,7 +142,7 @@ class DriveNode:
 
     def _expiry(self) -> float | None:
         if self.state == ENABLED and self.last_cmd_t is not None:
-            return self.last_cmd_t + self.cfg.drive.cmd_timeout
+            return self.last_cmd_t + self.cfg.drive.cmd_timeout_s
         return None
 
     def advance_idle(self, now: float) -> None:
@@ -350,14 +350,14 @@ class DriveNode:
     def poll_watchdog(self, now: float) -> None:
         if self.state != ENABLED or self.last_cmd_t is None:
             return
-        expiry = self.last_cmd_t + self.cfg.drive.cmd_timeout
+        expiry = self.last_cmd_t + self.cfg.drive.cmd_timeout_s
         if now >= expiry:
             # Integrate with the old voltage up to the expiry, then 0 V.
             self._advance(expiry)
             self.state, self.v_cmd = WATCHDOG, 0.0
             self.watchdog_trips += 1
             log.warning("watchdog: no VOLTAGE_CMD for %.0f ms -> 0 V, latched (trip %d)",
-                        self.cfg.drive.cmd_timeout * 1e3, self.watchdog_trips)
+                        self.cfg.drive.cmd_timeout_s * 1e3, self.watchdog_trips)
 
     def poll(self, now: float) -> list[tuple[int, bytes]]:
         """Timed work (watchdog, heartbeat); return frames to send."""
@@ -365,7 +365,7 @@ class DriveNode:
         self.poll_watchdog(now)
         if now < self.next_heartbeat:
             return []
-        self.next_heartbeat = max(self.next_heartbeat + self.cfg.drive.heartbeat_period, now)
+        self.next_heartbeat = max(self.next_heartbeat + self.cfg.drive.heartbeat_period_s, now)
         return self.heartbeat(now)
 
     def heartbeat(self, now: float) -> list[tuple[int, bytes]]:

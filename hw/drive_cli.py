@@ -26,7 +26,7 @@ def _run(args) -> int:
     from hw.drive import DriveNode
     from hw.drive_shell import DriveShell
     from smofc_common.cli import fail
-    from smofc_common.rt import apply_realtime, freeze_gc
+    from smofc_common.rt import freeze_gc
 
     cfg = load_with_can(DriveConfig, args)
     node = DriveNode(cfg)
@@ -41,8 +41,7 @@ def _run(args) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    d = cfg.drive
-    apply_realtime(d.realtime_priority, d.cpus or None, nice=d.nice)
+    cfg.realtime.apply()
     freeze_gc()
     try:
         return shell.run()

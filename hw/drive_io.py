@@ -31,7 +31,7 @@ class DriveIO:
     def __init__(self, cfg: DriveConfig):
         self.cfg = cfg
         self.plant = Plant(cfg.plant)
-        self.plant.keep_history(cfg.sensors.speed_window)
+        self.plant.keep_history(cfg.sensors.speed_window_s)
         self.encoder = Encoder(cfg.sensors.encoder_cpr)
         self.current_sensor = CurrentSensor(cfg.sensors, random.Random(cfg.sensors.seed))
         self.faults = SensorFaultChannel(seed=cfg.sensors.seed + 1)
@@ -40,10 +40,10 @@ class DriveIO:
     def sample(self) -> Sample:
         p = self.plant
         st = p.state
-        window = self.cfg.sensors.speed_window
+        window = self.cfg.sensors.speed_window_s
         count, speed_rpm = self.encoder.sample(st.theta, p.theta_ago(window), window)
-        if self.cfg.sensors.speed_noise_rms > 0:
-            speed_rpm += self._speed_rng.gauss(0.0, self.cfg.sensors.speed_noise_rms)
+        if self.cfg.sensors.speed_noise_rms_rpm > 0:
+            speed_rpm += self._speed_rng.gauss(0.0, self.cfg.sensors.speed_noise_rms_rpm)
         return Sample(st.t, count, self.faults.apply(st.t, speed_rpm), self.current_sensor.sample(st.i),
                       st.w * RPM_PER_RAD_S, p.voltage_applied, p.current_limited, p.voltage_saturated,
                       p.load_torque)

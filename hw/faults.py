@@ -14,6 +14,8 @@ import random
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
+from smofc_common.config import BOUNDS, describe_bounds, out_of_bounds
+
 
 class FaultError(ValueError):
     """An injection request that names an unknown kind or a bad parameter."""
@@ -21,16 +23,28 @@ class FaultError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
+    """A fault's parameter; its bounds in the config's vocabulary (``min``/``gt`` <= v, v <
+    ``lt``/<= ``max``: smofc_common.config.BOUNDS)."""
+
     name: str
     unit: str
     doc: str
-    lo: float
-    hi: float
+    min: float | None = None
+    max: float | None = None
+    gt: float | None = None
+    lt: float | None = None
     required: bool = True
     integer: bool = False
-    lo_open: bool = False
     #: what ``smofc sim`` uses when a scenario leaves the parameter out (None: nothing)
     default: float | None = None
+
+    @property
+    def bounds(self) -> dict[str, float]:
+        return {k: v for k in BOUNDS if (v := getattr(self, k)) is not None}
+
+    def allowed(self) -> str:
+        """What the parameter allows, as the config's errors say it."""
+        return describe_bounds(self.bounds, "integer" if self.integer else "number", self.unit or None)
 
 
 @dataclass(frozen=True)
@@ -126,41 +140,36 @@ FAULT_KINDS: dict[str, KindSpec] = {
     "abrupt": KindSpec(
         "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude",
         _abrupt,
-        (ParamSpec("magnitude", "rpm", "step offset; omit it for a disconnected sensor", -1e5, 1e5, required=False),),
+        (ParamSpec("magnitude", "rpm", "step offset; omit it for a disconnected sensor", min=-1e5, max=1e5,
+                            required=False),),
     ),
     "incipient": KindSpec(
         "slowly growing offset, dF/dt = Sf F + U, F(0) = 0: F = U/Sf (e^(Sf tau) - 1) (paper eq. 3)",
         _incipient,
         (
-            ParamSpec("slope", "1/s", "Sf, the growth rate", 0.0, 20.0, lo_open=True, default=0.3),
+            ParamSpec("slope", "1/s", "Sf, the growth rate", gt=0.0, max=20.0, default=0.3),
             # U = 1 rpm/s calibrates the paper's lost U: the ideal-observer delay
             # ln(1 + thr Sf/U)/Sf is then 4.08 s at Sf = 0.3, thr = 8 rpm (paper: 4.2 s).
-            ParamSpec("u", "rpm/s", "U, the driving term", -1e4, 1e4, default=1.0),
+            ParamSpec("u", "rpm/s", "U, the driving term", min=-1e4, max=1e4, default=1.0),
         ),
     ),
     "intermittent": KindSpec(
         "bursts of +magnitude; burst and gap lengths exponential of mean on / off",
         _Bursts,
         (
-            ParamSpec("magnitude", "rpm", "offset during a burst", -1e5, 1e5, default=30.0),
-            ParamSpec("on", "s", "mean burst length", 0.0, 1e4, lo_open=True, default=0.3),
-            ParamSpec("off", "s", "mean gap length", 0.0, 1e4, lo_open=True, default=1.0),
-            ParamSpec(
-                "seed",
-                "",
-                "seed of the burst times (omitted: the drive's)",
-                0,
-                2**24,
-                integer=True,
-                required=False,
-                default=0,
-            ),
+            ParamSpec("magnitude", "rpm", "offset during a burst", min=-1e5, max=1e5, default=30.0),
+            ParamSpec("on", "s", "mean burst length", gt=0.0, max=1e4, default=0.3),
+            ParamSpec("off", "s", "mean gap length", gt=0.0, max=1e4, default=1.0),
+            ParamSpec("seed", "", "seed of the burst times (omitted: the drive's)", min=0, max=2**24, integer=True,
+                      required=False, default=0),
         ),
     ),
-    "drift": KindSpec("F = rate tau", _drift, (ParamSpec("rate", "rpm/s", "drift rate", -1e5, 1e5, default=10.0),)),
-    "gain": KindSpec("reading times g", _gain, (ParamSpec("g", "", "gain (1 = healthy)", 0.0, 10.0, default=0.5),)),
+    "drift": KindSpec("F = rate tau", _drift,
+                      (ParamSpec("rate", "rpm/s", "drift rate", min=-1e5, max=1e5, default=10.0),)),
+    "gain": KindSpec("reading times g", _gain,
+                     (ParamSpec("g", "", "gain (1 = healthy)", min=0.0, max=10.0, default=0.5),)),
     "noise": KindSpec(
-        "extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", 0.0, 1e4, default=5.0),)
+        "extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", min=0.0, max=1e4, default=5.0),)
     ),
     "stuck": KindSpec("reading frozen at its value at the start", _stuck),
 }
@@ -208,29 +217,22 @@ def make_fault(kind: str, params: dict[str, float] | list[float], start: float =
     for p in spec.params:
         if p.name not in params or params[p.name] is None:
             if p.required:
-                raise FaultError(f"{kind}.{p.name}: missing (allowed: {_range(p)})")
+                raise FaultError(f"{kind}.{p.name}: missing (allowed: {p.allowed()})")
             continue
         v = params[p.name]
         try:
             v = float(v)
         except (TypeError, ValueError):
-            raise FaultError(f"{kind}.{p.name}: {v!r} is not a number (allowed: {_range(p)})") from None
-        ok = math.isfinite(v) and (v > p.lo if p.lo_open else v >= p.lo) and v <= p.hi
+            raise FaultError(f"{kind}.{p.name}: {v!r} is not a number (allowed: {p.allowed()})") from None
+        ok = math.isfinite(v) and not out_of_bounds(v, p.bounds)
         if ok and p.integer and v != int(v):
             ok = False
         if not ok:
-            raise FaultError(f"{kind}.{p.name}: {v!r} is out of range (allowed: {_range(p)})")
+            raise FaultError(f"{kind}.{p.name}: {v!r} is out of range (allowed: {p.allowed()})")
         out[p.name] = v
     if not (math.isfinite(start) and start >= 0):
         raise FaultError(f"{kind}.at: {start!r} is out of range (allowed: a time >= 0 s)")
     return FaultSpec(kind, float(start), out)
-
-
-def _range(p: ParamSpec) -> str:
-    lo = "(" if p.lo_open else "["
-    kind = "an integer" if p.integer else "a number"
-    unit = f" {p.unit}" if p.unit else ""
-    return f"{kind} in {lo}{p.lo:g}, {p.hi:g}]{unit}"
 
 
 def incipient_offset(slope: float, u: float, tau: float) -> float:

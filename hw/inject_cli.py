@@ -31,12 +31,10 @@ def add_parser(sub) -> None:
     for name, spec in FAULT_KINDS.items():
         k = kinds.add_parser(name, help=spec.doc, description=f"{name}: {spec.doc}")
         for ps in spec.params:
-            lo = "(" if ps.lo_open else "["
-            unit = f" {ps.unit}" if ps.unit else ""
-            rng = f"{lo}{ps.lo:g}, {ps.hi:g}]{unit}"
+            rng = ps.allowed()
             req = "" if ps.required else " (optional)"
             k.add_argument(f"--{ps.name}", type=_number, required=ps.required, metavar="VALUE",
-                           help=f"{ps.doc}, in {rng}{req}")
+                           help=f"{ps.doc}: {rng}{req}")
         k.add_argument("--at", type=_number, default=0.0, metavar="SECONDS",
                        help="start this many seconds after the drive receives it (default 0: at once)")
         k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus "

@@ -14,12 +14,8 @@ inputs held over it (zero-order hold of V and of Delta), so the electrical mode 
 exact whatever its time constant; Delta is re-evaluated every sub-step (default 50 us),
 which keeps friction through zero speed and ripple accurate between samples.
 
-Table I of the paper (its motor parameters) is lost in our copy. The defaults are a
-24 V, ~100 W class brushed servo (Pittman 14204S006 datasheet: R, Kt = Kb, rotor J,
-friction), total J and B for a belt-coupled disc (mechanical time constant ~0.2 s),
-and an *effective* armature inductance of 10 mH (the motor's own 1.6 mH plus the
-series choke a linear-amplifier rig uses), so that L/R = 10 ms is well above the
-2 ms sample (the reasoning is in the parameters below). Units are SI throughout: V, A,
+The defaults are the nominal motor and rig of ``smofc_common/nominal.py`` (Table I of
+the paper is lost in our copy; the reasoning is there). Units are SI throughout: V, A,
 ohm, H, N m, rad, rad/s, kg m^2, s.
 """
 
@@ -28,10 +24,12 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from smofc_common.config import ConfigError, param
+from smofc_common.nominal import nominal
 
 
 
@@ -39,22 +37,22 @@ from smofc_common.config import ConfigError, param
 class MotorParams:
     """Nominal electrical and mechanical constants (before scaling)."""
 
-    R: float = param(1.01, "ohm", "armature resistance at ambient temperature", gt=0)
-    L: float = param(10e-3, "H", "effective armature inductance", gt=0)
-    Kt: float = param(0.0612, "N m/A", "torque constant", gt=0)
-    Kb: float = param(0.0612, "V s/rad", "back-emf constant", gt=0)
-    J: float = param(6.5e-4, "kg m^2", "total inertia, rotor + belt + disc", gt=0)
-    B: float = param(1e-4, "N m s/rad", "total viscous friction", min=0)
+    R: float = param(nominal("R"), "ohm", "armature resistance at ambient temperature", gt=0)
+    L: float = param(nominal("L"), "H", "effective armature inductance", gt=0)
+    Kt: float = param(nominal("Kt"), "N m/A", "torque constant", gt=0)
+    Kb: float = param(nominal("Kb"), "V s/rad", "back-emf constant", gt=0)
+    J: float = param(nominal("J"), "kg m^2", "total inertia, rotor + belt + disc", gt=0)
+    B: float = param(nominal("B"), "N m s/rad", "total viscous friction", min=0)
 
 
 @dataclass
 class FrictionParams:
     """Stribeck + Coulomb friction, smoothed through zero by tanh(w/eps)."""
 
-    Tc: float = param(0.02, "N m", "Coulomb friction", min=0)
-    Ts: float = param(0.026, "N m", "static (breakaway) friction", min=0)
+    Tc: float = param(nominal("Tc"), "N m", "Coulomb friction", min=0)
+    Ts: float = param(nominal("Ts"), "N m", "static (breakaway) friction", min=0)
     ws: float = param(0.5, "rad/s", "Stribeck velocity", gt=0)
-    eps: float = param(0.05, "rad/s", "zero-speed smoothing width", gt=0)
+    eps: float = param(nominal("friction_eps"), "rad/s", "zero-speed smoothing width", gt=0)
 
 
 @dataclass
@@ -82,9 +80,12 @@ class LoadEvent:
 class AmplifierParams:
     """100 W linear amplifier: voltage rails and current limit."""
 
-    v_max: float = param(24.0, "V", gt=0)
-    i_max: float = param(4.0, "A", gt=0)
-    tau_current_limit: float = param(2e-4, "s", "time constant of the current-limit loop", gt=0)
+    RENAMED: ClassVar[dict[str, str]] = {"v_max": "max_voltage_v", "i_max": "max_current_a",
+                                         "tau_current_limit": "current_limit_tau_s"}
+
+    max_voltage_v: float = param(nominal("max_voltage_v"), "V", gt=0)
+    max_current_a: float = param(nominal("max_current_a"), "A", gt=0)
+    current_limit_tau_s: float = param(2e-4, "s", "time constant of the current-limit loop", gt=0)
 
 
 @dataclass
@@ -92,11 +93,11 @@ class ThermalParams:
     """First-order winding temperature: C dT/dt = i^2 R - (T - T_amb)/R_th."""
 
     enabled: bool = param(True, doc="a winding warms: R follows its temperature")
-    alpha: float = param(0.00393, "1/K", "copper resistance coefficient", min=0)
-    R_th: float = param(8.0, "K/W", "winding-to-ambient thermal resistance", gt=0)
-    C_th: float = param(12.0, "J/K", "winding heat capacity (~30 g of copper)", gt=0)
-    T_amb: float = param(25.0, "degC")
-    T_start: float = param(25.0, "degC", "initial winding temperature")
+    alpha: float = param(nominal("alpha"), "1/K", "copper resistance coefficient", min=0)
+    R_th: float = param(nominal("R_th"), "K/W", "winding-to-ambient thermal resistance", gt=0)
+    C_th: float = param(nominal("C_th"), "J/K", "winding heat capacity (~30 g of copper)", gt=0)
+    T_amb: float = param(nominal("T_amb"), "degC")
+    T_start: float = param(nominal("T_amb"), "degC", "initial winding temperature")
 
 
 @dataclass
@@ -269,8 +270,8 @@ class Plant:
         st, amp, f = self.state, self.p.amplifier, self.p.friction
         i, w, th, t = st.i, st.w, st.theta, st.t
         R, Kb, h = self.R, self.Kb, self.h
-        gain = self.L / amp.tau_current_limit
-        vmax, imax = amp.v_max, amp.i_max
+        gain = self.L / amp.current_limit_tau_s
+        vmax, imax = amp.max_voltage_v, amp.max_current_a
         Tc, dT, ws, eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
         has_fric = bool(f.Tc or f.Ts)
         ripple = self._ripple
@@ -291,7 +292,7 @@ class Plant:
             elif va < -vmax:
                 va, sat = -vmax, True
             # The current limit acts like a fast inner loop of the amplifier: it takes
-            # away whatever voltage would push |i| past i_max within tau_current_limit.
+            # away whatever voltage would push |i| past i_max within current_limit_tau_s.
             back = R * i + Kb * w
             hi = back + gain * (imax - i)
             lo = back + gain * (-imax - i)

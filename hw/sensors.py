@@ -3,7 +3,7 @@
 Defaults and their source:
 
 * Encoder 40,000 counts/rev (a 10,000-line encoder read in 4x quadrature). Speed is
-  the count difference over a fixed window ending at the sample (``speed_window``,
+  the count difference over a fixed window ending at the sample (``speed_window_s``,
   default one 2 ms period), so at 2 ms one count is 0.75 rpm: finer than 1 rpm (the
   paper's 8 rpm threshold needs it), or quantisation alone would approach an 8 rpm threshold. A
   fixed window is what the DS1104's encoder interface, latched by its own 500 Hz
@@ -18,19 +18,23 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import ClassVar
 
 from smofc_common.config import param
 
 
 @dataclass
 class SensorParams:
+    RENAMED: ClassVar[dict[str, str]] = {"speed_window": "speed_window_s", "current_noise_rms": "current_noise_rms_a",
+                                         "speed_noise_rms": "speed_noise_rms_rpm", "adc_full_scale": "adc_full_scale_a"}
+
     encoder_cpr: int = param(40000, "counts/rev", min=100, max=10_000_000)
-    speed_window: float = param(0.002, "s", "window of the count difference that gives speed", gt=0, max=1.0)
-    current_noise_rms: float = param(0.005, "A", min=0)
-    speed_noise_rms: float = param(0.0, "rpm", "white noise on the measured speed (a noisy speed sensor; 0: only "
+    speed_window_s: float = param(0.002, "s", "window of the count difference that gives speed", gt=0, max=1.0)
+    current_noise_rms_a: float = param(0.005, "A", min=0)
+    speed_noise_rms_rpm: float = param(0.0, "rpm", "white noise on the measured speed (a noisy speed sensor; 0: only "
                                                "quantisation)", min=0)
     adc_bits: int = param(16, "bit", min=8, max=24)
-    adc_full_scale: float = param(10.0, "A", "current at ADC full scale (+-)", gt=0)
+    adc_full_scale_a: float = param(10.0, "A", "current at ADC full scale (+-)", gt=0)
     seed: int = param(1, "", "seed of every random draw of the drive", min=0)
 
 
@@ -53,9 +57,9 @@ class CurrentSensor:
     """Noisy, quantised, clipped current measurement (A)."""
 
     def __init__(self, p: SensorParams, rng: random.Random):
-        self.noise = p.current_noise_rms
-        self.lsb = 2.0 * p.adc_full_scale / (1 << p.adc_bits)
-        self.full_scale = p.adc_full_scale
+        self.noise = p.current_noise_rms_a
+        self.lsb = 2.0 * p.adc_full_scale_a / (1 << p.adc_bits)
+        self.full_scale = p.adc_full_scale_a
         self.rng = rng
 
     def sample(self, i: float) -> float:

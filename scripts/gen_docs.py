@@ -52,6 +52,14 @@ def fault_table() -> str:
     return "\n".join(rows)
 
 
+def nominal_table() -> str:
+    from smofc_common.nominal import NOMINAL
+
+    rows = ["| symbol | value | unit | what it is |", "|---|---|---|---|"]
+    rows += [f"| `{k}` | {v:g} | {u} | {_cell(d)} |" for k, (v, u, d) in NOMINAL.items()]
+    return "\n".join(rows)
+
+
 def cause_table() -> str:
     from smofc_daemon.daemon.supervision import CAUSES, REASONS
     rows = ["| cause | raised when | ends by itself with `loop.auto_recover: true` |", "|---|---|---|"]
@@ -59,7 +67,7 @@ def cause_table() -> str:
         if c.operator:
             ends = "never: `smofc clear`"
         else:
-            ends = ("yes, unless it is the second stop within `loop.recover_holdoff` of an automatic recovery "
+            ends = ("yes, unless it is the second stop within `loop.recover_holdoff_s` of an automatic recovery "
                     "(then it latches, said once in the log)" + (f", or {c.unless}" if c.unless else "")
                     + "; without `auto_recover`: `smofc clear`")
         rows.append(f"| `{REASONS[r]}` | {_cell(c.doc)} | {_cell(ends)} |")
@@ -106,14 +114,6 @@ def protocol_table() -> str:
     return "\n".join(rows)
 
 
-def _default(f: dataclasses.Field) -> Any:
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        return f.default_factory()  # type: ignore[misc]
-    return None
-
-
 def _allowed(meta: dict) -> str:
     parts = []
     if "choices" in meta:
@@ -142,18 +142,21 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def config_rows(cls: type, prefix: str = "") -> list[str]:
-    """One table row per leaf key of ``cls``, nested sections recursed."""
+def config_rows(cls: type, prefix: str = "", defaults: Any = None) -> list[str]:
+    """One table row per leaf key of ``cls``, nested sections recursed; the defaults are
+    read from ``defaults`` (the built-in config: a section may default differently from its
+    class, e.g. the drive's realtime.timer_slack_ns)."""
     rows = []
     hints = typing.get_type_hints(cls)
+    obj = defaults if defaults is not None else cls()
     for f in dataclasses.fields(cls):
         key = f"{prefix}{f.name}"
         t = hints[f.name]
         if dataclasses.is_dataclass(t):
-            rows += config_rows(t, key + ".")
+            rows += config_rows(t, key + ".", getattr(obj, f.name))
             continue
         meta = dict(f.metadata)
-        rows.append(f"| `{key}` | `{_cell(_value(_default(f)))}` | {_cell(meta.get('unit', ''))} | "
+        rows.append(f"| `{key}` | `{_cell(_value(getattr(obj, f.name)))}` | {_cell(meta.get('unit', ''))} | "
                     f"{_cell(_allowed(meta))} | {_cell(meta.get('doc', ''))} |")
     return rows
 
@@ -195,7 +198,8 @@ PARTS = {
     "reference/config.md": [("config-reference", "the config dataclasses", config_reference)],
     "reference/cli.md": [("cli-reference", "the argparse parsers", cli_reference)],
     "reference/protocol.md": [("protocol-table", "smofc_protocol/imdu.dbc", protocol_table)],
-    "guide/drive.md": [("fault-table", "hw/faults.py FAULT_KINDS", fault_table)],
+    "guide/drive.md": [("fault-table", "hw/faults.py FAULT_KINDS", fault_table),
+                       ("nominal-table", "smofc_common/nominal.py NOMINAL", nominal_table)],
     "guide/daemon.md": [("cause-table", "smofc_daemon/daemon/supervision.py CAUSES", cause_table),
                         ("transition-table", "smofc_daemon/daemon/supervision.py RULES", transition_table)],
 }

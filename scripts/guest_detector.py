@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project's te
 from tests.support.guest import GUEST_FDI  # noqa: E402
 
 FAULT_AT, RECONNECT_AT, DURATION = 16.0, 24.0, 60.0
-GUEST = {"core.period": 0.02, "plant.substep_us": 1000}
+GUEST = {"core.period_s": 0.02, "plant.substep_us": 1000}
 #: what tests/test_socketcan.py runs the guest's detector with
 GUEST_ALLOWANCES = {f"fdi.{k}": v for k, v in GUEST_FDI.items()}
 

@@ -40,7 +40,7 @@ def main() -> None:
         sc = set_key(sc, k, v)
     sig = {k: np.asarray(v) for k, v in simulate(sc).signals.items()}
     h, m = sc.period, sc.core.model
-    d = min(m.command_delay, h) / h
+    d = min(m.command_delay_s, h) / h
     i, V, w = sig["i"], sig["V"], sig["w_meas"] * np.pi / 30.0
     k = np.arange(3, len(i))
     # eq. (1) over step k-1 -> k, as rls.py writes it (the old voltage holds d of the step)

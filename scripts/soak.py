@@ -164,11 +164,11 @@ def main() -> int:
     env = {**os.environ, "SMOFC_BUS_DIR": str(out / "bus")}
     ch = "soak"
     can = {"interface": "localbus", "channel": ch}
-    (out / "drive.yaml").write_text(yaml.safe_dump({"can": can, "drive": {"cmd_timeout": 0.1}}))
+    (out / "drive.yaml").write_text(yaml.safe_dump({"can": can, "drive": {"cmd_timeout_s": 0.1}}))
     (out / "daemon.yaml").write_text(yaml.safe_dump({
-        # recover_holdoff 0: the soak measures the loop across this VM's stalls, so each
+        # recover_holdoff_s 0: the soak measures the loop across this VM's stalls, so each
         # stop recovers; the hold-off latch is tested in exact time (test_controller_node)
-        "can": can, "loop": {"missing_limit": MISSING_LIMIT, "auto_recover": True, "recover_holdoff": 0.0},
+        "can": can, "loop": {"missing_limit": MISSING_LIMIT, "auto_recover": True, "recover_holdoff_s": 0.0},
         "core": {"fdi": {"policy": a.policy}},
         "telemetry": {"rerun": f"save={out / 'soak.rrd'}"}}))
     dlog, rlog = open(out / "drive.log", "wb"), open(out / "daemon.log", "wb")

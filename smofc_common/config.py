@@ -15,6 +15,7 @@ import difflib
 import math
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,23 +26,43 @@ class ConfigError(ValueError):
     """A configuration problem, described in one line."""
 
 
-def _fmt_allowed(meta: dict[str, Any], typ: Any) -> str:
+#: the one vocabulary of bounds, of config keys (``param``) and fault parameters alike:
+#: ``min`` <= v, ``gt`` < v, v < ``lt``, v <= ``max``
+BOUNDS = ("min", "max", "gt", "lt")
+
+
+def out_of_bounds(value: Any, bounds: Mapping[str, Any]) -> bool:
+    """``value`` breaks one of ``bounds`` (keys of BOUNDS; ``choices`` too)."""
+    return bool(
+        ("choices" in bounds and value not in bounds["choices"])
+        or ("min" in bounds and value < bounds["min"])
+        or ("max" in bounds and value > bounds["max"])
+        or ("gt" in bounds and not value > bounds["gt"])
+        or ("lt" in bounds and not value < bounds["lt"])
+    )
+
+
+def describe_bounds(bounds: Mapping[str, Any], type_name: str, unit: str | None = None) -> str:
+    """What ``bounds`` allow, as the one-line errors and the references say it."""
     parts = []
-    if "choices" in meta:
-        parts.append("one of " + ", ".join(map(str, meta["choices"])))
-    if "gt" in meta:
-        parts.append(f"> {meta['gt']}")
-    if "min" in meta:
-        parts.append(f">= {meta['min']}")
-    if "lt" in meta:
-        parts.append(f"< {meta['lt']}")
-    if "max" in meta:
-        parts.append(f"<= {meta['max']}")
-    desc = " and ".join(parts) if parts else _type_name(typ)
-    if parts and "choices" not in meta:
-        desc = f"{_type_name(typ)} {desc}"
-    unit = meta.get("unit")
+    if "choices" in bounds:
+        parts.append("one of " + ", ".join(map(str, bounds["choices"])))
+    if "gt" in bounds:
+        parts.append(f"> {bounds['gt']}")
+    if "min" in bounds:
+        parts.append(f">= {bounds['min']}")
+    if "lt" in bounds:
+        parts.append(f"< {bounds['lt']}")
+    if "max" in bounds:
+        parts.append(f"<= {bounds['max']}")
+    desc = " and ".join(parts) if parts else type_name
+    if parts and "choices" not in bounds:
+        desc = f"{type_name} {desc}"
     return f"{desc} ({unit})" if unit else desc
+
+
+def _fmt_allowed(meta: dict[str, Any], typ: Any) -> str:
+    return describe_bounds(meta, _type_name(typ), meta.get("unit"))
 
 
 def _type_name(typ: Any) -> str:
@@ -103,19 +124,28 @@ def _coerce(value: Any, typ: Any, key: str, meta: dict[str, Any]) -> Any:
 
 
 def _check_range(value: Any, typ: Any, key: str, meta: dict[str, Any]) -> None:
-    bad = (
-        ("choices" in meta and value not in meta["choices"])
-        or ("min" in meta and value < meta["min"])
-        or ("max" in meta and value > meta["max"])
-        or ("gt" in meta and not value > meta["gt"])
-        or ("lt" in meta and not value < meta["lt"])
-    )
-    if bad:
+    if out_of_bounds(value, meta):
         raise ConfigError(f"{key}: {value!r} is out of range (allowed: {_fmt_allowed(meta, typ)})")
 
 
 def _keys(cls: type) -> str:
     return ", ".join(f.name for f in dataclasses.fields(cls))
+
+
+def renamed(cls: type) -> dict[str, str]:
+    """A config class's old keys and their new names (its ``RENAMED``): a new name without a
+    dot is a key of the same section, one with dots a key from the config's root."""
+    r: dict[str, str] = getattr(cls, "RENAMED", {})
+    return r
+
+
+def _refuse_renamed(cls: type, name: str, key: str, prefix: str) -> None:
+    """An old key is refused with one line naming its new name."""
+    new = renamed(cls).get(name)
+    if new is None:
+        return
+    full = new if "." in new else (f"{prefix}.{new}" if prefix else new)
+    raise ConfigError(f"{key}: renamed (allowed: {full}, the same value)")
 
 
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
@@ -128,6 +158,7 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     for k in data:
         if k not in fields:
             key = f"{prefix}.{k}" if prefix else str(k)
+            _refuse_renamed(cls, str(k), key, prefix)
             near = difflib.get_close_matches(str(k), fields.keys(), n=1)
             hint = f"; did you mean '{near[0]}'?" if near else ""
             raise ConfigError(f"{key}: unknown key (allowed: {', '.join(fields)}){hint}")
@@ -185,11 +216,13 @@ def load(cls: type, path: str | Path | None) -> Any:
         raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
 
-def override(obj: Any, dotted: str, raw: str) -> Any:
-    """Return a copy of config ``obj`` with ``dotted`` key set from the YAML scalar ``raw``."""
+def override(obj: Any, dotted: str, raw: str, _prefix: str = "") -> Any:
+    """Return a copy of config ``obj`` with ``dotted`` key set from the YAML scalar ``raw``
+    (``_prefix``: where ``obj`` sits in the config, for the messages)."""
     head, _, rest = dotted.partition(".")
     fields = {f.name: f for f in dataclasses.fields(obj)}
     if head not in fields:
+        _refuse_renamed(type(obj), head, dotted, _prefix)
         near = difflib.get_close_matches(head, fields.keys(), n=1)
         hint = f"; did you mean '{near[0]}'?" if near else ""
         raise ConfigError(f"{dotted}: unknown key (allowed: {', '.join(fields)}){hint}")
@@ -203,7 +236,9 @@ def override(obj: Any, dotted: str, raw: str) -> Any:
                 return dataclasses.replace(obj, **{head: new})
             raise ConfigError(f"{dotted}: '{head}' has no sub-keys")
         try:
-            return dataclasses.replace(obj, **{head: override(cur, rest, raw)})
+            return dataclasses.replace(
+                obj, **{head: override(cur, rest, raw, f"{_prefix}.{head}" if _prefix else head)}
+            )
         except ConfigError as exc:
             raise ConfigError(f"{head}.{exc}") from None
     try:

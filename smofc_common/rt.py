@@ -1,4 +1,5 @@
-"""Real-time process settings, each applied when permitted, else one warning."""
+"""Real-time process settings (the ``realtime:`` section of both programs' configs), each
+applied when permitted, else one warning."""
 
 from __future__ import annotations
 
@@ -6,11 +7,34 @@ import ctypes
 import gc
 import logging
 import os
+from dataclasses import dataclass
+
+from smofc_common.config import param
 
 log = logging.getLogger("smofc.rt")
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 _PR_SET_TIMERSLACK = 29
+#: the kernel's default timer slack, ns
+KERNEL_TIMER_SLACK_NS = 50_000
+
+
+@dataclass
+class RealtimeConfig:
+    """``realtime:``, the same for the daemon and the drive."""
+
+    # 0: normal scheduling, the measured best on our 2-vCPU VM (docs: Performance)
+    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling)", min=0, max=99)
+    # another process's start-up burst must not starve the loop
+    nice: int = param(-10, "", "CFS nice value under normal scheduling", min=-20, max=19)
+    cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when one polls")
+    lock_memory: bool = param(False, doc="mlockall")
+    timer_slack_ns: int = param(1000, "ns", "the process's timer slack (the kernel's default: 50000)",
+                                min=1, max=10_000_000)
+
+    def apply(self) -> list[str]:
+        """Apply these settings to this process; one warning per setting not applied."""
+        return apply_realtime(self.priority, self.cpus or None, self.lock_memory, self.timer_slack_ns, nice=self.nice)
 
 
 def apply_realtime(priority: int = 0, cpus: list[int] | None = None, lock_memory: bool = False,

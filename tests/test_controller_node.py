@@ -32,7 +32,7 @@ def test_running_after_start_ticks_good_samples_and_enabled_only_then():
     cmd = h.tick()  # the 51st good sample
     assert h.node.state == RUNNING and cmd["enable"] == 1
     assert [tr[2:4] for tr in h.node.transitions] == [("INIT", "WAIT_DRIVE"), ("WAIT_DRIVE", "RUNNING")]
-    assert abs(h.node.stats()["supervision"]["wait_drive_max_s"] - cfg.loop.start_ticks * cfg.core.period) < 1e-9
+    assert abs(h.node.stats()["supervision"]["wait_drive_max_s"] - cfg.loop.start_ticks * cfg.core.period_s) < 1e-9
 
 
 def test_missing_limit_consecutive_missing_samples_stop_the_motor_and_fewer_do_not():
@@ -63,17 +63,17 @@ def test_a_blackout_shorter_than_missing_limit_is_ridden_through_on_the_last_com
     detected, and the true speed stays within the README's 10 rpm of the reference. The
     physics: 18 ms at the held voltage moves this motor by at most the reference's ramp
     (50 rpm/s, 0.9 rpm) plus what the load and friction do meanwhile. The default limit is
-    at least the drive's own watchdog (cmd_timeout 20 ms, 10 ticks): the controller does
+    at least the drive's own watchdog (cmd_timeout_s 20 ms, 10 ticks): the controller does
     not give up before the drive would."""
     cfg = DaemonConfig()
-    assert cfg.loop.missing_limit * cfg.core.period >= DriveConfig().drive.cmd_timeout - 1e-9
+    assert cfg.loop.missing_limit * cfg.core.period_s >= DriveConfig().drive.cmd_timeout_s - 1e-9
     h = NodeHarness(cfg)
     _running(h)
     k0, gap = h.k, cfg.loop.missing_limit - 1
     held, err = [], []
-    while h.k - k0 < int((at_s + 1.0) / cfg.core.period):
-        t = (h.k - k0) * cfg.core.period
-        blind = at_s <= t < at_s + gap * cfg.core.period
+    while h.k - k0 < int((at_s + 1.0) / cfg.core.period_s):
+        t = (h.k - k0) * cfg.core.period_s
+        blind = at_s <= t < at_s + gap * cfg.core.period_s
         cmd = h.tick(speed=None if blind else "plant")
         if blind:
             held.append(cmd["voltage"])
@@ -104,12 +104,12 @@ def test_a_silent_drive_heartbeat_stops_after_the_timeout_to_the_tick():
     h.tick(heartbeat=True)
     t_hb = h.t_ns - h.period_ns
     # samples keep coming, the heartbeat does not: SAFE_STOP at the first tick whose window
-    # closes more than drive_heartbeat_timeout after it (the window closes 1 ms after SYNC)
+    # closes more than drive_heartbeat_timeout_s after it (the window closes 1 ms after SYNC)
     while h.node.state == RUNNING:
         h.tick(heartbeat=False)
     t_stop = h.t_ns - h.period_ns + 1_000_000
     assert h.node.reason == R_HB_LOST
-    assert 0 < (t_stop - t_hb) / 1e9 - cfg.loop.drive_heartbeat_timeout <= cfg.core.period
+    assert 0 < (t_stop - t_hb) / 1e9 - cfg.loop.drive_heartbeat_timeout_s <= cfg.core.period_s
 
 
 def test_a_latched_drive_is_not_fought_and_its_watchdog_is_acknowledged_on_clear():
@@ -194,13 +194,13 @@ def test_a_transient_stop_recovers_by_itself_start_ticks_after_it_and_a_second_o
     n = h.run_until(lambda node: node.state == RUNNING, 500)
     assert n == cfg.loop.start_ticks + 1  # the first good tick after the stop is tick 1 of them
     t_recovered = h.t_ns
-    # a second stop 1 s later (< recover_holdoff): latched, said once
+    # a second stop 1 s later (< recover_holdoff_s): latched, said once
     for _ in range(500):
         h.tick()
     caplog.clear()
     for _ in range(cfg.loop.missing_limit):
         h.tick(speed=None)
-    assert (h.t_ns - t_recovered) / 1e9 < cfg.loop.recover_holdoff
+    assert (h.t_ns - t_recovered) / 1e9 < cfg.loop.recover_holdoff_s
     for _ in range(2000):
         h.tick()
     assert h.node.state == SAFE_STOP and h.node.latched and _last(h, "CTRL_HEARTBEAT")["latched"] == 1
@@ -209,7 +209,7 @@ def test_a_transient_stop_recovers_by_itself_start_ticks_after_it_and_a_second_o
     h.tick(extra=[("CTRL_COMMAND", dict(command=1, target=0))])
     assert h.run_until(lambda node: node.state == RUNNING, 500) < 500
     # after an operator's restart a stop is transient again once the hold-off is over
-    for _ in range(int(cfg.loop.recover_holdoff / cfg.core.period) + 10):
+    for _ in range(int(cfg.loop.recover_holdoff_s / cfg.core.period_s) + 10):
         h.tick()
     for _ in range(cfg.loop.missing_limit):
         h.tick(speed=None)
@@ -380,7 +380,7 @@ def test_the_restart_is_bumpless_no_speed_step_and_no_detection_from_it():
     cfg.core.fdi.policy = "paper"  # follows single samples: any restart transient shows
     h = NodeHarness(cfg)
     _running(h)
-    for _ in range(int(4.0 / cfg.core.period)):  # the 2 s ramp and 2 s at 100 rpm
+    for _ in range(int(4.0 / cfg.core.period_s)):  # the 2 s ramp and 2 s at 100 rpm
         h.tick()
     assert h.node.counters.detections == 0
     for _ in range(cfg.loop.missing_limit):
@@ -396,7 +396,7 @@ def test_the_restart_is_bumpless_no_speed_step_and_no_detection_from_it():
     # restart may still see while the current builds up
     dip = stopped[-6] - stopped[-1]
     speeds = []
-    for _ in range(int(2.0 / cfg.core.period)):
+    for _ in range(int(2.0 / cfg.core.period_s)):
         h.tick()
         speeds.append(h.io.plant.state.w * 60 / (2 * math.pi))
     assert h.node.counters.detections == 0
@@ -483,7 +483,7 @@ def test_a_detection_survives_a_safe_stop_and_its_automatic_recovery():
     on the estimate from its first tick (the stop cleared nothing) and the motor is held
     near the reference, never driven by the reading of 0 rpm. Found by the soak, where
     the restart trusted the sensor again and re-detected it 52 samples later."""
-    cfg = from_dict(DaemonConfig, {"loop": {"auto_recover": True, "recover_holdoff": 0.0}})
+    cfg = from_dict(DaemonConfig, {"loop": {"auto_recover": True, "recover_holdoff_s": 0.0}})
     h = NodeHarness(cfg)
     _running(h)
     for _ in range(2000):  # past the ramp and the commissioning window

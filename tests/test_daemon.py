@@ -20,12 +20,12 @@ from tests.support.stack import SAFE_STOP, start_daemon, start_drive, wait_runni
 #: (scripts/bench/stretch.py), and the test process itself reads every frame. Tests that
 #: are not about the limits give the stack a 100 ms drive watchdog; the daemon runs its
 #: defaults (missing_limit 10 samples), and the limits themselves are tested with the
-#: drive's default too (cmd_timeout 20 ms) in the kill tests below.
+#: drive's default too (cmd_timeout_s 20 ms) in the kill tests below.
 
 
 @pytest.fixture
 def stack(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
@@ -107,7 +107,7 @@ def test_incipient_fault_is_detected_and_tracking_continues(stack, channel):
 
 @pytest.fixture
 def strict_stack(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.02}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.02}})
     daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
@@ -144,7 +144,7 @@ def test_daemon_killed_leaves_the_drive_at_0_v(strict_stack):
     drive, daemon, node = strict_stack
     os.kill(daemon.pid, signal.SIGKILL)
     daemon.wait()
-    time.sleep(0.03)  # > cmd_timeout (20 ms)
+    time.sleep(0.03)  # > cmd_timeout_s (20 ms)
     s = node.run_sync(0.02, send_cmd=lambda k: False, counter0=40000)
     volts = [x.frames["DRIVE_CURRENT"]["voltage_applied"] for x in s if "DRIVE_CURRENT" in x.frames]
     assert volts and all(v == 0.0 for v in volts)
@@ -251,10 +251,10 @@ def test_low_latency_profile_configs_load_and_differ_where_they_say():
     from smofc_daemon.daemon.config import DaemonConfig
 
     d = load(DaemonConfig, "configs/lowlatency.yaml")
-    assert (d.loop.wake_early, d.loop.spin_wait, d.realtime.cpus) == (0.0003, True, [1])
+    assert (d.loop.wake_early_s, d.loop.spin_wait, d.realtime.cpus) == (0.0003, True, [1])
     dr = load(DriveConfig, "configs/drive-lowlatency.yaml")
-    assert (dr.drive.cpus, dr.drive.spin_us) == ([0], 300.0)
-    assert set(d.realtime.cpus).isdisjoint(dr.drive.cpus)  # pinned apart: both poll
+    assert (dr.realtime.cpus, dr.drive.spin_us) == ([0], 300.0)
+    assert set(d.realtime.cpus).isdisjoint(dr.realtime.cpus)  # pinned apart: both poll
 
 
 def test_speed_ref_changes_the_running_reference(stack, channel):
@@ -271,7 +271,7 @@ def test_speed_ref_changes_the_running_reference(stack, channel):
 
 
 def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel, {"security": {"accept_remote_reference": False}})
     with node:
         wait_running(node, daemon)
@@ -290,10 +290,10 @@ def test_the_period_is_configuration_1_and_2_khz(bus_env, channel, procs, tmp_pa
     often the drive's answers make the shorter window is timing (scripts/bench/
     loop_timing.py), so supervision by missing samples is relaxed here; the control
     quality at these rates is checked in lockstep (tests/test_sim.py)."""
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel, {
-        "core": {"period": period},
-        "loop": {"collect_window": 0.6 * period, "missing_limit": 1000, "start_ticks": 5}})
+        "core": {"period_s": period},
+        "loop": {"collect_window_s": 0.6 * period, "missing_limit": 1000, "start_ticks": 5}})
     with node:
         wait_running(node, daemon)
         syncs, cmds, truth = [], set(), []

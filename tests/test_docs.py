@@ -30,8 +30,9 @@ def test_the_generated_references_are_the_code_s_and_a_stale_one_is_named(tmp_pa
     assert r.returncode == 0, r.stderr
     tree = _copy_tree(tmp_path)
     cfg = tree / "smofc_daemon" / "core" / "config.py"
-    cfg.write_text(cfg.read_text().replace('param(8.0, "rpm", "absolute threshold', 'param(9.0, "rpm", "absolute '
-                                                                                    'threshold'))
+    old = 'param(8.0, "rpm", "the base threshold'
+    assert old in cfg.read_text()  # the mutation below changes a default, not nothing
+    cfg.write_text(cfg.read_text().replace(old, 'param(9.0, "rpm", "the base threshold'))
     r = subprocess.run([sys.executable, "scripts/gen_docs.py", "--check"], cwd=tree, capture_output=True, text=True)
     assert r.returncode == 1 and "docs/reference/config.md" in r.stderr, r.stderr
     # the key, its default and unit as the reader sees them

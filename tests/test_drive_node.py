@@ -32,9 +32,9 @@ def cycle(node: DriveNode, k: int, t: float, v: float | None, enable: int = 1):
 
 
 def test_watchdog_at_the_default_20_ms():
-    """0 V within cmd_timeout + one period of the last command, latched (the issue)."""
+    """0 V within cmd_timeout_s + one period of the last command, latched (the issue)."""
     node = DriveNode(DriveConfig())
-    assert node.cfg.drive.cmd_timeout == 0.02
+    assert node.cfg.drive.cmd_timeout_s == 0.02
     t_last = None
     for k in range(100):
         cycle(node, k, k * 0.002, 3.0)
@@ -227,7 +227,7 @@ def test_look_ahead_waits_for_the_cycles_command_and_stops_at_the_watchdog():
     node.handle(C.encode("SYNC", counter=50), 0.1)
     node.advance_idle(0.1019)
     assert node.plant.state.t <= 0.1019 - 0.001 + 1e-9
-    # no command for cmd_timeout: the look-ahead never integrates the old voltage past
+    # no command for cmd_timeout_s: the look-ahead never integrates the old voltage past
     # the expiry (the watchdog cuts at its own time, exactly)
     t_last = 49 * 0.002 + 3e-4
     node.advance_idle(0.5)

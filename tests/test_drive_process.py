@@ -61,14 +61,14 @@ def test_open_loop_steady_speed_over_the_bus(bus_env, channel, procs, tmp_path):
 
 
 def test_watchdog_zeroes_the_voltage_and_latches(bus_env, channel, procs, tmp_path):
-    """cmd_timeout 60 ms here (30 periods): the test's own Python loop must not trip it
+    """cmd_timeout_s 60 ms here (30 periods): the test's own Python loop must not trip it
     while commanding; the 20 ms default is checked with exact times in test_drive_node."""
-    p, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.06}})
+    p, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.06}})
     n_on = 250
     with node:
         samples = node.run_sync(1.0, voltage=lambda k, s: 3.0, send_cmd=lambda k: k < n_on)
         after = [s.frames["DRIVE_CURRENT"]["voltage_applied"] for s in samples[n_on:] if "DRIVE_CURRENT" in s.frames]
-        # cmd_timeout = 30 periods: at most 30 (+1 for the SYNC in flight) samples after
+        # cmd_timeout_s = 30 periods: at most 30 (+1 for the SYNC in flight) samples after
         # the last command may still show the held voltage, then 0 V for good. SYNCs
         # never come faster than one a period, so a count is a time bound.
         live = [k for k, v in enumerate(after) if v != 0.0]
@@ -325,7 +325,7 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
                                  "thermal, scale, substep_us); did you mean 'motor'?"),
         ("plant:\n  motor:\n    R: fast\n", "plant.motor.R: 'fast' is not allowed (allowed: a number > 0 (ohm))"),
         ("plant:\n  motor:\n    R: -1\n", "plant.motor.R: -1.0 is out of range (allowed: a number > 0 (ohm))"),
-        ("drive:\n  cmd_timeout: 0\n", "drive.cmd_timeout: 0.0 is out of range"),
+        ("drive:\n  cmd_timeout_s: 0\n", "drive.cmd_timeout_s: 0.0 is out of range"),
         ("sensors:\n  adc_bits: 4\n", "sensors.adc_bits: 4 is out of range (allowed: an integer >= 8 and <= 24 (bit))"),
         ("plant: [1, 2\n", "invalid YAML at line"),
         ("drive:\n  allow_fault_injection: maybe\n", "drive.allow_fault_injection: 'maybe' is not allowed (allowed: "
@@ -333,6 +333,11 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
         ("plant:\n  loads:\n    - {kind: kick}\n", "plant.loads[0].kind: 'kick' is out of range (allowed: one of step, "
                                                    "pulse, periodic)"),
         ("can:\n  channel: x\n", "can.interface: None is not allowed"),
+        # an old name is refused naming the new one (realtime: the daemon's shape)
+        ("drive:\n  realtime_priority: 70\n", "drive.realtime_priority: renamed (allowed: realtime.priority"),
+        ("drive:\n  cmd_timeout: 0.02\n", "drive.cmd_timeout: renamed (allowed: drive.cmd_timeout_s"),
+        ("plant:\n  amplifier:\n    v_max: 24\n", "plant.amplifier.v_max: renamed (allowed: "
+                                                   "plant.amplifier.max_voltage_v"),
     ],
 )
 def test_config_errors_are_one_line_and_exit_2(tmp_path, yaml_text, needle):

@@ -231,8 +231,8 @@ def test_every_cascade_tracks_a_ramp_and_saturates_cleanly(cls):
     for _ in range(500):
         c.output(1000.0, 0.0, 0.0, 0.0)
         c.update()
-    assert c.i_ref == pytest.approx(m.i_max)
-    assert abs(c.v) <= m.v_max
+    assert c.i_ref == pytest.approx(m.max_current_a)
+    assert abs(c.v) <= m.max_voltage_v
 
 
 @pytest.mark.parametrize("kind", ["itsm", "pi", "smc"])
@@ -245,7 +245,7 @@ def test_full_cascade_on_the_plant_current_follows_its_reference(kind):
 
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
                               loads=[LoadEvent(kind="step", magnitude=0.02)]))
-    m = ModelParams(command_delay=0.0)
+    m = ModelParams(command_delay_s=0.0)
     c = {"itsm": ItsmCascade, "pi": PiCascade, "smc": SmcCascade}[kind](m, ControllerConfig(kind=kind), H)
     w_ref = 100 / (60 / (2 * math.pi))
     for _ in range(int(3.0 / H)):
@@ -274,7 +274,7 @@ def test_at_ten_times_the_design_period_the_current_loop_settles_instead_of_alte
     h = 0.02
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
                               loads=[LoadEvent(kind="step", magnitude=0.02)]))
-    m = ModelParams(command_delay=0.0)
+    m = ModelParams(command_delay_s=0.0)
     c = {"itsm": ItsmCascade, "pi": PiCascade}[kind](m, ControllerConfig(kind=kind), h)
     w_ref = 100 / (60 / (2 * math.pi))
     err, rpm = [], []
@@ -330,7 +330,7 @@ def _saturate_then_release(kind: str, w_first_rpm: float, seconds: float):
     from hw.plant import FrictionParams, Plant, PlantParams, ThermalParams
 
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[], thermal=ThermalParams(enabled=False)))
-    m = ModelParams(command_delay=0.0)
+    m = ModelParams(command_delay_s=0.0)
     c = {"itsm": ItsmCascade, "pi": PiCascade}[kind](m, ControllerConfig(kind=kind), H)
     names = ("I_ew", "I_sw", "I_ei", "I_si") if kind == "itsm" else ("I_w", "I_i")
     rad = 2 * math.pi / 60

@@ -107,7 +107,7 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
     (the median of 24 1 s windows each, after the first 6 s) at most 1.2x the true
     model's; then a disconnect is detected within 2 samples."""
     f = draw(1)
-    drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {**plant_config(f), "drive": {"cmd_timeout_s": 0.1}})
     with node:
         # the config given to identify goes into identified.yaml under the identified core
         # keys: its 50 missing samples (100 ms, the drive's watchdog) let the two 30 s runs
@@ -152,7 +152,7 @@ def test_the_identified_configuration_runs_the_loop_as_the_true_one(bus_env, cha
 
 
 def test_identify_with_the_daemon_running_is_refused_and_sends_nothing(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel, {"loop": {"missing_limit": 10}})
     with node:
         wait_running(node, daemon)

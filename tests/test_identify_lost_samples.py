@@ -36,7 +36,7 @@ def run(seed: int, loss: float, max_run: int = 4):
     error it raised, the largest measured |current| A)."""
     f = draw(seed)
     drive = from_dict(DriveConfig, {**plant_config(f), "plant": {**plant_config(f)["plant"], "substep_us": 500.0},
-                                    "sensors": {"seed": seed, "speed_window": H}})
+                                    "sensors": {"seed": seed, "speed_window_s": H}})
     from hw.drive_io import DriveIO
 
     io = DriveIO(drive)

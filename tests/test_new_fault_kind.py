@@ -23,8 +23,8 @@ pytestmark = pytest.mark.lockstep
 ROW = '''    "square": KindSpec("square-wave offset: +magnitude, then -magnitude, each half_period long",
                        lambda f, ctx: (lambda t, w, m=f.params["magnitude"], hp=f.params["half_period"], t0=f.start:
                                        w + (m if int((t - t0) // hp) % 2 == 0 else -m)),
-                       (ParamSpec("magnitude", "rpm", "offset", -1e5, 1e5, default=20.0),
-                        ParamSpec("half_period", "s", "half period", 0.0, 1e4, lo_open=True, default=0.5))),
+                       (ParamSpec("magnitude", "rpm", "offset", min=-1e5, max=1e5, default=20.0),
+                        ParamSpec("half_period", "s", "half period", gt=0.0, max=1e4, default=0.5))),
 '''
 
 #: the drive's side in the copy: FAULT_INJECT frames for the new kind through the codec,

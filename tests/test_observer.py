@@ -102,7 +102,7 @@ def test_gain_check_names_the_gain_and_the_bound():
 def test_command_delay_is_modelled():
     """The old voltage holds for command_delay into the step: an observer told so is
     exact where one that assumes a whole-step hold is biased."""
-    m = ModelParams(command_delay=0.0005)
+    m = ModelParams(command_delay_s=0.0005)
     w0 = 50 / RPM
     cfg = ObserverConfig(acceleration_feedforward=False)
     aware, naive = SuperTwistingObserver(m, cfg, H), SuperTwistingObserver(m, cfg, H)

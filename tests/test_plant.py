@@ -67,7 +67,7 @@ def test_step_response_matches_an_independent_integration(substep_us):
     """The exact-ZOH sub-steps agree with RK4 at 5 us to 1e-6 of the final value:
     with no nonlinear torque the ZOH solution is exact, whatever the sub-step.
     (The current limit is raised out of the way: a 6 V step draws 5.9 A at first.)"""
-    p = linear_plant(substep_us=substep_us, amplifier=AmplifierParams(i_max=50.0))
+    p = linear_plant(substep_us=substep_us, amplifier=AmplifierParams(max_current_a=50.0))
     ref = _rk4_reference(p.p.motor, 6.0, 0.5)
     w_final, i_peak = ref[-1][1], max(abs(x[0]) for x in ref)
     for i_ref, w_ref in ref:
@@ -87,7 +87,7 @@ def test_current_limit_and_voltage_rails():
     p2 = linear_plant()
     p2.advance(40.0, 0.01)
     assert p2.voltage_saturated and p2.voltage_applied <= 24.0
-    p3 = linear_plant(amplifier=AmplifierParams(i_max=50.0))
+    p3 = linear_plant(amplifier=AmplifierParams(max_current_a=50.0))
     p3.advance(5.0, 0.01)
     assert not p3.voltage_saturated and not p3.current_limited
     assert p3.voltage_applied == pytest.approx(5.0)

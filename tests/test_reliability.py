@@ -75,20 +75,20 @@ def test_any_plausible_sample_sequence_gives_a_finite_bounded_command(samples):
     cfg = CoreConfig()
     core = ControlCore(cfg)
     for k, (w_rpm, i) in enumerate(samples):
-        out = core.step(k * cfg.period, w_rpm / RPM_PER_RAD_S, i)
+        out = core.step(k * cfg.period_s, w_rpm / RPM_PER_RAD_S, i)
         assert out.finite and math.isfinite(out.V)
-        assert abs(out.V) <= cfg.model.v_max + 1e-9
+        assert abs(out.V) <= cfg.model.max_voltage_v + 1e-9
         core.update()
 
 
 # ------------------------------------------------------------- the live stack
-GATES_CLOSED_DRIVE = {"drive": {"cmd_timeout": 0.1, "allow_fault_injection": False, "accept_remote_commands": False}}
+GATES_CLOSED_DRIVE = {"drive": {"cmd_timeout_s": 0.1, "allow_fault_injection": False, "accept_remote_commands": False}}
 GATES_CLOSED_DAEMON = {"loop": {"missing_limit": 10, "auto_recover": True},
                        "security": {"accept_remote_reference": False, "accept_remote_commands": False}}
 
 
 def start_stack(procs, tmp_path, channel, drive_extra, daemon_extra):
-    cfg_d = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout": 0.5}}
+    cfg_d = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout_s": 0.5}}
     for k, v in drive_extra.items():
         cfg_d[k] = {**cfg_d.get(k, {}), **v}
     path = write_config(tmp_path, "drive.yaml", cfg_d)
@@ -221,7 +221,7 @@ def test_well_formed_gated_commands_in_a_flood_are_all_refused(bus_env, channel,
 
 
 def test_restarted_drive_comes_back_by_itself_with_auto_recover(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel, {"loop": {"missing_limit": 10, "auto_recover": True}})
     with node:
         wait_running(node, daemon)
@@ -234,7 +234,7 @@ def test_restarted_drive_comes_back_by_itself_with_auto_recover(bus_env, channel
 
 
 def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.02}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.02}})
     daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
@@ -255,7 +255,7 @@ def test_restarted_daemon_finds_the_drive_latched_at_0_v_and_enables_it(bus_env,
 
 
 def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel)
     code = "import can, time; b = can.Bus(interface='localbus', channel=%r); time.sleep(60)" % channel
     with node:
@@ -274,7 +274,7 @@ def test_a_peer_that_dies_and_returns_disturbs_nobody(bus_env, channel, procs, t
 
 
 def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_env, channel, procs, tmp_path):
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
@@ -321,7 +321,7 @@ def test_flood_on_ids_nobody_uses_never_reaches_the_loop(bus_env, channel, procs
     loop ticks on through it. What the flood costs the loop's timing is a benchmark
     (scripts/bench/abuse.py: beside the flooder on another channel, same run), not this
     test: the flooder takes a core of two, and this VM's own stalls decide the rest."""
-    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}}, {})
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}}, {})
     node.close()  # the test node would consume them: leave the flood to the stack
     report = tmp_path / "flood.json"
     fz = procs.start([sys.executable, str(ROOT / "scripts" / "fuzz_bus.py"), "--channel", channel, "--frames", "50000",
@@ -347,7 +347,7 @@ def test_stale_samples_flooding_a_used_id_are_counted_and_never_used(bus_env, ch
     sensor with no detection, and the true speed stays on the reference (5 %, the
     tracking bound). ``auto_recover`` rides out a stall of this VM under the load (a
     SAFE_STOP for samples_missing is not what is tested here)."""
-    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}},
+    node, drive, daemon, stats, tj = start_stack(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}},
                                                  {"loop": {"auto_recover": True}})
     node.pump(time.monotonic() + 2.5)  # the 2 s ramp to 100 rpm
     node.clear()
@@ -369,7 +369,7 @@ def test_stale_samples_flooding_a_used_id_are_counted_and_never_used(bus_env, ch
     node.pump(time.monotonic() + 0.5)
     # on the sensor throughout: never on the estimate, and a stop only for samples missing
     # (a stall of this VM under the flood; auto_recover takes it up again unless a second
-    # one latches it within recover_holdoff)
+    # one latches it within recover_holdoff_s)
     hbs = [v for _, v in node.seen["CTRL_HEARTBEAT"]]
     assert hbs and all(v["mode"] != 1 for v in hbs), hbs
     assert all(v["state"] == RUNNING or (v["state"] == SAFE_STOP and v["reason"] == 2) for v in hbs), hbs
@@ -461,6 +461,11 @@ def test_one_minute_soak_loses_nothing_and_grows_nothing(tmp_path):
     ("loop:\n  max_current_a: 0\n", "loop.max_current_a: 0.0 is out of range"),
     ("security:\n  accept_remote_commands: perhaps\n", "security.accept_remote_commands: 'perhaps' is not allowed"),
     ("telemetry:\n  rerun: upload\n", "telemetry.rerun: 'upload' is not allowed"),
+    # every time, current and voltage key ends in its unit: an old name is refused naming the new one
+    ("loop:\n  collect_window: 0.001\n",
+     "loop.collect_window: renamed (allowed: loop.collect_window_s, the same value)"),
+    ("core:\n  period: 0.002\n", "core.period: renamed (allowed: core.period_s"),
+    ("core:\n  model:\n    i_max: 4\n", "core.model.i_max: renamed (allowed: core.model.max_current_a"),
 ])
 def test_daemon_config_errors_of_every_kind_are_one_line_exit_2(tmp_path, yaml_text, needle):
     path = tmp_path / "bad.yaml"

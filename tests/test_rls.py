@@ -74,15 +74,15 @@ def test_tracks_a_drift_with_a_memory_of_about_one_second():
 def test_untrusted_samples_and_small_currents_do_not_move_it():
     rls = ResistanceIdentifier(
         M,
-        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05),
+        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current_a=0.05),
         H,
     )
     moved = run(rls, samples(1.3 * M.R, M.Kb, 200), trusted=False)
     assert not any(moved) and rls.frozen and rls.R == M.R and rls.updates == 0
-    # |i_mid| below min_current: no information on R, no update
+    # |i_mid| below min_current_a: no information on R, no update
     rls = ResistanceIdentifier(
         M,
-        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current=0.05),
+        RlsConfig(enabled=True, identify_kb=False, tracking_forgetting=None, max_rate_per_s=None, min_current_a=0.05),
         H,
     )
     moved = run(rls, samples(1.3 * M.R, M.Kb, 200, i=lambda t: 0.02 * math.sin(9.0 * t)))

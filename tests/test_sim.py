@@ -65,7 +65,7 @@ def test_the_same_core_runs_at_1_and_2_khz(period):
     """The period is configuration (1 kHz and 2 kHz): gains in continuous time,
     observer and controllers discretised with the configured step. Same criteria as at
     500 Hz: detection within 2 samples, dip under 5 % of the reference."""
-    r = sim("abrupt", period=period, duration=14)
+    r = sim("abrupt", period_s=period, duration=14)
     s = r.summary
     assert len(r.signals["mode"]) == round(14 / period)
     assert s["detected_at_s"] is not None and s["detected_at_s"] - 10.0 <= 2 * period + 1e-9
@@ -171,6 +171,10 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         (["abrupt", "--set", "reference.speed_rpm=fast"], "reference.speed_rpm: 'fast' is not allowed"),
         (["abrupt", "--set", "command_delay_us=2500"],
          "command_delay_us: 2500 is out of range (allowed: >= 0 and <= the period, 2000 us)"),
+        # an old name is refused naming the new one, in the short form given and the full one
+        (["abrupt", "--set", "model.v_max=12"], "model.v_max: renamed (allowed: core.model.max_voltage_v"),
+        (["abrupt", "--set", "sensors.speed_window=0.001"],
+         "sensors.speed_window: renamed (allowed: drive.sensors.speed_window_s"),
     ],
 )
 def test_bad_scenario_values_are_one_line_exit_2(tmp_path, args, needle):
@@ -223,12 +227,12 @@ def test_a_scenario_is_the_drive_s_and_the_daemon_s_own_configs(tmp_path):
     assert sc.core == load(DaemonConfig, ROOT / "configs/default.yaml").core
     # what the simulator derives: the seed and a speed window of one period
     dc = sc.drive_config()
-    assert dc.sensors.seed == sc.seed and dc.sensors.speed_window == sc.core.period
+    assert dc.sensors.seed == sc.seed and dc.sensors.speed_window_s == sc.core.period_s
     base = load_scenario("incipient")
     for short, full, value in [("plant.r_scale", "drive.plant.scale.r_scale", 1.2),
-                               ("sensors.speed_noise_rms", "drive.sensors.speed_noise_rms", 2.0),
+                               ("sensors.speed_noise_rms_rpm", "drive.sensors.speed_noise_rms_rpm", 2.0),
                                ("fdi.threshold_rpm", "core.fdi.threshold_rpm", 12.0),
-                               ("period", "core.period", 0.001),
+                               ("period_s", "core.period_s", 0.001),
                                ("fault.slope", "fault.params.slope", 0.7)]:
         assert set_key(base, short, str(value)) == set_key(base, full, str(value)) != base, short
     # a bad value is named by the key as given, in one line

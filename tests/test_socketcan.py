@@ -60,7 +60,7 @@ TOOL_S = 120.0 if GUEST else 30.0
 #: the drive's plant at 20 ms, 1 ms sub-step, 10 % of ticks preceded by 1-3 skipped
 #: cycles, about as often as the guest's loop overruns) keeps it within 80.5-119.6 rpm
 #: (94.0-106.6 without the skips; the simulator at the guest's latency, smofc sim
-#: fault-free --seed N --set core.period=0.02 --set plant.substep_us=1000 --set
+#: fault-free --seed N --set core.period_s=0.02 --set plant.substep_us=1000 --set
 #: command_delay_us=4300, within 10.7 rpm over seeds 1-3)
 TRACK_BOUND_RPM = 29.4 if GUEST else 10.0
 #: on the estimate after an abrupt fault: 5 % at 2 ms (tests/test_daemon.py; the

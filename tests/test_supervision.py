@@ -26,7 +26,7 @@ def _ticks(h: NodeHarness, n: int, **kw) -> None:
 def _scenario() -> NodeHarness:
     """Every cause once, with auto_recover on (the transient ones recover, a second
     within the hold-off latches) and the operator's ones cleared."""
-    h = NodeHarness(from_dict(DaemonConfig, {"loop": {"auto_recover": True, "recover_holdoff": 0.3}}))
+    h = NodeHarness(from_dict(DaemonConfig, {"loop": {"auto_recover": True, "recover_holdoff_s": 0.3}}))
     lp = h.cfg.loop
     _ticks(h, lp.start_ticks + 2)  # init, drive_ready
     _ticks(h, lp.missing_limit, speed=None)  # samples_missing

@@ -25,10 +25,10 @@ def _shipped(name: str, channel: str, extra: dict | None = None) -> dict:
 
 
 def _start(procs, tmp_path, channel, daemon_loop=None):
-    """The shipped drive.yaml and default.yaml (missing_limit 10, cmd_timeout 20 ms), on this
+    """The shipped drive.yaml and default.yaml (missing_limit 10, cmd_timeout_s 20 ms), on this
     test's channel, with ``daemon_loop`` keys changed."""
     dcfg = _shipped("drive.yaml", channel)
-    assert dcfg["drive"]["cmd_timeout"] == 0.02
+    assert dcfg["drive"]["cmd_timeout_s"] == 0.02
     node = BusNode(channel)
     drive = procs.start(SMOFC + ["drive", "--config", str(write_config(tmp_path, "drive.yaml", dcfg))], name="drive")
     assert node.wait_for("DRIVE_HEARTBEAT", 15.0) is not None

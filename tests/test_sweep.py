@@ -152,7 +152,7 @@ def test_the_example_studies_are_valid():
     keys = {frozenset(a.key for a in load_study(str(f)).axes) for f in files}
     # the two the issue asks for: delay over threshold x slope, false alarms over threshold x current noise
     assert frozenset({"fdi.threshold_rpm", "fault.slope"}) in keys
-    assert frozenset({"fdi.threshold_rpm", "sensors.current_noise_rms"}) in keys
+    assert frozenset({"fdi.threshold_rpm", "sensors.current_noise_rms_a"}) in keys
 
 
 BAD = [

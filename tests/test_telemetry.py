@@ -145,7 +145,7 @@ def child_pids(procs, p, want=("telemetry",), timeout=30.0) -> dict:
 def stack_with(procs, tmp_path, channel, telemetry: dict, want=("telemetry",), extra=None):
     """Drive + daemon with ``telemetry``, RUNNING; returns (node, daemon, child pids).
     Use the node in a ``with`` block (it is closed at its end)."""
-    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout": 0.1}})
+    drive, node = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1}})
     daemon = start_daemon_with(procs, tmp_path, channel, telemetry, extra=extra)
     kids = child_pids(procs, daemon, want=want)
     assert all(k in kids for k in want), kids

@@ -8,6 +8,6 @@ preset: paper
 duration: 120
 axes:
   fdi.threshold_rpm: [4, 6, 8, 10]
-  sensors.current_noise_rms: {from: 0.0025, to: 0.02, steps: 4, scale: log}   # A: 2.5, 5 (nominal), 10, 20 mA
+  sensors.current_noise_rms_a: {from: 0.0025, to: 0.02, steps: 4, scale: log}   # A: 2.5, 5 (nominal), 10, 20 mA
 seeds: 5
 metrics: [false_alarms, estimate_rms_rpm]

@@ -8,7 +8,7 @@ run, in this order: bare Python (socket, struct, select; no python-can, no canto
 model), C (``floor_exchange.c``, compiled here with gcc, installed from Debian if
 missing), the stack with its default configs (``smofc drive`` + ``smofc run`` with no
 --config, a private bus directory), then bare Python and C again. The floor runs at the
-stack's default nice value (realtime.nice, drive.nice), so the two see the same scheduler.
+stack's default nice value (realtime.nice of both), so the two see the same scheduler.
 
 Reported for each: ticks, missed windows (the stack: missed samples), overruns, wake-up
 and SYNC -> answers p50/p99/p99.9 (a missing answer counts as the whole window); for the
@@ -51,7 +51,7 @@ from smofc_common.procs import terminate  # noqa: E402
 #: stack moves, so the floor is not flattered by smaller records
 WIRE = struct.Struct("<dIBB")
 SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x180, 0x181, 0x100, 0x7FF
-#: the stack's loop.missing_limit and the drive's cmd_timeout (us), the period (us): read
+#: the stack's loop.missing_limit and the drive's cmd_timeout_s (us), the period (us): read
 #: from their defaults and the arguments in main()
 MISSING_LIMIT = [3]
 CMD_TIMEOUT_US = [20000.0]
@@ -106,7 +106,7 @@ def _summary(rows: list[tuple], kind: str) -> dict:
     over = sum(r[4] for r in rows)
     # What would have stopped the stack's motor, so that the floor says how often the
     # machine alone would have: a run of missing_limit (3) missed windows (the daemon's
-    # samples_missing), or commands further apart than the drive's watchdog (cmd_timeout,
+    # samples_missing), or commands further apart than the drive's watchdog (cmd_timeout_s,
     # 20 ms: the drive latches, the daemon sees drive_latched)
     longest = run = stops = watchdog = 0
     t_prev = None
@@ -246,8 +246,8 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
     dargs = SMOFC + ["drive", "--stats-json", str(sj)]
     rargs = SMOFC + ["run", "--stats-json", str(tj)]
     if period_us != 2000:
-        run_config = {**(run_config or {}), "core": {**(run_config or {}).get("core", {}), "period": period_us / 1e6},
-                      "loop": {**(run_config or {}).get("loop", {}), "collect_window": 0.6 * period_us / 1e6}}
+        run_config = {**(run_config or {}), "core": {**(run_config or {}).get("core", {}), "period_s": period_us / 1e6},
+                      "loop": {**(run_config or {}).get("loop", {}), "collect_window_s": 0.6 * period_us / 1e6}}
     if drive_config:
         p = tmp / f"drive-{tag}.yaml"
         p.write_text(yaml.safe_dump(drive_config))
@@ -386,16 +386,17 @@ def main() -> int:
     if a.floor_seconds is None:
         a.floor_seconds = a.stack_seconds
 
-    from smofc_daemon.daemon.config import DaemonConfig, LoopConfig, RealtimeConfig
+    from smofc_common.rt import RealtimeConfig
+    from smofc_daemon.daemon.config import DaemonConfig, LoopConfig
 
     nice = RealtimeConfig().nice
     from hw.config import DriveSection
 
     MISSING_LIMIT[0] = LoopConfig().missing_limit
-    CMD_TIMEOUT_US[0] = DriveSection().cmd_timeout * 1e6
+    CMD_TIMEOUT_US[0] = DriveSection().cmd_timeout_s * 1e6
     PERIOD_US[0] = a.period_us
     window_us = a.window_us or (
-        int(LoopConfig().collect_window * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us)
+        int(LoopConfig().collect_window_s * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us)
     )
     tmp = Path(tempfile.mkdtemp(prefix="smofc-floor-"))
     nb = None
@@ -404,10 +405,14 @@ def main() -> int:
         nb = subprocess.Popen([sys.executable, str(HERE / "noisy_neighbour.py"), "--procs", str(a.procs), "--mode",
                                a.neighbour, "--seconds", str(total)])
         time.sleep(0.5)
-    out: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "period_us": a.period_us, "window_us": window_us,
-                 "nice": nice, "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
-                 "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period {a.period_us} "
-                                                                                 "us"}
+    out: dict = {
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "period_us": a.period_us,
+        "window_us": window_us,
+        "nice": nice,
+        "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
+        "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period_s {a.period_us} us",
+    }
     drive_cfg, run_cfg = _sets(a.drive_set), _sets(a.run_set)
     out["overrides"] = {"drive": a.drive_set, "run": a.run_set}
     try:

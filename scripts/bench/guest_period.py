@@ -45,11 +45,21 @@ def cpu_s(pid: int) -> float:
 def candidate(period: float, window: float, seconds: float, d: Path, substep_us: float = 200.0,
               drive_extra: dict | None = None) -> dict:
     drive_cfg, ctrl_cfg = d / "drive.yaml", d / "default.yaml"
-    drive_cfg.write_text(yaml.safe_dump(deep_merge(
-        {"can": CAN, "drive": {"cmd_timeout": 0.2, "realtime_priority": 70}, "plant": {"substep_us": substep_us}},
-        drive_extra or {})))
-    ctrl_cfg.write_text(yaml.safe_dump({"can": CAN, "core": {"period": period},
-                                        "loop": {"collect_window": window, "missing_limit": 10},
+    drive_cfg.write_text(
+        yaml.safe_dump(
+            deep_merge(
+                {
+                    "can": CAN,
+                    "drive": {"cmd_timeout_s": 0.2},
+                    "realtime": {"priority": 70},
+                    "plant": {"substep_us": substep_us},
+                },
+                drive_extra or {},
+            )
+        )
+    )
+    ctrl_cfg.write_text(yaml.safe_dump({"can": CAN, "core": {"period_s": period},
+                                        "loop": {"collect_window_s": window, "missing_limit": 10},
                                         "realtime": {"priority": 80}}))
     drive = subprocess.Popen(SMOFC + ["drive", "--config", str(drive_cfg)], stdout=open(d / "drive.log", "w"),
                              stderr=subprocess.STDOUT, cwd=ROOT)

@@ -11,7 +11,7 @@ measures, rather than assumes, what a full commissioning over vcan0 does there:
 
 Each period: the drive (shipped drive.yaml, ``can:`` from configs/can-socketcan.yaml,
 watchdog 10 periods, SCHED_FIFO 70), then ``smofc identify`` on the shipped default
-(``can:`` swapped, ``core.period`` set, SCHED_FIFO 80). Prints JSON: exit code, the
+(``can:`` swapped, ``core.period_s`` set, SCHED_FIFO 80). Prints JSON: exit code, the
 lines it wrote, wall time, and the drive's counters.
 """
 
@@ -44,11 +44,12 @@ def one_period(period: float, can: dict, tmp: Path, timeout: float) -> dict:
     # the guest's drive settings (tests/test_socketcan.py GUEST_TIMING) at its periods;
     # the shipped sub-step and latch at the shipped 2 ms
     slow = period >= 0.01
-    over = {"drive": {"can": can, "drive": {"cmd_timeout": max(0.02, 10 * period), "realtime_priority": 70,
+    over = {"drive": {"can": can, "drive": {"cmd_timeout_s": max(0.02, 10 * period),
                                             "presync_us": 5000.0 if slow else 2000.0},
+                      "realtime": {"priority": 70},
                       "plant": {"substep_us": 1000.0 if slow else 50.0}},
-            "default": {"can": can, "core": {"period": period},
-                        "loop": {"collect_window": 0.6 * period}, "realtime": {"priority": 80}}}
+            "default": {"can": can, "core": {"period_s": period},
+                        "loop": {"collect_window_s": 0.6 * period}, "realtime": {"priority": 80}}}
     paths = {}
     for name in ("drive", "default"):
         data = deep_merge(yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text()), over[name])

@@ -65,9 +65,21 @@ def cyclictest(period_us: int, prio: int, seconds: float) -> dict:
             "max_us": int(mx.group(1)) if mx else None}
 
 
-def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, tag: str,
-          drive_extra: dict | None = None, loop_extra: dict | None = None, rt_extra: dict | None = None,
-          with_drive: bool = True, beside=None, run_sections: dict | None = None) -> dict:
+def stack(
+    seconds: float,
+    prio: int,
+    period: float,
+    window: float,
+    tmp: Path,
+    tag: str,
+    drive_extra: dict | None = None,
+    drive_rt: dict | None = None,
+    loop_extra: dict | None = None,
+    rt_extra: dict | None = None,
+    with_drive: bool = True,
+    beside=None,
+    run_sections: dict | None = None,
+) -> dict:
     """Run drive + daemon for ``seconds``; ``beside(seconds)`` runs meanwhile (cyclictest)."""
     env = os.environ.copy()
     env["SMOFC_BUS_DIR"] = str(tmp / f"bus-{tag}")
@@ -76,7 +88,8 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
         yaml.safe_dump(
             {
                 "can": {"interface": "localbus", "channel": ch},
-                "drive": {"realtime_priority": max(prio - 10, 0), **(drive_extra or {})},
+                "drive": dict(drive_extra or {}),
+                "realtime": {"priority": max(prio - 10, 0), **(drive_rt or {})},
             }
         )
     )
@@ -84,9 +97,9 @@ def stack(seconds: float, prio: int, period: float, window: float, tmp: Path, ta
         yaml.safe_dump(
             {
                 "can": {"interface": "localbus", "channel": ch},
-                "loop": {"missing_limit": 1000, "collect_window": window, **(loop_extra or {})},
+                "loop": {"missing_limit": 1000, "collect_window_s": window, **(loop_extra or {})},
                 "realtime": {"priority": prio, **(rt_extra or {})},
-                "core": {"period": period},
+                "core": {"period_s": period},
                 **(run_sections or {}),
             }
         )
@@ -146,13 +159,23 @@ def main() -> int:
     # the hybrid wait: woken 300 us early and polling to the deadline (the drive polls
     # from 300 us before the SYNC it expects): the tick starts on an awake core
     out["normal_wake_early"] = stack(sec, 0, 0.002, 0.0012, tmp, "early", drive_extra={"spin_us": 300},
-                                     loop_extra={"wake_early": 0.0003})
+                                     loop_extra={"wake_early_s": 0.0003})
     out["normal_wake_early"]["wake_p99_ratio_vs_cyclictest_alone"] = _ratio(
         out["normal_wake_early"]["wake"]["p99_us"], out["normal"]["cyclictest_alone"]["p99_us"])
     # opt-in low-latency profile: both processes pinned apart and polling while a frame
     # is due (no wake-up on either side of the round trip)
-    out["pinned_polling"] = stack(sec, 0, 0.002, 0.0012, tmp, "pinned", drive_extra={"cpus": [0], "spin_us": 300},
-                                  loop_extra={"spin_wait": True, "wake_early": 0.0003}, rt_extra={"cpus": [1]})
+    out["pinned_polling"] = stack(
+        sec,
+        0,
+        0.002,
+        0.0012,
+        tmp,
+        "pinned",
+        drive_extra={"spin_us": 300},
+        drive_rt={"cpus": [0]},
+        loop_extra={"spin_wait": True, "wake_early_s": 0.0003},
+        rt_extra={"cpus": [1]},
+    )
     for hz, period, window in (("1kHz", 0.001, 0.0006), ("2kHz", 0.0005, 0.0003)):
         out[hz] = stack(sec, 0, period, window, tmp, hz)
     out["targets"] = {"wake_p99_ratio_max": 2.0, "exec_p99_us_max": 100, "sync_to_cmd_p99_us_max": 500,

@@ -51,7 +51,7 @@ def run(timing: str, skip: float, burst: int, seed: int, seconds: float) -> dict
     cfg, dcfg = _timing(timing)
     rnd = random.Random(seed)
     h = NodeHarness(cfg, dcfg)
-    period = cfg.core.period
+    period = cfg.core.period_s
     hb_every = max(1, round(0.1 / period))  # the drive's 10 Hz heartbeat
     h.run_until(lambda n: n.state == RUNNING, int(5.0 / period))
     k0, w, skipped = h.k, [], 0

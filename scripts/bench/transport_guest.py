@@ -51,9 +51,9 @@ def one_run(name: str, period: float, seconds: float, tmp: Path) -> dict:
     d = tmp / f"{name}-{time.monotonic_ns()}"
     d.mkdir()
     # at the guest's period, the guest's settings (tests/test_socketcan.py GUEST_TIMING)
-    guest = deep_merge(GUEST_TIMING, {"drive": {"drive": {"cmd_timeout": max(0.02, 10 * period)}},
-                                      "daemon": {"core": {"period": period},
-                                                 "loop": {"collect_window": 0.6 * period}}})
+    guest = deep_merge(GUEST_TIMING, {"drive": {"drive": {"cmd_timeout_s": max(0.02, 10 * period)}},
+                                      "daemon": {"core": {"period_s": period},
+                                                 "loop": {"collect_window_s": 0.6 * period}}})
     paths = {}
     for shipped, role in (("drive.yaml", "drive"), ("default.yaml", "daemon")):
         data = yaml.safe_load((ROOT / "configs" / shipped).read_text())

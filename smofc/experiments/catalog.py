@@ -92,8 +92,8 @@ def experiment_jobs(u: float) -> list[Job]:
         J("incipient_thr4", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 4.0), ("duration", 15.0)),
         J("incipient_thr4_robust", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 4.0), ("fdi.policy", "robust"),
           ("duration", 15.0)),
-        J("incipient_noisy", "incipient", ("fault.u", u), ("sensors.speed_noise_rms", 2.0), ("duration", 15.0)),
-        J("incipient_noisy_robust", "incipient", ("fault.u", u), ("sensors.speed_noise_rms", 2.0),
+        J("incipient_noisy", "incipient", ("fault.u", u), ("sensors.speed_noise_rms_rpm", 2.0), ("duration", 15.0)),
+        J("incipient_noisy_robust", "incipient", ("fault.u", u), ("sensors.speed_noise_rms_rpm", 2.0),
           ("fdi.policy", "robust"), ("duration", 15.0)),
         # 3. incipient Sf 0.7 with the true R 20 % above the model, without / with online R, Fig. 11
         J("r120_fixed", "incipient", ("fault.slope", 0.7), ("fault.u", u), ("plant.r_scale", 1.2), ("duration", 15.0)),

@@ -103,18 +103,17 @@ def write(path: Path, r: dict, figs: dict) -> None:
       f"worst {_f(rv['estimate']['max_abs_rpm'])} rpm (at the corners of the 1,000 rpm/s profile), "
       f"{rv['detections']} false alarm(s). What makes this work is ours, not in the paper's readable text: the "
       "observer's integral state is fed the mechanical model's acceleration from the measured current, so its "
-      "gains need only cover the model error (smofc_daemon/core/observer.py: a fixed gain cannot be quiet at constant "
-      "speed "
-      "and fast in a reversal).\n")
+      "gains need only cover the model error (smofc_daemon/core/observer.py: a fixed gain cannot be quiet at "
+      "constant speed and fast in a reversal).\n")
 
     w("## 6. ITSM against PI and first-order SMC after reconfiguration\n")
     w(f"![controllers]({figs['controllers']})\n")
-    w("| scenario | controller | detection delay (s) | recovery (s) | peak deviation (rpm) | RMS after detection (rpm) "
-      "|")
+    w("| scenario | controller | detection delay (s) | recovery (s) | peak deviation (rpm) "
+      "| RMS after detection (rpm) |")
     w("|---|---|---|---|---|---|")
     for x in m["controllers"]:
-        w(f"| {x['scenario']} | {x['controller'].upper()} | {_f(x['detection_delay_s'])} | {_f(x['recovery_time_s'])} "
-          "| "
+        w(f"| {x['scenario']} | {x['controller'].upper()} | {_f(x['detection_delay_s'])} "
+          f"| {_f(x['recovery_time_s'])} | "
           f"{_f(x['post_fault_peak_deviation_rpm'])} | {_f(x['tracking_rms_after_detection_rpm'])} |")
     w("\nRecovery: from detection until the 0.1 s mean of |true − reference| stays within 2 % of the reference "
       "(— = never within the run). As in the paper, ITSM recovers fastest; the first-order SMC chatters on the "
@@ -147,8 +146,8 @@ def write(path: Path, r: dict, figs: dict) -> None:
       f"(Sf 0.3: {d[('cusum', slopes[0])]['mean_s']:.2f} s against {d[('paper', slopes[0])]['mean_s']:.2f} s; "
       f"Sf {slopes[-1]:.1f}: {d[('cusum', slopes[-1])]['mean_s']:.2f} s against "
       f"{d[('paper', slopes[-1])]['mean_s']:.2f} s) "
-      f"at a false-alarm rate no higher ({far['cusum']['per_hour']:.2f} against {far['paper']['per_hour']:.2f} per "
-      "hour).")
+      f"at a false-alarm rate no higher ({far['cusum']['per_hour']:.2f} against "
+      f"{far['paper']['per_hour']:.2f} per hour).")
     w(f"- **Switching policy.** At 4 rpm the paper's policy switches {i4['detections']} times on one incipient fault, "
       f"ours {i4r['detections']}; with a noisy sensor {n8['detections']} against {n8r['detections']}.")
     w(f"- **Drift robustness.** R rising 30 % over 60 s: with the fixed model {m['drift_fixed']['detections']} false "

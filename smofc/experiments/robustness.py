@@ -296,9 +296,8 @@ def report(plan: Plan, res: dict, figs: list[str], wall: float) -> str:
             for r in plan.profiles:
                 c, cp = res["cells"][f"default/{w}/{r}"], res["cells"][f"paper/{w}/{r}"]
                 lines.append(f"| {w} | {r} | {100 * (c['R_true_end_ohm'] / r0 - 1):+.0f} % | {c['false_alarms']} | "
-                             f"{c['estimate_rms_rpm']:.2f} | {_s(c['abrupt_delay_s'])} | {_s(c['incipient_delay_s'])} "
-                             "| "
-                             f"{cp['false_alarms']} |")
+                             f"{c['estimate_rms_rpm']:.2f} | {_s(c['abrupt_delay_s'])} "
+                             f"| {_s(c['incipient_delay_s'])} | {cp['false_alarms']} |")
     lines += ["", f"![false alarms]({figs[0]})", "", f"![incipient delay]({figs[1]})", "",
               "## Trade-off: false-alarm rate against incipient delay", "",
               f"Each point: the fault-free grid at {plan.sweep_far_s:g} s a cell, and the incipient fault on the "

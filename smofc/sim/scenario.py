@@ -24,7 +24,7 @@ from typing import Any
 from hw.config import DriveConfig
 from hw.faults import FAULT_KINDS, FaultError, FaultSpec, defaults, make_fault
 from hw.plant import ScaleParams
-from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, override, param
+from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, override, param, renamed
 from smofc_daemon.core.config import CoreConfig
 
 #: every parameter name of some fault kind (a typo is an error; another kind's
@@ -77,7 +77,7 @@ class Scenario:
 
     @property
     def period(self) -> float:
-        return self.core.period
+        return self.core.period_s
 
     def validate(self, prefix: str) -> None:
         sub = self.drive.plant.substep_us * 1e-6
@@ -94,7 +94,7 @@ class Scenario:
     def drive_config(self) -> DriveConfig:
         """The drive as simulated: the scenario's seed, and the encoder's speed window
         one control period (as the DS1104's timer latches it)."""
-        sensors = dataclasses.replace(self.drive.sensors, seed=self.seed, speed_window=self.period)
+        sensors = dataclasses.replace(self.drive.sensors, seed=self.seed, speed_window_s=self.period)
         return dataclasses.replace(self.drive, sensors=sensors)
 
 
@@ -102,7 +102,8 @@ class Scenario:
 #: (10x faster than the real-time drive's 50 us; tests/test_sim.py shows both agree).
 SIM_DEFAULTS: dict[str, Any] = {"drive": {"plant": {"substep_us": 500.0}}}
 
-_CORE_SECTIONS = {f.name for f in dataclasses.fields(CoreConfig)}
+#: the core's keys, and its renamed ones (refused naming the new name)
+_CORE_SECTIONS = {f.name for f in dataclasses.fields(CoreConfig)} | set(renamed(CoreConfig))
 _SCALES = {f.name for f in dataclasses.fields(ScaleParams)}
 
 

@@ -118,7 +118,7 @@ class ItsmCascade(_Cascade):
         s = e + g.gamma * self.I_ew
         self._e, self._pe, self.sigma_w = e, pe, s
         u = dw_ref + (m.B / m.J) * w_c + g.gamma * pe + g.k21 * spow(s, 0.5) + g.k22 * self.I_sw
-        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
+        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.max_current_a)
         ei = self.i_ref - i
         pei = spow(ei, gi.beta)
         si = ei + self._gi_s * self.I_ei
@@ -132,7 +132,7 @@ class ItsmCascade(_Cascade):
             + self._k31 * spow(si, 0.5)
             + self._k32 * self.I_si
         )
-        self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
+        self.v, self._sat_v = _clamp(m.L * uv, m.max_voltage_v)
         return self.v
 
     def update(self) -> None:
@@ -163,10 +163,10 @@ class PiCascade(_Cascade):
         p, m = self.cfg.pi, self.m
         e = w_ref - w_c
         self._e, self.sigma_w = e, e
-        self.i_ref, self._sat_i = _clamp(p.kp_w * e + p.ki_w * self.I_w, m.i_max)
+        self.i_ref, self._sat_i = _clamp(p.kp_w * e + p.ki_w * self.I_w, m.max_current_a)
         ei = self.i_ref - i
         self._ei, self.sigma_i = ei, ei
-        self.v, self._sat_v = _clamp(self._kp_i * ei + self._ki_i * self.I_i, m.v_max)
+        self.v, self._sat_v = _clamp(self._kp_i * ei + self._ki_i * self.I_i, m.max_voltage_v)
         return self.v
 
     def update(self) -> None:
@@ -189,11 +189,11 @@ class SmcCascade(_Cascade):
         e = w_ref - w_c
         self.sigma_w = e
         u = dw_ref + (m.B / m.J) * w_c + g.k_w * max(-1.0, min(1.0, e / g.phi_w))
-        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.i_max)
+        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.max_current_a)
         ei = self.i_ref - i
         self.sigma_i = ei
         uv = self.di_ref + (m.R / m.L) * i + (m.Kb / m.L) * w_c + self._k_i * max(-1.0, min(1.0, ei / g.phi_i))
-        self.v, self._sat_v = _clamp(m.L * uv, m.v_max)
+        self.v, self._sat_v = _clamp(m.L * uv, m.max_voltage_v)
         return self.v
 
     def update(self) -> None:

@@ -112,7 +112,7 @@ class CoreInterface(Protocol):
 class ControlCore:
     def __init__(self, cfg: CoreConfig):
         self.cfg = cfg
-        h = cfg.period
+        h = cfg.period_s
         self.h = h
         self.observer = make_observer(cfg.model, cfg.observer, h)
         self.fdi = FaultDetector(cfg.fdi)
@@ -169,7 +169,7 @@ class ControlCore:
              periods: int = 1) -> CoreOutput:
         """One sample: ``w_meas`` rad/s and ``i_meas`` A at time ``t`` s -> the command.
         ``command_delay`` (s): how long after its sample the last command reached the
-        drive, if the caller measured it (the daemon does); else ``model.command_delay``."""
+        drive, if the caller measured it (the daemon does); else ``model.command_delay_s``."""
         # ``periods`` > 1: samples were missed and this one closes that many periods
         # (the last command held throughout); the observer steps over all of it.
         self._h_step = h_step = self.h * max(periods, 1)
@@ -238,7 +238,7 @@ class ControlCore:
             # the adaptive threshold through the model gap
             trusted = out.mode == SENSOR and (self._commissioning or (
                 self.residual_filtered < cfg.rls.freeze_fraction * out.threshold and not self.fdi.evidence))
-            d = min(cfg.model.command_delay, self.h) / self.h
+            d = min(cfg.model.command_delay_s, self.h) / self.h
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
             moved = self.rls.update(out.i, v_avg, self._w_meas, trusted)
         if moved or th is not None:

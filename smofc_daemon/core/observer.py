@@ -127,7 +127,7 @@ class SuperTwistingObserver:
         self.B = model.B
         self.Tc = model.Tc
         self.eps = model.friction_eps
-        self.delay = model.command_delay
+        self.delay = model.command_delay_s
         self.set_electrical(model.R, model.Kb)
         self.i_hat = 0.0
         self.z = 0.0

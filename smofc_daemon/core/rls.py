@@ -61,7 +61,7 @@ class ResistanceIdentifier:
         if i_prev is None or not trusted:
             return False
         i_mid = 0.5 * (i + i_prev)
-        if abs(i_mid) < self.cfg.min_current:
+        if abs(i_mid) < self.cfg.min_current_a:
             return False
         i_g = i_mid * self.g  # the regressor of R_amb
         y = v_held - self.L * (i - i_prev) / self.h

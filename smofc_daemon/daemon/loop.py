@@ -3,7 +3,7 @@
 Per tick k at deadline T_k (CLOCK_MONOTONIC, T_k = T_0 + k period, no drift):
 
 * send SYNC(k); **read**: hand every frame to the node until it has DRIVE_ENCODER and
-  DRIVE_CURRENT carrying k, or until T_k + collect_window;
+  DRIVE_CURRENT carrying k, or until T_k + collect_window_s;
 * **update + write**: the node's VOLTAGE_CMD goes out at once, then its status frames
   and bookkeeping; CTRL_HEARTBEAT / CTRL_TIMING / CTRL_DIAG at 10 Hz;
 * timing (wake-up, read, update, write, execution, period, SYNC -> command), the
@@ -54,8 +54,8 @@ class Daemon:
         self.node = node or ControllerNode(cfg)
         self.node.on_transition = self._on_transition
         self.codec = self.node.codec
-        self.period_ns = int(round(cfg.core.period * 1e9))
-        self.window_ns = int(cfg.loop.collect_window * 1e9)
+        self.period_ns = int(round(cfg.core.period_s * 1e9))
+        self.window_ns = int(cfg.loop.collect_window_s * 1e9)
         self.timing = LoopTiming()
         self.stop_requested = False
         self._ready_sent = False
@@ -195,7 +195,7 @@ class Daemon:
     def _push(self, k: int, wake_us: float) -> None:
         """This tick into the telemetry ring: a few microseconds, never blocks."""
         node = self.node
-        t = k * self.cfg.core.period
+        t = k * self.cfg.core.period_s
         state = node.state
         out = node.out
         tm = self.timing
@@ -215,7 +215,7 @@ class Daemon:
         """Cycles skipped after an overrun: one row each (no sample, no command), so the
         recording's timeline has every period and shows the gap."""
         wall = time.time()
-        h = self.cfg.core.period
+        h = self.cfg.core.period_s
         node = self.node
         gap = (NAN,) * len(RECORD)
         for j in range(min(n, 1000)):
@@ -253,7 +253,7 @@ class Daemon:
         t_start = time.monotonic_ns() + period
         k = 0
         deadline = t_start
-        early = int(self.cfg.loop.wake_early * 1e9)
+        early = int(self.cfg.loop.wake_early_s * 1e9)
         try:
             while not self.stop_requested:
                 if early:

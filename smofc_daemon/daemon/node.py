@@ -96,7 +96,7 @@ class ControllerNode:
         self.codec = codec or Codec(accept=CONSUMED)
         #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
         self.on_transition = on_transition
-        self.period_ns = int(round(cfg.core.period * 1e9))
+        self.period_ns = int(round(cfg.core.period_s * 1e9))
         self.core = core_factory(cfg.core)
         self.counters = Counters()
         self.assembler = Assembler()
@@ -194,7 +194,7 @@ class ControllerNode:
         self.core.restart(self.i_meas, w, on_estimate)
         self._k_last_sample = None
         if restart:
-            t = (k - self._k_start) * self.cfg.core.period
+            t = (k - self._k_start) * self.cfg.core.period_s
             self.core.set_reference(Rejoin(old.reference, w, t, self.cfg.loop.restart_ramp_s))
             if old is not None:
                 self.core.take_winding(old, t)  # the copper stays warm through a stop
@@ -270,7 +270,7 @@ class ControllerNode:
         if self.core.mode != ESTIMATED:
             log.info("clear: nothing to clear (RUNNING on the sensor)")
             return
-        ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period)
+        ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period_s)
         if ev is None:
             self.counters.refused_clears += 1
             self.throttle.warn("clear", "clear refused: the speed sensor is still faulty (%s)", why)
@@ -289,7 +289,7 @@ class ControllerNode:
         try:
             if len(params) > len(names):
                 raise ValueError(f"{len(params)} parameters for {profile}, at most {len(names)}")
-            t_now = (k - self._k_start) * self.cfg.core.period if self.state == RUNNING else 0.0
+            t_now = (k - self._k_start) * self.cfg.core.period_s if self.state == RUNNING else 0.0
             rc = reference_from_params(profile, dict(zip(names, params)), start_s=t_now)
         except ValueError as exc:
             self.throttle.warn("badref", "SPEED_REF ignored: %s", exc)
@@ -332,7 +332,7 @@ class ControllerNode:
         # update
         out = None
         if self.state == RUNNING and have:
-            t = (k - self._k_start) * self.cfg.core.period
+            t = (k - self._k_start) * self.cfg.core.period_s
             # the last command reached the drive this long after its sample: that is how
             # long the previous voltage held into the step the new sample closes
             out = self.core.step(t, self.w_meas_rpm * RAD_S_PER_RPM, self.i_meas, command_delay=self._last_cmd_delay,

@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
 def _run(args) -> int:
     import can
 
-    from smofc_common.rt import apply_realtime, freeze_gc
+    from smofc_common.rt import freeze_gc
     from smofc_common.sdnotify import Notifier
     from smofc_daemon.core.observer import check_gains
     from smofc_daemon.daemon.config import DaemonConfig
@@ -71,11 +71,10 @@ def _run(args) -> int:
         from smofc_daemon.telemetry.process import Telemetry
 
         tc = cfg.telemetry
-        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch, tc.nice, cfg.can_kwargs, tc.sched_idle)
-        telemetry.wait_ready(tc.ready_timeout, stop=lambda: daemon.stop_requested)
+        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch_s, tc.nice, cfg.can_kwargs, tc.sched_idle)
+        telemetry.wait_ready(tc.ready_timeout_s, stop=lambda: daemon.stop_requested)
         daemon.attach_telemetry(telemetry)
-    rt = cfg.realtime
-    apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns, nice=rt.nice)
+    cfg.realtime.apply()
     freeze_gc()
     try:
         return daemon.run()
@@ -87,5 +86,5 @@ def _run(args) -> int:
             import json
             with open(args.stats_json, "w") as f:
                 json.dump({"timing": daemon.timing.summary(), **daemon.stats(),
-                           "ticks": daemon.ticks, "period_s": cfg.core.period,
+                           "ticks": daemon.ticks, "period_s": cfg.core.period_s,
                            "telemetry": telemetry.summary() if telemetry is not None else None}, f, indent=2)

@@ -9,7 +9,7 @@ bit. Inside, SAFE_STOP is three states, which is what makes the rules a table:
 
 - ``RECOVERING``: the cause was transient and ``loop.auto_recover`` is on; RUNNING again by
   itself after ``start_ticks`` good ticks (the recovery is remembered for
-  ``loop.recover_holdoff``);
+  ``loop.recover_holdoff_s``);
 - ``LATCHED``: waits for an operator CLEAR (the wire's ``latched``);
 - ``CLEARED``: an operator CLEAR removed it; RUNNING after ``start_ticks`` good ticks.
 
@@ -67,7 +67,7 @@ class Cause:
 
 CAUSES = {c.reason: c for c in (
     Cause(R_MISSING, False, "`missing_limit` consecutive ticks without both samples (the last command held meanwhile)"),
-    Cause(R_HB_LOST, False, "no DRIVE_HEARTBEAT for `drive_heartbeat_timeout`"),
+    Cause(R_HB_LOST, False, "no DRIVE_HEARTBEAT for `drive_heartbeat_timeout_s`"),
     Cause(R_BUS_LOST, False, "the shell reports the bus lost (bus-off, link down); judged first, it explains the "
                              "missing samples that follow"),
     Cause(R_DRIVE_LATCHED, False, "the drive reports WATCHDOG, ESTOP or FAULT (not fought)",
@@ -99,7 +99,7 @@ RULES: tuple[Rule, ...] = (
          "`missing_limit` ticks in a row without both samples (implausible_samples if any tick of the run "
          "refused implausible ones)"),
     Rule("stop", "heartbeat_lost", ("RUNNING",), STOP, R_HB_LOST, "the drive's heartbeat is older than "
-                                                                   "`drive_heartbeat_timeout`"),
+                                                                   "`drive_heartbeat_timeout_s`"),
     Rule("stop", "drive_latched", ("RUNNING",), STOP, R_DRIVE_LATCHED, "the drive reports WATCHDOG, ESTOP or FAULT"),
     Rule("stop", "drive_latched_itself", STOPPED, LATCHED, R_DRIVE_LATCHED,
          "the drive latched itself (ESTOP, FAULT) while we were stopped: that needs an operator whatever stopped us"),
@@ -112,7 +112,7 @@ RULES: tuple[Rule, ...] = (
          "DISABLED or ENABLED"),
     Rule("start", "recovered", (RECOVERING,), "RUNNING", R_NONE,
          "as drive_ready, counted from the stop, the drive also in WATCHDOG: an automatic recovery, remembered for "
-         "`recover_holdoff`"),
+         "`recover_holdoff_s`"),
     Rule("start", "cleared", (CLEARED,), "RUNNING", R_NONE,
          "as recovered, counted from the CLEAR for an operator's cause"),
     Rule("event", "estop", ALL_STATES, STOP, R_ESTOP, "CTRL_COMMAND ESTOP"),
@@ -180,7 +180,7 @@ class Supervisor:
         restarted drive starts again from 0."""
         if self.drive_hb_ns is not None and self._drive_uptime is not None:
             silent = (now_ns - self.drive_hb_ns) / 1e9
-            if silent <= self.cfg.drive_heartbeat_timeout and \
+            if silent <= self.cfg.drive_heartbeat_timeout_s and \
                     abs(uptime_s - (self._drive_uptime + silent)) > UPTIME_SLACK_S:
                 return False
         self._drive_uptime = uptime_s
@@ -207,7 +207,7 @@ class Supervisor:
             self.missing_in_row += 1
             self.implausible_in_row += implausible
         age = self._hb_age
-        if have and age is not None and age <= self.cfg.drive_heartbeat_timeout and not bus_lost:
+        if have and age is not None and age <= self.cfg.drive_heartbeat_timeout_s and not bus_lost:
             self.good_in_row += 1
         else:
             self.good_in_row = 0
@@ -247,7 +247,7 @@ class Supervisor:
     # --------------------------------------------------------------- guards
     def _hb_live(self) -> bool:
         age = self._hb_age
-        return age is not None and age <= self.cfg.drive_heartbeat_timeout
+        return age is not None and age <= self.cfg.drive_heartbeat_timeout_s
 
     def _on_bus_lost(self) -> bool:
         return self._bus_lost
@@ -257,7 +257,7 @@ class Supervisor:
 
     def _on_heartbeat_lost(self) -> bool:
         age = self._hb_age
-        return age is not None and age > self.cfg.drive_heartbeat_timeout
+        return age is not None and age > self.cfg.drive_heartbeat_timeout_s
 
     def _on_drive_latched(self) -> bool:
         return self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES
@@ -337,10 +337,10 @@ class Supervisor:
         if not self.cfg.auto_recover:
             return "auto_recover off"
         t = self._t_auto_recovered_ns
-        holdoff = self.cfg.recover_holdoff
+        holdoff = self.cfg.recover_holdoff_s
         if t is not None and (self._now_ns - t) / 1e9 < holdoff:
             return (f"a second stop {(self._now_ns - t) / 1e9:.2f} s after an automatic recovery "
-                    f"(loop.recover_holdoff {holdoff:g} s)")
+                    f"(loop.recover_holdoff_s {holdoff:g} s)")
         return ""
 
     def _fire(self, rule: Rule, reason: int) -> None:

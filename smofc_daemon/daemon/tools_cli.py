@@ -39,8 +39,8 @@ def add_parser(sub) -> None:
     p.add_argument("--watch", action="store_true", help="refresh twice a second until Ctrl-C")
     p.add_argument("--json", action="store_true", help="one JSON object: each frame heard, its signals by name, "
                                                        "coded ones (states, modes, reasons) as their names")
-    p.add_argument("--listen", type=float, default=0.4, metavar="S", help="how long to listen per report (default 0.4 "
-                                                                          "s)")
+    p.add_argument("--listen", type=float, default=0.4, metavar="S",
+                   help="how long to listen per report (default 0.4 s)")
     _common(p)
     p.set_defaults(func=_status)
 

@@ -56,8 +56,8 @@ def add_parser(sub) -> None:
 def _limits(args, cfg):
 
     m = cfg.core.model
-    for name, val, hi, why in (("--max-current", args.max_current, m.i_max, "core.model.i_max"),
-                               ("--max-voltage", args.max_voltage, m.v_max, "core.model.v_max"),
+    for name, val, hi, why in (("--max-current", args.max_current, m.max_current_a, "core.model.max_current_a"),
+                               ("--max-voltage", args.max_voltage, m.max_voltage_v, "core.model.max_voltage_v"),
                                ("--max-speed", args.max_speed, cfg.loop.max_speed_rpm, "loop.max_speed_rpm")):
         if not (val > 0.0) or val > hi:
             fail(PROG, f"{name}: {val:g} is out of range (allowed: > 0 and <= {hi:g}, the config's {why})")
@@ -119,7 +119,7 @@ class _Shell:
 def _run(args) -> int:
     import can
 
-    from smofc_common.rt import apply_realtime, freeze_gc
+    from smofc_common.rt import freeze_gc
     from smofc_daemon.daemon.config import DaemonConfig
     from smofc_daemon.daemon.node import CONSUMED
     from smofc_daemon.identify import derive, report
@@ -150,8 +150,7 @@ def _run(args) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    rt = cfg.realtime
-    apply_realtime(rt.priority, rt.cpus or None, rt.lock_memory, rt.timer_slack_ns, nice=rt.nice)
+    cfg.realtime.apply()
     bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED).can_filters(), **cfg.can})
 
     def progress(msg: str) -> None:
@@ -173,7 +172,7 @@ def _run(args) -> int:
         rec = exp.rec.arrays()
         report.save_recording(args.out, rec, exp)
         try:
-            model = analyse(rec, exp.R, exp.V0, cfg.core.period, cfg.core.model.L)
+            model = analyse(rec, exp.R, exp.V0, cfg.core.period_s, cfg.core.model.L)
         except ValueError as exc:
             fail(PROG, f"{exc} (the recording is in {args.out}/recording.npz); the motor is at 0 V", code=1)
         for k in ("R", "L", "Kb", "J", "B", "Tc"):
@@ -197,7 +196,7 @@ def _run(args) -> int:
         if core.failed or shell2.reason or not core.finished:
             fail(PROG, f"closed loop: {core.failed or shell2.reason or 'stopped early'}; the motor is at 0 V, drive "
                        "disabled", code=1)
-        fdi = derive.detector(core.e_rpm(), core.e_f_rpm(), cfg.core.period)
+        fdi = derive.detector(core.e_rpm(), core.e_f_rpm(), cfg.core.period_s)
         out = report.write(args.out, args.config, cfg, model, obs, pi, fdi, limits, motor_s, exp, core,
                            dry_run=args.dry_run)
         progress(f"wrote {', '.join(str(p) for p in out)} ({motor_s:.1f} s of motor time)")

@@ -69,7 +69,7 @@ class Experiments:
 
     def __init__(self, core: CoreConfig, limits: Limits, progress=None):
         self.cfg = core
-        self.h = core.period
+        self.h = core.period_s
         self.limits = limits
         self.progress = progress or (lambda msg: None)
         self.model = core.model  #: the configured model: first guesses only

@@ -140,7 +140,7 @@ def write(out_dir: str, config_path: str | None, cfg, m: Identified, obs: dict, 
         p = out / "identified.yaml"
         p.write_text(identified_yaml(config_path, cfg, core))
         written.append(p)
-    figs = _figures(out, m, stretch.e_rpm(), stretch.e_f_rpm(), cfg.core.period)
+    figs = _figures(out, m, stretch.e_rpm(), stretch.e_f_rpm(), cfg.core.period_s)
     rows = [f"| {k} | {getattr(m, k).value:.6g} | [{getattr(m, k).interval[0]:.6g}, {getattr(m, k).interval[1]:.6g}] "
             f"| {UNITS[k]} |" for k in KEYS]
     lines = [
@@ -154,14 +154,13 @@ def write(out_dir: str, config_path: str | None, cfg, m: Identified, obs: dict, 
         f"model leaves at steady speed (belt ripple and the rest), p99: {m.ripple_torque * 1e3:.2f} mN m.", "",
         "## Derived", "",
         f"- Observer (super-twisting): C = {obs['max_unmodelled_accel']:g} rad/s^2 from "
-        f"{obs['bound_torque_nm'] * 1e3:.1f} "
-        f"mN m ({derive.TORQUE_MARGIN:g} x the ripple and the intervals of Tc, B w and Kt i; a persistent load is "
-        "learnt "
+        f"{obs['bound_torque_nm'] * 1e3:.1f} mN m ({derive.TORQUE_MARGIN:g} x the ripple and the intervals of Tc, "
+        "B w and Kt i; a persistent load is learnt "
         f"by the observer's load adaptation) over the interval's lowest J; k2 = 4 C = {obs['k2']:g}, k1 = 1.1 x the "
         f"sufficient bound = {obs['k1']:g}.",
         f"- PI cascade for {derive.CURRENT_BANDWIDTH:g} rad/s (current) and {derive.SPEED_BANDWIDTH:g} rad/s (speed): "
-        f"kp_i {pi['kp_i']:g} V/A, ki_i {pi['ki_i']:g} V/(A s), kp_w {pi['kp_w']:g} A s/rad, ki_w {pi['ki_w']:g} "
-        "A/rad. "
+        f"kp_i {pi['kp_i']:g} V/A, ki_i {pi['ki_i']:g} V/(A s), kp_w {pi['kp_w']:g} A s/rad, "
+        f"ki_w {pi['ki_w']:g} A/rad. "
         "The ITSM law carries the identified J/Kt, B, L, R, Kb; its normalised gains are the design's.",
         f"- Detector: {fdi['stretch_s']:.1f} s of fault-free closed loop; the low-passed residual's spread "
         f"{fdi['residual_filtered_std_rpm']:.3f} rpm, {fdi['residual_filtered_upcrossings_per_s']:.1f} up-crossings/s: "

@@ -20,8 +20,9 @@ SETTLE_S = 1.0
 def model_of(cfg_model, m: Identified, limits: Limits):
     """The core's model with the identified parameters, current and voltage within the limits."""
     return dataclasses.replace(cfg_model, R=m.R.value, L=m.L.value, Kt=m.Kt.value, Kb=m.Kb.value, J=m.J.value,
-                               B=m.B.value, Tc=m.Tc.value, i_max=min(cfg_model.i_max, 0.9 * limits.max_current),
-                               v_max=min(cfg_model.v_max, limits.max_voltage))
+                               B=m.B.value, Tc=m.Tc.value,
+                               max_current_a=min(cfg_model.max_current_a, 0.9 * limits.max_current),
+                               max_voltage_v=min(cfg_model.max_voltage_v, limits.max_voltage))
 
 
 def stretch_config(cfg, m: Identified, obs: dict, pi: dict, limits: Limits, w_rad_s: float, duration: float):

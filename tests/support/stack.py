@@ -21,7 +21,7 @@ TEST_CMD_TIMEOUT = 0.5
 
 def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive"):
     """Start the drive and return (process, node) once its first heartbeat is heard."""
-    base = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout": TEST_CMD_TIMEOUT}}
+    base = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout_s": TEST_CMD_TIMEOUT}}
     cfg = deep_merge(base, extra or {})
     path = write_config(tmp_path, f"{name}.yaml", cfg)
     node = BusNode(channel)
