@@ -20,7 +20,7 @@ plant:
   ripple:                 # belt torque ripple: amplitude sin(cycles_per_rev theta + phase)
     - {amplitude: 0.003, cycles_per_rev: 1, phase: 0.0}     # pulley eccentricity
     - {amplitude: 0.0015, cycles_per_rev: 20, phase: 0.0}   # belt teeth
-  loads: []               # e.g. - {kind: step, at: 12.0, magnitude: 0.05}
+  loads: []               # e.g. - {kind: step, at_s: 12.0, magnitude: 0.05}
   amplifier:
     max_voltage_v: 24.0   # V
     max_current_a: 4.0    # A

@@ -69,10 +69,12 @@ class LoadEvent:
     """A load-torque event (opposing positive rotation when positive)."""
 
     kind: str = param("step", choices=["step", "pulse", "periodic"])
-    at: float = param(0.0, "s", "start time", min=0)
+    RENAMED: ClassVar[dict[str, str]] = {"at": "at_s", "duration": "duration_s", "period": "period_s"}
+
+    at_s: float = param(0.0, "s", "start time", min=0)
     magnitude: float = param(0.0, "N m")
-    duration: float = param(0.1, "s", "pulse length", gt=0)
-    period: float = param(1.0, "s", "period of a periodic load", gt=0)
+    duration_s: float = param(0.1, "s", "pulse length", gt=0)
+    period_s: float = param(1.0, "s", "period of a periodic load", gt=0)
     shape: str = param("sine", choices=["sine", "square"])
 
 
@@ -235,15 +237,15 @@ class Plant:
     def load(self, t: float) -> float:
         total = 0.0
         for ev in self.p.loads:
-            if t < ev.at:
+            if t < ev.at_s:
                 continue
             if ev.kind == "step":
                 total += ev.magnitude
             elif ev.kind == "pulse":
-                if t < ev.at + ev.duration:
+                if t < ev.at_s + ev.duration_s:
                     total += ev.magnitude
             else:
-                phase = 2.0 * math.pi * (t - ev.at) / ev.period
+                phase = 2.0 * math.pi * (t - ev.at_s) / ev.period_s
                 if ev.shape == "sine":
                     total += ev.magnitude * math.sin(phase)
                 else:

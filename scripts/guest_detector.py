@@ -37,7 +37,7 @@ GUEST_ALLOWANCES = {f"fdi.{k}": v for k, v in GUEST_FDI.items()}
 
 def run(sets: dict, delay_us: float, seed: int) -> dict:
     sc = load_scenario("abrupt")
-    for k, v in {**GUEST, "command_delay_us": delay_us, "seed": seed, "duration": DURATION, "fault.at": FAULT_AT,
+    for k, v in {**GUEST, "command_delay_us": delay_us, "seed": seed, "duration_s": DURATION, "fault.at_s": FAULT_AT,
                  **sets}.items():
         sc = set_key(sc, k, "null" if v is None else str(v))
     io, core = DriveIO(sc.drive_config()), ControlCore(sc.core)
@@ -45,7 +45,7 @@ def run(sets: dict, delay_us: float, seed: int) -> dict:
     h, sub = sc.period, sc.drive_config().plant.substep_us * 1e-6
     delay = round(sc.command_delay_us * 1e-6 / sub) * sub  # as smofc.sim.lockstep does
     plant, v_old, reconnect = io.plant, 0.0, False
-    for k in range(int(round(sc.duration / h))):
+    for k in range(int(round(sc.duration_s / h))):
         t = k * h
         if not reconnect and t > FAULT_AT + 1.0:
             io.faults.schedule(FaultSpec("clear", RECONNECT_AT))  # after the fault took effect

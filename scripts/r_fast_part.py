@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--skip", type=float, default=4.0, help="s left out at the start (default: %(default)s)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as smofc sim --set")
     a = ap.parse_args()
-    sc = set_key(load_scenario("fault-free"), "duration", str(a.duration))
+    sc = set_key(load_scenario("fault-free"), "duration_s", str(a.duration))
     for s in a.set:
         k, v = s.split("=", 1)
         sc = set_key(sc, k, v)

@@ -33,7 +33,7 @@ MARKERS = {
 #: (run, scenario, overrides, figures: (label, summary key, unit)), the command to repeat it
 P = {"preset": "paper"}
 REV = {"reference.profile": "reversal", "reference.speed_rpm": 500, "reference.accel_rpm_s": 1000,
-       "reference.hold_s": 2, "duration": 30}
+       "reference.hold_s": 2, "duration_s": 30}
 CLOSED_LOOP = [
     ("fault-free 100 rpm", "fault-free", {}, [("estimate RMS", "estimate_rms_rpm", "rpm"),
                                               ("tracking RMS", "tracking_rms_rpm", "rpm")]),

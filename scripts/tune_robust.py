@@ -35,12 +35,12 @@ def score(variant: dict) -> dict:
     grid = {}
     for p, ps in PLANT_ERRORS.items():
         for r, rs in PROFILES.items():
-            n = _run("fault-free", {**ps, **rs, "duration": 20, **variant})["detections"]
+            n = _run("fault-free", {**ps, **rs, "duration_s": 20, **variant})["detections"]
             if n:
                 grid[f"{p}/{r}"] = n
     inc = [_run("incipient", {**variant, "seed": s})["detection_delay_s"] for s in (1, 2, 3)]
     paper = [_run("incipient", {"seed": s}, "paper")["detection_delay_s"] for s in (1, 2, 3)]
-    inter = _run("intermittent", {**variant, "duration": 12})["detections"]
+    inter = _run("intermittent", {**variant, "duration_s": 12})["detections"]
     return {"variant": variant, "grid_false_detections": sum(grid.values()), "where": grid,
             "incipient_delay_s": inc, "paper_preset_incipient_delay_s": paper, "intermittent_detections": inter}
 

@@ -54,7 +54,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="processes (default: %(default)s)")
     a = ap.parse_args()
     extra = dict(s.split("=", 1) for s in a.set)
-    base = {"duration": a.duration, "plant.loads": f"[{{kind: step, at: 0, magnitude: {a.load}}}]"}
+    base = {"duration_s": a.duration, "plant.loads": f"[{{kind: step, at_s: 0, magnitude: {a.load}}}]"}
     profiles = a.profiles.split(",")
     jobs = []
     for prof in profiles:

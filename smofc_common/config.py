@@ -25,6 +25,25 @@ import yaml
 class ConfigError(ValueError):
     """A configuration problem, described in one line."""
 
+    def prefixed(self, prefix: str) -> ConfigError:
+        """The same problem one section up: its key under ``prefix``."""
+        return ConfigError(f"{prefix}{self}")
+
+
+class RenamedKey(ConfigError):
+    """An old key: refused naming its new one (``new``: a name in the same section, or a
+    dotted key in a sibling section: ``realtime.priority`` for ``drive.realtime_priority``)."""
+
+    def __init__(self, key: str, new: str):
+        self.key, self.new = key, new
+        head = key.rpartition(".")[0]
+        base = head.rpartition(".")[0] if "." in new else head
+        full = f"{base}.{new}" if base else new
+        super().__init__(f"{key}: renamed (allowed: {full}, the same value)")
+
+    def prefixed(self, prefix: str) -> ConfigError:
+        return RenamedKey(prefix + self.key, self.new)
+
 
 #: the one vocabulary of bounds, of config keys (``param``) and fault parameters alike:
 #: ``min`` <= v, ``gt`` < v, v < ``lt``, v <= ``max``
@@ -134,18 +153,16 @@ def _keys(cls: type) -> str:
 
 def renamed(cls: type) -> dict[str, str]:
     """A config class's old keys and their new names (its ``RENAMED``): a new name without a
-    dot is a key of the same section, one with dots a key from the config's root."""
+    dot is a key of the same section, one with dots a key of a sibling section."""
     r: dict[str, str] = getattr(cls, "RENAMED", {})
     return r
 
 
-def _refuse_renamed(cls: type, name: str, key: str, prefix: str) -> None:
+def _refuse_renamed(cls: type, name: str, key: str) -> None:
     """An old key is refused with one line naming its new name."""
     new = renamed(cls).get(name)
-    if new is None:
-        return
-    full = new if "." in new else (f"{prefix}.{new}" if prefix else new)
-    raise ConfigError(f"{key}: renamed (allowed: {full}, the same value)")
+    if new is not None:
+        raise RenamedKey(key, new)
 
 
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
@@ -158,7 +175,7 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     for k in data:
         if k not in fields:
             key = f"{prefix}.{k}" if prefix else str(k)
-            _refuse_renamed(cls, str(k), key, prefix)
+            _refuse_renamed(cls, str(k), key)
             near = difflib.get_close_matches(str(k), fields.keys(), n=1)
             hint = f"; did you mean '{near[0]}'?" if near else ""
             raise ConfigError(f"{key}: unknown key (allowed: {', '.join(fields)}){hint}")
@@ -216,13 +233,12 @@ def load(cls: type, path: str | Path | None) -> Any:
         raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
 
-def override(obj: Any, dotted: str, raw: str, _prefix: str = "") -> Any:
-    """Return a copy of config ``obj`` with ``dotted`` key set from the YAML scalar ``raw``
-    (``_prefix``: where ``obj`` sits in the config, for the messages)."""
+def override(obj: Any, dotted: str, raw: str) -> Any:
+    """Return a copy of config ``obj`` with ``dotted`` key set from the YAML scalar ``raw``."""
     head, _, rest = dotted.partition(".")
     fields = {f.name: f for f in dataclasses.fields(obj)}
     if head not in fields:
-        _refuse_renamed(type(obj), head, dotted, _prefix)
+        _refuse_renamed(type(obj), head, head)
         near = difflib.get_close_matches(head, fields.keys(), n=1)
         hint = f"; did you mean '{near[0]}'?" if near else ""
         raise ConfigError(f"{dotted}: unknown key (allowed: {', '.join(fields)}){hint}")
@@ -236,11 +252,9 @@ def override(obj: Any, dotted: str, raw: str, _prefix: str = "") -> Any:
                 return dataclasses.replace(obj, **{head: new})
             raise ConfigError(f"{dotted}: '{head}' has no sub-keys")
         try:
-            return dataclasses.replace(
-                obj, **{head: override(cur, rest, raw, f"{_prefix}.{head}" if _prefix else head)}
-            )
+            return dataclasses.replace(obj, **{head: override(cur, rest, raw)})
         except ConfigError as exc:
-            raise ConfigError(f"{head}.{exc}") from None
+            raise exc.prefixed(f"{head}.") from None
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:

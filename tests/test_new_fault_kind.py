@@ -111,7 +111,7 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
 
     # smofc sim runs it from --set keys (its parameters and their defaults from the row)
     out = tmp_path / "sim"
-    r = run(["-m", "smofc.cli", "sim", "fault-free", "--set", "fault.kind=square", "--set", "fault.at=5",
+    r = run(["-m", "smofc.cli", "sim", "fault-free", "--set", "fault.kind=square", "--set", "fault.at_s=5",
              "--set", "fault.half_period=1", "--duration", "8", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)

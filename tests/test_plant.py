@@ -116,7 +116,7 @@ def test_friction_is_smooth_and_odd_through_zero():
 
 
 def test_load_step_lowers_speed_by_the_static_gain():
-    load = LoadEvent(kind="step", at=3.0, magnitude=0.05)
+    load = LoadEvent(kind="step", at_s=3.0, magnitude=0.05)
     p = linear_plant(loads=[load])
     p.advance(6.0, 3.0)
     w_before = p.state.w
@@ -127,8 +127,8 @@ def test_load_step_lowers_speed_by_the_static_gain():
 
 
 def test_pulse_and_periodic_loads():
-    p = linear_plant(loads=[LoadEvent(kind="pulse", at=0.5, magnitude=0.1, duration=0.2),
-                            LoadEvent(kind="periodic", at=0.0, magnitude=0.02, period=0.1, shape="square")])
+    p = linear_plant(loads=[LoadEvent(kind="pulse", at_s=0.5, magnitude=0.1, duration_s=0.2),
+                            LoadEvent(kind="periodic", at_s=0.0, magnitude=0.02, period_s=0.1, shape="square")])
     assert p.load(0.625) == pytest.approx(0.12) and p.load(0.825) == pytest.approx(0.02)
     assert p.load(0.075) == pytest.approx(-0.02)
 

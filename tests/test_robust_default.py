@@ -36,7 +36,7 @@ def test_no_false_alarm_on_a_motor_that_is_not_the_nominal_one(plant):
     """20 s of every profile with this plant error: no detection at all (the default)."""
     bad = {}
     for prof, ps in PROFILES.items():
-        s = run("fault-free", duration=20, **PLANTS[plant], **ps)
+        s = run("fault-free", duration_s=20, **PLANTS[plant], **ps)
         if s["detections"] or not s["finite"]:
             bad[prof] = s["detections"]
     assert not bad, f"{plant}: false detections by profile {bad}"
@@ -46,9 +46,9 @@ def test_the_grid_has_teeth_the_paper_preset_fails_it():
     """The same runs with the paper's configuration do raise false alarms (R +30 % on the
     ramp, K +5 % and J +50 % on the reversal): a grid the default passes is not empty."""
     rev = PROFILES["reversal"]
-    assert run("fault-free", "paper", duration=20, **PLANTS["R +30 %"])["detections"] > 0
-    assert run("fault-free", "paper", duration=20, **PLANTS["Kb=Kt +5 %"], **rev)["detections"] > 0
-    assert run("fault-free", "paper", duration=20, **PLANTS["J +50 %"], **rev)["detections"] > 0
+    assert run("fault-free", "paper", duration_s=20, **PLANTS["R +30 %"])["detections"] > 0
+    assert run("fault-free", "paper", duration_s=20, **PLANTS["Kb=Kt +5 %"], **rev)["detections"] > 0
+    assert run("fault-free", "paper", duration_s=20, **PLANTS["J +50 %"], **rev)["detections"] > 0
 
 
 def test_a_disconnected_sensor_is_detected_within_two_samples():
@@ -96,8 +96,8 @@ def test_the_incipient_fault_is_detected_in_at_most_0_6x_the_paper_detectors_del
 def test_each_part_of_the_robust_evaluation_is_needed(part, plant, profile):
     """The default with one part of its residual evaluation switched off raises false
     alarms where the default raises none (the grid test above): each part has a reason."""
-    assert run("fault-free", duration=20, **PLANT_ERRORS[plant], **PROFILES[profile])["detections"] == 0
-    assert run("fault-free", duration=20, **PLANT_ERRORS[plant], **PROFILES[profile], **part)["detections"] > 0
+    assert run("fault-free", duration_s=20, **PLANT_ERRORS[plant], **PROFILES[profile])["detections"] == 0
+    assert run("fault-free", duration_s=20, **PLANT_ERRORS[plant], **PROFILES[profile], **part)["detections"] > 0
 
 
 def test_intermittent_bursts_are_one_detection_each():
@@ -111,7 +111,7 @@ def test_intermittent_bursts_are_one_detection_each():
 
     from hw.faults import FAULT_KINDS, Context
 
-    s = run("intermittent", duration=12)
+    s = run("intermittent", duration_s=12)
     sc = load_scenario("intermittent")
     spec = sc.fault.spec()
     f = sc.core.fdi

@@ -18,8 +18,8 @@ from tests.support.common import ROOT, run_cli
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
 
-LOADS = ("[{kind: step, at: 6, magnitude: 0.02}, {kind: pulse, at: 20, magnitude: -0.02, duration: 2}, "
-         "{kind: periodic, at: 0, magnitude: 0.005, period: 0.7}]")
+LOADS = ("[{kind: step, at_s: 6, magnitude: 0.02}, {kind: pulse, at_s: 20, magnitude: -0.02, duration_s: 2}, "
+         "{kind: periodic, at_s: 0, magnitude: 0.005, period_s: 0.7}]")
 
 
 def sim(name: str, preset: str | None = None, **sets):
@@ -41,7 +41,7 @@ def test_fault_free_estimate_accuracy_with_the_default_noise():
 @pytest.mark.parametrize("policy", ["paper", "robust"])
 def test_no_false_alarm_in_60_s_of_reversals_and_load_events(policy):
     """+-500 rpm at 1000 rpm/s, load steps, pulses and a periodic load, noise on, 8 rpm."""
-    r = sim("reversal", duration=60, plant__loads=LOADS, fdi__policy=policy)
+    r = sim("reversal", duration_s=60, plant__loads=LOADS, fdi__policy=policy)
     assert r.summary["finite"]
     assert r.summary["detections"] == 0, r.events[:3]
     # and the estimate follows the speed through the reversals (Fig. 7)
@@ -65,7 +65,7 @@ def test_the_same_core_runs_at_1_and_2_khz(period):
     """The period is configuration (1 kHz and 2 kHz): gains in continuous time,
     observer and controllers discretised with the configured step. Same criteria as at
     500 Hz: detection within 2 samples, dip under 5 % of the reference."""
-    r = sim("abrupt", period_s=period, duration=14)
+    r = sim("abrupt", period_s=period, duration_s=14)
     s = r.summary
     assert len(r.signals["mode"]) == round(14 / period)
     assert s["detected_at_s"] is not None and s["detected_at_s"] - 10.0 <= 2 * period + 1e-9
@@ -115,9 +115,9 @@ def test_intermittent_faults_switch_in_and_out_and_keep_tracking():
 
 
 def test_deterministic_for_a_seed_and_sensitive_to_it():
-    a = sim("abrupt", duration=4)
-    b = sim("abrupt", duration=4)
-    c = sim("abrupt", duration=4, seed=7)
+    a = sim("abrupt", duration_s=4)
+    b = sim("abrupt", duration_s=4)
+    c = sim("abrupt", duration_s=4, seed=7)
     assert a.signals["w_hat"] == b.signals["w_hat"]
     assert a.signals["w_hat"] != c.signals["w_hat"]
 
@@ -125,8 +125,8 @@ def test_deterministic_for_a_seed_and_sensitive_to_it():
 def test_coarse_simulator_substep_agrees_with_the_drive_s_50_us():
     """The simulator's 500 us sub-step against the real-time drive's 50 us: the
     estimate and tracking figures agree within 0.3 rpm (noise of a 10 s run)."""
-    fine = sim("fault-free", duration=10, plant__substep_us=50, command_delay_us=500).summary
-    coarse = sim("fault-free", duration=10).summary
+    fine = sim("fault-free", duration_s=10, plant__substep_us=50, command_delay_us=500).summary
+    coarse = sim("fault-free", duration_s=10).summary
     for k in ("estimate_rms_rpm", "tracking_rms_rpm"):
         assert coarse[k] == pytest.approx(fine[k], abs=0.3)
 
@@ -140,7 +140,7 @@ def test_every_controller_survives_the_abrupt_fault(kind):
 
 def test_sim_cli_writes_signals_and_summary(tmp_path):
     out = tmp_path / "run"
-    r = run_cli(["sim", "abrupt", "--set", "fault.at=3", "--duration", "5", "--out", str(out)])
+    r = run_cli(["sim", "abrupt", "--set", "fault.at_s=3", "--duration", "5", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     for key in ("fault_at_s", "detected_at_s", "detections", "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm",
@@ -175,6 +175,9 @@ def test_sim_cli_writes_signals_and_summary(tmp_path):
         (["abrupt", "--set", "model.v_max=12"], "model.v_max: renamed (allowed: core.model.max_voltage_v"),
         (["abrupt", "--set", "sensors.speed_window=0.001"],
          "sensors.speed_window: renamed (allowed: drive.sensors.speed_window_s"),
+        (["abrupt", "--set", "fault.at=3"], "fault.at: renamed (allowed: fault.at_s"),
+        (["abrupt", "--set", "plant.loads=[{kind: step, at: 1, magnitude: 0.01}]"],
+         "plant.loads[0].at: renamed (allowed: drive.plant.loads[0].at_s"),
     ],
 )
 def test_bad_scenario_values_are_one_line_exit_2(tmp_path, args, needle):
@@ -186,7 +189,7 @@ def test_bad_scenario_values_are_one_line_exit_2(tmp_path, args, needle):
 
 def test_scenario_file_with_a_base(tmp_path):
     f = tmp_path / "mine.yaml"
-    f.write_text("base: incipient\nduration: 8\nfault: {slope: 0.7}\nplant: {r_scale: 1.2}\n")
+    f.write_text("base: incipient\nduration_s: 8\nfault: {slope: 0.7}\nplant: {r_scale: 1.2}\n")
     out = tmp_path / "o"
     r = run_cli(["sim", str(f), "--out", str(out)])
     assert r.returncode == 0, r.stderr

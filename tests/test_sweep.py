@@ -117,7 +117,7 @@ def free_port() -> int:
 
 # -- the study file ------------------------------------------------------------------------
 def test_a_study_expands_to_one_run_per_point_and_seed():
-    st = parse({"base": "incipient", "duration": 4, "set": {"fdi.detector": "threshold"},
+    st = parse({"base": "incipient", "duration_s": 4, "set": {"fdi.detector": "threshold"},
                 "axes": {"fdi.threshold_rpm": [6, 8], "fault.slope": {"from": 0.3, "to": 1.3, "steps": 5},
                          "plant.r_scale": {"from": 0.8, "to": 1.25, "steps": 3, "scale": "log"}},
                 "seeds": [3, 5]})
@@ -129,16 +129,16 @@ def test_a_study_expands_to_one_run_per_point_and_seed():
     assert last.point == (("fdi.threshold_rpm", 8), ("fault.slope", 1.3), ("plant.r_scale", 1.25)) and last.seed == 5
     # every key reached the scenario the simulator runs
     sc = last.scenario
-    assert (sc.core.fdi.threshold_rpm, sc.fault.params["slope"], sc.drive.plant.scale.r_scale, sc.seed, sc.duration,
+    assert (sc.core.fdi.threshold_rpm, sc.fault.params["slope"], sc.drive.plant.scale.r_scale, sc.seed, sc.duration_s,
             sc.core.fdi.detector) == (8, 1.3, pytest.approx(1.25), 5, 4.0, "threshold")
     # a run's hash is its full parameters: unique, the same when read again, another for any change
     assert len({r.digest for r in st.runs}) == len(st.runs)
-    again = parse({"base": "incipient", "duration": 4, "set": {"fdi.detector": "threshold"},
+    again = parse({"base": "incipient", "duration_s": 4, "set": {"fdi.detector": "threshold"},
                    "axes": {"fdi.threshold_rpm": [6, 8], "fault.slope": {"from": 0.3, "to": 1.3, "steps": 5},
                             "plant.r_scale": {"from": 0.8, "to": 1.25, "steps": 3, "scale": "log"}},
                    "seeds": [3, 5]})
     assert [r.digest for r in again.runs] == [r.digest for r in st.runs]
-    other = parse({"base": "incipient", "duration": 4.002, "set": {"fdi.detector": "threshold"},
+    other = parse({"base": "incipient", "duration_s": 4.002, "set": {"fdi.detector": "threshold"},
                    "axes": {"fdi.threshold_rpm": [6, 8], "fault.slope": {"from": 0.3, "to": 1.3, "steps": 5},
                             "plant.r_scale": {"from": 0.8, "to": 1.25, "steps": 3, "scale": "log"}},
                    "seeds": [3, 5]})
@@ -169,7 +169,10 @@ BAD = [
     ({"base": "incipient", "axes": {"fault.slope": [0.3, "x"]}}, "axes.fault.slope:"),
     ({"base": "incipient", "axes": {"seed": [1, 2]}}, "axes.seed: not allowed"),
     ({"base": "incipient", "set": {"fdi.policy": "sometimes"}}, "set.fdi.policy: 'sometimes'"),
-    ({"base": "incipient", "duration": -3}, "duration: -3"),
+    ({"base": "incipient", "duration_s": -3}, "duration_s: -3"),
+    # an old key is refused naming the new one
+    ({"base": "incipient", "duration": 20}, "duration: renamed (allowed: duration_s"),
+    ({"base": "incipient", "set": {"fault.at": 3}}, "set.fault.at: renamed (allowed: fault.at_s"),
     ({"base": "incipient", "seeds": 0}, "seeds: 0"),
     ({"base": "incipient", "seeds": [1, -2]}, "seeds: [1, -2]"),
     ({"base": "incipient", "preset": "fast"}, "preset: 'fast'"),
@@ -210,7 +213,7 @@ def test_t_quantiles_and_intervals_are_the_textbook_ones():
 
 
 def test_the_store_keeps_finished_runs_and_skips_a_cut_line(tmp_path):
-    st = parse({"base": "fault-free", "duration": 0.5, "seeds": 3})
+    st = parse({"base": "fault-free", "duration_s": 0.5, "seeds": 3})
     s = Store(tmp_path)
     s.add(st.runs[0], {"digest": st.runs[0].digest, "summary": {}, "events": "[]", "run_seconds": 0.1, "code": "x"})
     s.close()
@@ -229,7 +232,7 @@ def test_a_stop_that_comes_while_a_run_is_filed_waits_until_it_is_filed(tmp_path
     runs.jsonl that the interrupted table lacked: the stop now waits for the filing."""
     from smofc.sweep import sweep_cli
 
-    st = parse({"base": "fault-free", "duration": 0.5, "seeds": 1})
+    st = parse({"base": "fault-free", "duration_s": 0.5, "seeds": 1})
     s = Store(tmp_path)
     with pytest.raises(sweep_cli._Stop, match="SIGTERM"):
         with sweep_cli._filing_run():
@@ -246,8 +249,8 @@ def test_a_stop_that_comes_while_a_run_is_filed_waits_until_it_is_filed(tmp_path
 #: 2 x 2 points x 3 seeds; runs of 12 s and 4 s alternate, so that on two workers they
 #: finish out of the order they were sent in (a table put together in the order runs
 #: arrive, or a result filed under another run, shows)
-SMALL = {"base": "incipient", "set": {"fdi.detector": "threshold", "fault.at": 1, "fault.slope": 1.3},
-         "axes": {"fdi.threshold_rpm": [6, 12], "duration": [12, 4]}, "seeds": 3}
+SMALL = {"base": "incipient", "set": {"fdi.detector": "threshold", "fault.at_s": 1, "fault.slope": 1.3},
+         "axes": {"fdi.threshold_rpm": [6, 12], "duration_s": [12, 4]}, "seeds": 3}
 
 
 def test_a_sweep_on_two_workers_gives_exactly_the_serial_table(tmp_path):
@@ -269,9 +272,9 @@ def test_a_sweep_on_two_workers_gives_exactly_the_serial_table(tmp_path):
 
     a, b = table(tmp_path / "serial"), table(tmp_path / "cluster")
     # one row per run; a column per axis named by its key, seed, every summary key, run time
-    cols = ["fdi.threshold_rpm", "duration", "seed", *SUMMARY_KEYS, "events", "run_seconds", "run_hash"]
+    cols = ["fdi.threshold_rpm", "duration_s", "seed", *SUMMARY_KEYS, "events", "run_seconds", "run_hash"]
     assert list(a) == cols and list(b) == cols and len(a["seed"]) == 12
-    assert a["fdi.threshold_rpm"] == [6] * 6 + [12] * 6 and a["duration"] == [12] * 3 + [4] * 3 + [12] * 3 + [4] * 3
+    assert a["fdi.threshold_rpm"] == [6] * 6 + [12] * 6 and a["duration_s"] == [12] * 3 + [4] * 3 + [12] * 3 + [4] * 3
     assert a["seed"] == [0, 1, 2] * 4 and a["sim_seconds"] == pytest.approx([12] * 3 + [4] * 3 + [12] * 3 + [4] * 3)
     for c in cols:
         if c not in MACHINE:
@@ -286,14 +289,14 @@ def test_a_sweep_on_two_workers_gives_exactly_the_serial_table(tmp_path):
     # the summary has each point's mean with its interval, and the figures exist
     summ = json.loads((tmp_path / "cluster" / "summary.json").read_text())
     pt = summ["points"][0]
-    assert summ["complete"] and pt["point"] == {"fdi.threshold_rpm": 6, "duration": 12} and pt["runs"] == 3
+    assert summ["complete"] and pt["point"] == {"fdi.threshold_rpm": 6, "duration_s": 12} and pt["runs"] == 3
     m = pt["metrics"]["detection_delay_s"]
     assert m["mean"] == pytest.approx(sum(d[:3]) / 3) and m["ci95"][0] < m["mean"] < m["ci95"][1]
     for name in ("detection_delay_s", "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm"):
         assert (tmp_path / "cluster" / f"fig_{name}.png").stat().st_size > 10_000
 
 
-LONG = {"base": "incipient", "duration": 30, "set": {"fault.at": 3},
+LONG = {"base": "incipient", "duration_s": 30, "set": {"fault.at_s": 3},
         "axes": {"fault.slope": {"from": 0.5, "to": 1.3, "steps": 8}}, "seeds": 2}
 
 

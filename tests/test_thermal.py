@@ -74,10 +74,10 @@ def test_a_fast_warming_winding_raises_no_alarm_on_any_profile(profile):
     the thermal model off; 40 s of it, a steady state); the in-use R within 2 % of the
     true one at the end (its error biases the estimate dR i / Kb: 2 % at 3 A is ~9 rpm,
     the CUSUM's allowance is crossed past that)."""
-    sets = {**warming_sets(FAST, profile), **PROFILES[profile], "duration": 100}
+    sets = {**warming_sets(FAST, profile), **PROFILES[profile], "duration_s": 100}
     warm = run("fault-free", **sets)
     cold = run("fault-free", **{**sets, "plant.thermal.enabled": "false", "thermal.enabled": "false",
-                                "duration": 40})
+                                "duration_s": 40})
     s, c = warm.summary, cold.summary
     rise = s["R_true_final"] / R0 - 1.0
     assert rise > (0.3 if profile != "reversal" else 0.15), rise  # the run does warm the winding (to ~120 degC)
@@ -96,7 +96,7 @@ def test_a_winding_off_the_model_is_learnt_not_alarmed(case):
     2 % of the truth at the end (at the ramp's one operating point only R i + Kb w is
     identified: R there may sit a few % off along that line, the estimate does not)."""
     for profile in ("ramp_hold", "trapezoid"):
-        r = run("fault-free", **{**warming_sets(case, profile), **PROFILES[profile], "duration": 200})
+        r = run("fault-free", **{**warming_sets(case, profile), **PROFILES[profile], "duration_s": 200})
         assert r.summary["detections"] == 0, (profile, r.summary["detections"])
         assert r.summary["estimate_rms_rpm"] < 6.0, (profile, r.summary["estimate_rms_rpm"])
         if profile == "trapezoid":
@@ -112,8 +112,8 @@ def test_on_a_warm_winding_faults_are_detected_and_the_estimate_keeps_following_
     The incipient fault: detected, within 1.5x its delay on the same motor held at ambient
     (the issue's factor for the estimate's error; measured 3.31 s against 2.77 s, 3.14 s
     with the model-gap widening off: the cost of a warming winding)."""
-    sets = {**warming_sets(FAST, "ramp_hold"), "fault.at": 60.0}
-    ab = run("abrupt", **sets, duration=150)
+    sets = {**warming_sets(FAST, "ramp_hold"), "fault.at_s": 60.0}
+    ab = run("abrupt", **sets, duration_s=150)
     s = ab.summary
     assert s["false_alarms"] == 0 and s["detection_delay_s"] is not None and s["detection_delay_s"] <= 0.004 + 1e-9
     g = ab.signals
@@ -121,9 +121,9 @@ def test_on_a_warm_winding_faults_are_detected_and_the_estimate_keeps_following_
     assert max(abs(g["w_true"][k] - g["w_ref"][k]) for k in after) <= 0.05 * 100.0
     assert g["R"][-1] > 1.05 * g["R"][after[0]]  # R in use kept rising on the estimate
     assert g["R"][-1] == pytest.approx(s["R_true_final"], rel=0.02)
-    inc = run("incipient", **sets, duration=70).summary
+    inc = run("incipient", **sets, duration_s=70).summary
     cold = run("incipient", **{**sets, "plant.thermal.enabled": "false", "thermal.enabled": "false"},
-               duration=70).summary
+               duration_s=70).summary
     assert inc["false_alarms"] == 0 and inc["detection_delay_s"] is not None
     assert inc["detection_delay_s"] <= 1.5 * cold["detection_delay_s"], (
         inc["detection_delay_s"],
@@ -135,5 +135,5 @@ def test_on_a_warm_winding_faults_are_detected_and_the_estimate_keeps_following_
 def test_the_paper_preset_alarms_on_the_warming_winding():
     """The contrast: the paper's fixed model on the same fast-warming run raises false alarms
     (a test the default passes must be one that can fail)."""
-    sets = {**warming_sets(FAST, "ramp_hold"), "duration": 60}
+    sets = {**warming_sets(FAST, "ramp_hold"), "duration_s": 60}
     assert run("fault-free", "paper", **sets).summary["detections"] > 0

@@ -4,7 +4,7 @@
 name: delay-threshold-slope
 base: incipient            # Sf at 5 s, U 1 rpm/s (hw/faults.py), ramp to 100 rpm
 preset: paper              # absolute threshold on the raw residual, sample by sample
-duration: 20               # s: the slowest point (Sf 0.3, 12 rpm) detects ~5 s after the fault
+duration_s: 20               # s: the slowest point (Sf 0.3, 12 rpm) detects ~5 s after the fault
 axes:
   fdi.threshold_rpm: [6, 8, 12]
   fault.slope: {from: 0.3, to: 1.3, steps: 5}

@@ -5,7 +5,7 @@
 name: false-alarms-threshold-noise
 base: fault-free
 preset: paper
-duration: 120
+duration_s: 120
 axes:
   fdi.threshold_rpm: [4, 6, 8, 10]
   sensors.current_noise_rms_a: {from: 0.0025, to: 0.02, steps: 4, scale: log}   # A: 2.5, 5 (nominal), 10, 20 mA

@@ -4,7 +4,7 @@
 #   smofc sweep configs/studies/robust-resistance-error.yaml --out out/r-error
 name: robust-resistance-error
 base: incipient
-duration: 20
+duration_s: 20
 axes:
   plant.r_scale: {from: 0.8, to: 1.3, steps: 6}
 seeds: 8

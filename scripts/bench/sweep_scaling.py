@@ -60,8 +60,8 @@ def main() -> int:
     from smofc.sweep.engine import Engine
     from smofc.sweep.study import parse
 
-    runs = parse({"base": "incipient", "duration": 10, "seeds": a.runs}).runs
-    warm = parse({"base": "incipient", "duration": 0.5, "seeds": 4}).runs
+    runs = parse({"base": "incipient", "duration_s": 10, "seeds": a.runs}).runs
+    warm = parse({"base": "incipient", "duration_s": 0.5, "seeds": 4}).runs
 
     import multiprocessing as mp
 

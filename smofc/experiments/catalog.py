@@ -58,7 +58,7 @@ def incipient(
     dd = math.log(1.0 + thr * slope / max(u, 1e-6)) / slope
     dur = duration or min(5.0 + 2.0 * dd + 3.0, 60.0)
     return _s(("fault.slope", slope), ("fault.u", u), ("seed", seed), ("fdi.threshold_rpm", thr),
-              ("duration", dur)) + DETECTORS[detector] + tuple(extra)
+              ("duration_s", dur)) + DETECTORS[detector] + tuple(extra)
 
 
 def calibration_jobs(u: float, seeds=SEEDS) -> list[Job]:
@@ -75,7 +75,7 @@ def false_alarm_jobs(hours: float, chunk_s: float = 900.0) -> list[Job]:
     each with its own seed; the same chunks for both detectors."""
     n = max(1, int(round(hours * 3600.0 / chunk_s)))
     dur = hours * 3600.0 / n
-    return [Job(f"far/{det}/{c}", "fault-free", _s(("duration", dur), ("seed", 1000 + c)) + DETECTORS[det],
+    return [Job(f"far/{det}/{c}", "fault-free", _s(("duration_s", dur), ("seed", 1000 + c)) + DETECTORS[det],
                 preset=PRESET)
             for det in DETECTORS for c in range(n)]
 
@@ -85,20 +85,47 @@ def experiment_jobs(u: float) -> list[Job]:
     J = lambda key, scen, *pairs: Job(key, scen, _s(*pairs), keep_signals=True, preset=PRESET)  # noqa: E731
     jobs = [
         # 1. abrupt: disconnected at 10 s while ramping (0 -> 100 rpm over 15 s), Fig. 2 / 8
-        J("abrupt", "abrupt", ("reference.ramp_s", 15.0), ("duration", 20.0)),
+        J("abrupt", "abrupt", ("reference.ramp_s", 15.0), ("duration_s", 20.0)),
         # 2. incipient Sf 0.3 at 5 s, thresholds 8 / 12 / 4, and a noisy speed sensor, Fig. 9
-        J("incipient_thr8", "incipient", ("fault.u", u), ("duration", 15.0)),
-        J("incipient_thr12", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 12.0), ("duration", 17.0)),
-        J("incipient_thr4", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 4.0), ("duration", 15.0)),
-        J("incipient_thr4_robust", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 4.0), ("fdi.policy", "robust"),
-          ("duration", 15.0)),
-        J("incipient_noisy", "incipient", ("fault.u", u), ("sensors.speed_noise_rms_rpm", 2.0), ("duration", 15.0)),
-        J("incipient_noisy_robust", "incipient", ("fault.u", u), ("sensors.speed_noise_rms_rpm", 2.0),
-          ("fdi.policy", "robust"), ("duration", 15.0)),
+        J("incipient_thr8", "incipient", ("fault.u", u), ("duration_s", 15.0)),
+        J("incipient_thr12", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 12.0), ("duration_s", 17.0)),
+        J("incipient_thr4", "incipient", ("fault.u", u), ("fdi.threshold_rpm", 4.0), ("duration_s", 15.0)),
+        J(
+            "incipient_thr4_robust",
+            "incipient",
+            ("fault.u", u),
+            ("fdi.threshold_rpm", 4.0),
+            ("fdi.policy", "robust"),
+            ("duration_s", 15.0),
+        ),
+        J("incipient_noisy", "incipient", ("fault.u", u), ("sensors.speed_noise_rms_rpm", 2.0), ("duration_s", 15.0)),
+        J(
+            "incipient_noisy_robust",
+            "incipient",
+            ("fault.u", u),
+            ("sensors.speed_noise_rms_rpm", 2.0),
+            ("fdi.policy", "robust"),
+            ("duration_s", 15.0),
+        ),
         # 3. incipient Sf 0.7 with the true R 20 % above the model, without / with online R, Fig. 11
-        J("r120_fixed", "incipient", ("fault.slope", 0.7), ("fault.u", u), ("plant.r_scale", 1.2), ("duration", 15.0)),
-        J("r120_rls", "incipient", ("fault.slope", 0.7), ("fault.u", u), ("plant.r_scale", 1.2),
-          ("rls.enabled", "true"), ("rls.commissioning_s", 3.0), ("duration", 15.0)),
+        J(
+            "r120_fixed",
+            "incipient",
+            ("fault.slope", 0.7),
+            ("fault.u", u),
+            ("plant.r_scale", 1.2),
+            ("duration_s", 15.0),
+        ),
+        J(
+            "r120_rls",
+            "incipient",
+            ("fault.slope", 0.7),
+            ("fault.u", u),
+            ("plant.r_scale", 1.2),
+            ("rls.enabled", "true"),
+            ("rls.commissioning_s", 3.0),
+            ("duration_s", 15.0),
+        ),
         # 4. intermittent faults, Fig. 4 / 12
         J("intermittent", "intermittent"),
         # 5. reversal -500 <-> +500 rpm, Fig. 7

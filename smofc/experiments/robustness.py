@@ -34,7 +34,7 @@ PLANT_ERRORS: dict[str, dict[str, object]] = {
     "B x0.5": {"plant.b_scale": 0.5}, "B x3": {"plant.b_scale": 3.0},
     "friction -50 %": {"plant.friction.Tc": 0.01, "plant.friction.Ts": 0.013},
     "friction +50 %": {"plant.friction.Tc": 0.03, "plant.friction.Ts": 0.039},
-    "load step 0.07 N m": {"plant.loads": "[{kind: step, at: 8, magnitude: 0.07}]"},
+    "load step 0.07 N m": {"plant.loads": "[{kind: step, at_s: 8, magnitude: 0.07}]"},
 }
 #: every built-in reference profile; the reversal at 1,000 rpm/s between +-500 rpm
 PROFILES: dict[str, dict[str, object]] = {
@@ -67,7 +67,7 @@ WARMING_FAULT_AT_S = 120.0
 def warming_sets(row: str, profile: str) -> dict[str, object]:
     """The plant keys of a warming row on a profile: its thermal case and the profile's load."""
     load = WARMING_LOAD_N_M.get(profile, WARMING_LOAD_DEFAULT_N_M)
-    return {**WARMING[row], "plant.loads": f"[{{kind: step, at: 0, magnitude: {load}}}]"}
+    return {**WARMING[row], "plant.loads": f"[{{kind: step, at_s: 0, magnitude: {load}}}]"}
 
 
 CONFIGS = {"default": "robust", "paper": "paper"}
@@ -134,11 +134,11 @@ def grid_jobs(plan: Plan) -> list[Job]:
                     base, far, at = (warming_sets(p, r), PROFILES[r]), WARMING_FAR_S, WARMING_FAULT_AT_S
                 else:
                     base, far, at = (PLANT_ERRORS[p], PROFILES[r]), plan.far_s, None
-                jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration=far), preset=preset))
+                jobs.append(Job(f"grid/{cfg}/{p}/{r}/far", "fault-free", _sets(*base, duration_s=far), preset=preset))
                 for kind, (duration, after) in FAULT_RUNS.items():
-                    when = {} if at is None else {"fault.at": at}
+                    when = {} if at is None else {"fault.at_s": at}
                     dur = duration if at is None else at + after
-                    jobs.append(Job(f"grid/{cfg}/{p}/{r}/{kind}", kind, _sets(*base, when, duration=dur),
+                    jobs.append(Job(f"grid/{cfg}/{p}/{r}/{kind}", kind, _sets(*base, when, duration_s=dur),
                                     preset=preset))
     return jobs
 
@@ -150,7 +150,7 @@ def sweep_jobs(plan: Plan) -> list[Job]:
             for p in plan.plants:
                 for r in plan.profiles:
                     jobs.append(Job(f"sweep/{name}/{v}/far/{p}/{r}", "fault-free",
-                                    _sets(PLANT_ERRORS[p], PROFILES[r], fixed, {key: v}, duration=plan.sweep_far_s),
+                                    _sets(PLANT_ERRORS[p], PROFILES[r], fixed, {key: v}, duration_s=plan.sweep_far_s),
                                     preset=preset))
             for s in plan.seeds:
                 jobs.append(Job(f"sweep/{name}/{v}/inc/{s}", "incipient", _sets(fixed, {key: v}, seed=s),

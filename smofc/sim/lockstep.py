@@ -61,7 +61,7 @@ def simulate(sc: Scenario, sink=None) -> Result:
     if spec is not None:
         io.faults.schedule(spec)
     h = sc.period
-    n = int(round(sc.duration / h))
+    n = int(round(sc.duration_s / h))
     sub = drive_cfg.plant.substep_us * 1e-6
     delay = round(sc.command_delay_us * 1e-6 / sub) * sub
     plant = io.plant
@@ -75,7 +75,7 @@ def simulate(sc: Scenario, sink=None) -> Result:
     for k in range(n):
         t = k * h
         if r_drift:
-            plant.set_resistance_scale(1.0 + r_drift * t / sc.duration)
+            plant.set_resistance_scale(1.0 + r_drift * t / sc.duration_s)
         sm = io.sample()
         out = core.step(t, sm.speed_meas * RAD_S_PER_RPM, sm.current)
         if not out.finite:
@@ -113,7 +113,7 @@ def _rms(xs):
 
 def summarise(sc: Scenario, sig, events, wall: float, finite: bool = True) -> dict:
     t = sig["t"]
-    fault_at = sc.fault.at if sc.fault.kind not in ("none", "clear") else None
+    fault_at = sc.fault.at_s if sc.fault.kind not in ("none", "clear") else None
     detections = [e for e in events if e.kind == "detection"]
     after = [e for e in detections if fault_at is not None and e.t >= fault_at]
     before = [e for e in detections if fault_at is None or e.t < fault_at]

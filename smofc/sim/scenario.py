@@ -1,4 +1,4 @@
-"""Simulation scenarios: {name, duration, seed, settle, drive, core, fault}, built-ins, YAML
+"""Simulation scenarios: {name, duration_s, seed, settle_s, drive, core, fault}, built-ins, YAML
 files and ``--set`` overrides.
 
 A scenario is built from the very dataclasses the two programs load: ``drive`` is the
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from hw.config import DriveConfig
 from hw.faults import FAULT_KINDS, FaultError, FaultSpec, defaults, make_fault
@@ -38,8 +38,10 @@ class FaultConfig:
     Parameters the scenario leaves out take the row's ``default``."""
 
     kind: str = param("none", choices=["none", *FAULT_KINDS])
-    at: float = param(10.0, "s", "start (plant time)", min=0)
-    params: dict = param({}, doc="the kind's parameters by name (hw/faults.py), e.g. slope, u, magnitude")
+    RENAMED: ClassVar[dict[str, str]] = {"at": "at_s"}
+
+    at_s: float = param(10.0, "s", "start (plant time)", min=0)
+    params: dict = param({}, doc="the kind's parameters by name (hw/faults.py: slope, u, magnitude, ...)")
 
     def validate(self, prefix: str) -> None:
         for k in self.params:
@@ -59,13 +61,15 @@ class FaultConfig:
             return None
         names = {p.name for p in FAULT_KINDS[self.kind].params}
         given = {k: v for k, v in self.params.items() if k in names and v is not None}
-        return make_fault(self.kind, {**defaults(self.kind), **given}, start=self.at)
+        return make_fault(self.kind, {**defaults(self.kind), **given}, start=self.at_s)
 
 
 @dataclass
 class Scenario:
     name: str = param("custom")
-    duration: float = param(20.0, "s", gt=0, max=36000)
+    RENAMED: ClassVar[dict[str, str]] = {"duration": "duration_s"}
+
+    duration_s: float = param(20.0, "s", "simulated time", gt=0, max=36000)
     seed: int = param(1, "", "seed of the drive's sensors (sets drive.sensors.seed)", min=0)
     settle_s: float = param(3.0, "s", "metrics ignore the start-up before this", min=0)
     command_delay_us: float = param(500.0, "us", "sample -> VOLTAGE_CMD latency modelled (rounded to plant sub-steps; "
@@ -116,7 +120,7 @@ def canonical_key(key: str) -> str:
         return f"drive.plant.scale.{rest}" if rest in _SCALES else f"drive.{key}"
     if head == "sensors":
         return f"drive.{key}"
-    if head == "fault" and rest and rest.partition(".")[0] not in ("kind", "at", "params"):
+    if head == "fault" and rest and rest.partition(".")[0] not in ("kind", "at_s", "at", "params"):
         return f"fault.params.{rest}"
     return key
 
@@ -150,15 +154,24 @@ def canonical(data: dict) -> dict:
 #: Built-in scenarios (short keys). The fault parameters they leave out are the fault
 #: table's defaults (incipient: Sf 0.3, U 1 rpm/s, the calibration of the paper's lost U).
 BUILTIN: dict[str, dict[str, Any]] = {
-    "fault-free": {"duration": 20.0},
-    "abrupt": {"duration": 20.0, "fault": {"kind": "abrupt", "at": 10.0}},
-    "incipient": {"duration": 15.0, "fault": {"kind": "incipient", "at": 5.0, "slope": 0.3, "u": 1.0}},
-    "intermittent": {"duration": 20.0, "fault": {"kind": "intermittent", "at": 5.0, "magnitude": 30.0,
-                                                 "on": 0.3, "off": 1.5, "seed": 2}},
-    "reversal": {"duration": 20.0, "reference": {"profile": "reversal", "speed_rpm": 500.0, "accel_rpm_s": 1000.0,
-                                                 "hold_s": 2.0}, "fdi": {"threshold_rpm": 8.0}},
-    "drift": {"duration": 60.0, "r_drift": 0.3, "plant": {"loads": [{"kind": "step", "at": 0.0, "magnitude": 0.03}]},
-              "rls": {"enabled": True}},
+    "fault-free": {"duration_s": 20.0},
+    "abrupt": {"duration_s": 20.0, "fault": {"kind": "abrupt", "at_s": 10.0}},
+    "incipient": {"duration_s": 15.0, "fault": {"kind": "incipient", "at_s": 5.0, "slope": 0.3, "u": 1.0}},
+    "intermittent": {
+        "duration_s": 20.0,
+        "fault": {"kind": "intermittent", "at_s": 5.0, "magnitude": 30.0, "on": 0.3, "off": 1.5, "seed": 2},
+    },
+    "reversal": {
+        "duration_s": 20.0,
+        "reference": {"profile": "reversal", "speed_rpm": 500.0, "accel_rpm_s": 1000.0, "hold_s": 2.0},
+        "fdi": {"threshold_rpm": 8.0},
+    },
+    "drift": {
+        "duration_s": 60.0,
+        "r_drift": 0.3,
+        "plant": {"loads": [{"kind": "step", "at_s": 0.0, "magnitude": 0.03}]},
+        "rls": {"enabled": True},
+    },
 }
 
 

@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("scenario", metavar="NAME|FILE.yaml", help="built-in name or a YAML file (may say base: NAME)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a dotted key, e.g. fault.at=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
+                   help="override a dotted key, e.g. fault.at_s=5 fdi.threshold_rpm=12 plant.r_scale=1.2 (repeatable)")
     p.add_argument("--config", metavar="FILE", help="a daemon config whose core: section (the model, gains, "
                                                   "detector: e.g. smofc identify's identified.yaml) goes over the "
                                                   "scenario's, before --preset and --set")
@@ -60,7 +60,7 @@ def build(args) -> "object":
             raise ConfigError(f"--seed: {args.seed} is out of range (allowed: an integer >= 0)")
         sc = dataclasses.replace(sc, seed=args.seed)
     if args.duration is not None:
-        sc = set_key(sc, "duration", str(args.duration))
+        sc = set_key(sc, "duration_s", str(args.duration))
     sc.validate("")
     return sc
 

@@ -5,7 +5,7 @@ axes over any key ``smofc sim --set`` takes, and seeds per point::
 
     base: incipient                 # a built-in scenario or a scenario file
     preset: robust                  # the core preset (optional; robust is the default)
-    duration: 20                    # s (optional)
+    duration_s: 20                  # s (optional)
     set: {fdi.detector: threshold}  # fixed keys (optional)
     axes:
       fdi.threshold_rpm: [6, 8, 12]                # a list
@@ -38,7 +38,9 @@ from smofc_common.config import ConfigError, load_yaml
 from smofc_daemon.core.observer import check_gains
 from smofc_daemon.core.presets import PRESETS
 
-KEYS = ("name", "base", "preset", "duration", "set", "axes", "seeds", "metrics")
+KEYS = ("name", "base", "preset", "duration_s", "set", "axes", "seeds", "metrics")
+#: a study file's old keys and their new names (refused naming the new one)
+RENAMED = {"duration": "duration_s"}
 #: what the figures show when the study does not say
 DEFAULT_METRICS = ("detection_delay_s", "false_alarms", "estimate_rms_rpm", "tracking_rms_rpm")
 #: summary keys a figure can show: the numbers, without the machine's timings
@@ -70,7 +72,7 @@ class Study:
     source: str
     base: str
     preset: str
-    duration: float
+    duration_s: float
     sets: tuple[tuple[str, Any], ...]
     axes: tuple[Axis, ...]
     seeds: tuple[int, ...]
@@ -85,7 +87,7 @@ class Study:
 
     def plain(self) -> dict:
         """The study as resolved (ranges expanded): written beside the results."""
-        return {"name": self.name, "base": self.base, "preset": self.preset, "duration": self.duration,
+        return {"name": self.name, "base": self.base, "preset": self.preset, "duration_s": self.duration_s,
                 "set": dict(self.sets), "axes": {a.key: list(a.values) for a in self.axes},
                 "seeds": list(self.seeds), "metrics": list(self.metrics), "runs": len(self.runs), "code": CODE}
 
@@ -210,6 +212,8 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
     observer gains fail their start-up check is refused as ``smofc sim`` refuses it,
     unless ``force``."""
     for k in data:
+        if k in RENAMED:
+            raise ConfigError(f"{k}: renamed (allowed: {RENAMED[k]}, the same value)")
         if k not in KEYS:
             raise ConfigError(f"{k}: unknown key (allowed: {', '.join(KEYS)})")
     if "base" not in data:
@@ -226,9 +230,9 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
         sc = load_scenario(base, preset=preset)
     except ConfigError as exc:
         raise ConfigError(f"base: {exc}") from None
-    duration = data.get("duration")
+    duration = data.get("duration_s")
     if duration is not None:
-        sc = _set(sc, "", "duration", duration)
+        sc = _set(sc, "", "duration_s", duration)
     sets = tuple(_mapping(data, "set").items())
     for k, v in sets:
         sc = _set(sc, "set.", k, v)
@@ -266,7 +270,7 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
             run = dataclasses.replace(pt, seed=seed)
             run.validate("")
             runs.append(RunSpec(len(runs), point, seed, run, run_digest(run)))
-    return Study(name, source, base, preset, sc.duration, sets, axes, seeds, tuple(metrics), tuple(runs))
+    return Study(name, source, base, preset, sc.duration_s, sets, axes, seeds, tuple(metrics), tuple(runs))
 
 
 def load_study(path: str, force: bool = False) -> Study:

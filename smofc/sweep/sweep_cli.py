@@ -150,7 +150,7 @@ def write_results(study, store, out: Path) -> int:
 def summary_md(study, points: list[dict], figs: list[str], complete: bool) -> str:
     keys = [a.key for a in study.axes]
     lines = [f"# Study {study.name}", "",
-             f"Base `{study.base}`, preset `{study.preset}`, {study.duration:g} s a run, seeds "
+             f"Base `{study.base}`, preset `{study.preset}`, {study.duration_s:g} s a run, seeds "
              f"{_seeds(study.seeds)} per point; {len(study.runs)} runs" + ("" if complete else " (incomplete)") + ".",
              "Means over the seeds with Student's 95 % interval; `k/n none`: runs without the value "
              "(e.g. no detection).", "",

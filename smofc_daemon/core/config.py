@@ -199,9 +199,8 @@ class RlsConfig:
     freeze_filter_s: float = param(0.1, "s", "time constant of the residual filter the freeze decision uses", gt=0)
     # a warming winding moves R through core.thermal; this is what that model gets wrong, and a
     # sensor fault is learnt at most this fast
-    max_rate_per_s: float | None = param(0.001, "1/s", "after commissioning the estimates in use follow the "
-                                                       "least-squares ones at most this fraction of nominal a second "
-                                                       "(null: no limit)", gt=0)
+    max_rate_per_s: float | None = param(0.001, "1/s", "after commissioning: the in-use estimates' rate limit, "
+                                                       "of nominal (null: none)", gt=0)
     min_current_a: float = param(0.05, "A", "no update below this |i| (no information on R)", min=0)
     bounds: float = param(0.5, "", "estimates are kept within +-bounds of nominal (fraction)", gt=0, max=0.9)
     # the sensor is trusted at commissioning: a model error larger than the threshold is learnt
