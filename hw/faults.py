@@ -75,9 +75,9 @@ Reading = Callable[[float, float], float]
 
 
 def _abrupt(f: FaultSpec, ctx: Context) -> Reading:
-    if "magnitude" not in f.params:
+    if "magnitude_rpm" not in f.params:
         return lambda t, w: 0.0
-    m = f.params["magnitude"]
+    m = f.params["magnitude_rpm"]
     return lambda t, w: w + m
 
 
@@ -90,7 +90,7 @@ class _Bursts:
     """Intermittent: +magnitude during bursts; burst and gap lengths exponential."""
 
     def __init__(self, f: FaultSpec, ctx: Context):
-        self.m, self.on, self.off = f.params["magnitude"], f.params["on"], f.params["off"]
+        self.m, self.on, self.off = f.params["magnitude_rpm"], f.params["on_s"], f.params["off_s"]
         self.rng = random.Random(int(f.params.get("seed", ctx.seed)))
         self.burst = True
         self.next_toggle = f.start + self.rng.expovariate(1.0 / self.on)
@@ -103,7 +103,7 @@ class _Bursts:
 
 
 def _drift(f: FaultSpec, ctx: Context) -> Reading:
-    r, t0 = f.params["rate"], f.start
+    r, t0 = f.params["rate_rpm_s"], f.start
     return lambda t, w: w + r * (t - t0)
 
 
@@ -113,7 +113,7 @@ def _gain(f: FaultSpec, ctx: Context) -> Reading:
 
 
 def _noise(f: FaultSpec, ctx: Context) -> Reading:
-    rms, gauss = f.params["rms"], ctx.rng.gauss
+    rms, gauss = f.params["rms_rpm"], ctx.rng.gauss
     return lambda t, w: w + gauss(0.0, rms)
 
 
@@ -132,15 +132,19 @@ class KindSpec:
     params: tuple[ParamSpec, ...] = ()
 
 
+#: old parameter names and their new ones (a time, speed or rate ends in its unit; the
+#: paper's Sf and U keep theirs): refused naming the new one
+RENAMED_PARAMS = {"magnitude": "magnitude_rpm", "on": "on_s", "off": "off_s", "rate": "rate_rpm_s", "rms": "rms_rpm"}
+
 #: The fault table. A new kind is one row here and one value in the DBC's
 #: FAULT_INJECT.kind and DRIVE_HEARTBEAT.fault_kind tables; the drive, ``smofc inject`` and
 #: ``smofc sim`` take it from here (tests/test_faults_protocol.py builds a throw-away one).
 FAULT_KINDS: dict[str, KindSpec] = {
     "clear": KindSpec("remove the active fault", None),
     "abrupt": KindSpec(
-        "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude",
+        "sensor disconnect (reads 0 rpm, the paper's worst case), or a persistent step of +magnitude_rpm",
         _abrupt,
-        (ParamSpec("magnitude", "rpm", "step offset; omit it for a disconnected sensor", min=-1e5, max=1e5,
+        (ParamSpec("magnitude_rpm", "rpm", "step offset; omit it for a disconnected sensor", min=-1e5, max=1e5,
                             required=False),),
     ),
     "incipient": KindSpec(
@@ -154,22 +158,23 @@ FAULT_KINDS: dict[str, KindSpec] = {
         ),
     ),
     "intermittent": KindSpec(
-        "bursts of +magnitude; burst and gap lengths exponential of mean on / off",
+        "bursts of +magnitude_rpm; burst and gap lengths exponential of mean on_s / off_s",
         _Bursts,
         (
-            ParamSpec("magnitude", "rpm", "offset during a burst", min=-1e5, max=1e5, default=30.0),
-            ParamSpec("on", "s", "mean burst length", gt=0.0, max=1e4, default=0.3),
-            ParamSpec("off", "s", "mean gap length", gt=0.0, max=1e4, default=1.0),
+            ParamSpec("magnitude_rpm", "rpm", "offset during a burst", min=-1e5, max=1e5, default=30.0),
+            ParamSpec("on_s", "s", "mean burst length", gt=0.0, max=1e4, default=0.3),
+            ParamSpec("off_s", "s", "mean gap length", gt=0.0, max=1e4, default=1.0),
             ParamSpec("seed", "", "seed of the burst times (omitted: the drive's)", min=0, max=2**24, integer=True,
                       required=False, default=0),
         ),
     ),
-    "drift": KindSpec("F = rate tau", _drift,
-                      (ParamSpec("rate", "rpm/s", "drift rate", min=-1e5, max=1e5, default=10.0),)),
+    "drift": KindSpec("F = rate_rpm_s tau", _drift,
+                      (ParamSpec("rate_rpm_s", "rpm/s", "drift rate", min=-1e5, max=1e5, default=10.0),)),
     "gain": KindSpec("reading times g", _gain,
                      (ParamSpec("g", "", "gain (1 = healthy)", min=0.0, max=10.0, default=0.5),)),
     "noise": KindSpec(
-        "extra white noise of rms", _noise, (ParamSpec("rms", "rpm", "noise RMS", min=0.0, max=1e4, default=5.0),)
+        "extra white noise of rms_rpm", _noise,
+        (ParamSpec("rms_rpm", "rpm", "noise RMS", min=0.0, max=1e4, default=5.0),)
     ),
     "stuck": KindSpec("reading frozen at its value at the start", _stuck),
 }
@@ -211,6 +216,8 @@ def make_fault(kind: str, params: dict[str, float] | list[float], start: float =
         params = {p.name: v for p, v in zip(spec.params, params)}
     names = {p.name for p in spec.params}
     for k in params:
+        if k in RENAMED_PARAMS and RENAMED_PARAMS[k] in names:
+            raise FaultError(f"{kind}.{k}: renamed (allowed: {RENAMED_PARAMS[k]}, the same value)")
         if k not in names:
             raise FaultError(f"{kind}.{k}: unknown parameter (allowed: {', '.join(names) or 'none'})")
     out: dict[str, float] = {}

@@ -7,8 +7,8 @@ import math
 import secrets
 import sys
 
-from hw.faults import FAULT_KINDS, FaultError, make_fault
-from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail
+from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, make_fault
+from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail, renamed
 from smofc_common.config import ConfigError, load_yaml
 
 # The drive reports refusals in DRIVE_DIAG at 10 Hz. Each wait for one is 10 periods: a
@@ -33,8 +33,11 @@ def add_parser(sub) -> None:
         for ps in spec.params:
             rng = ps.allowed()
             req = "" if ps.required else " (optional)"
-            k.add_argument(f"--{ps.name}", type=_number, required=ps.required, metavar="VALUE",
+            k.add_argument(flag(ps.name), dest=ps.name, type=_number, required=ps.required, metavar="VALUE",
                            help=f"{ps.doc}: {rng}{req}")
+            old = next((o for o, n in RENAMED_PARAMS.items() if n == ps.name), None)
+            if old is not None:
+                renamed(k, flag(old), flag(ps.name))
         k.add_argument("--at", type=_number, default=0.0, metavar="SECONDS",
                        help="start this many seconds after the drive receives it (default 0: at once)")
         k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus "
@@ -42,6 +45,11 @@ def add_parser(sub) -> None:
         k.add_argument("--no-confirm", action="store_true", help="do not wait for the drive's DRIVE_DIAG")
         add_can_overrides(k)
         k.set_defaults(func=_run)
+
+
+def flag(name: str) -> str:
+    """A fault parameter's option: ``magnitude_rpm`` -> ``--magnitude-rpm`` (the CLIs' dashes)."""
+    return "--" + name.replace("_", "-")
 
 
 def _number(text: str) -> float:

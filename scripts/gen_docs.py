@@ -39,7 +39,10 @@ def _markers(name: str, source: str) -> tuple[str, str]:
 
 
 def fault_table() -> str:
-    rows = ["| kind | code | parameters (units; sim default) | effect on `speed_meas` |", "|---|---|---|---|"]
+    from hw.inject_cli import flag
+
+    rows = ["| kind | code | `smofc inject` parameters (units; sim default, as `fault.<name>`) "
+            "| effect on `speed_meas` |", "|---|---|---|---|"]
     for name, k in FAULT_KINDS.items():
         ps = []
         for p in k.params:
@@ -47,7 +50,7 @@ def fault_table() -> str:
             extra = [] if p.required else ["optional"]
             if p.default is not None:
                 extra.append(f"sim {p.default:g}")
-            ps.append(f"`--{p.name}`{unit}" + (f" ({', '.join(extra)})" if extra else ""))
+            ps.append(f"`{flag(p.name)}`{unit}" + (f" ({', '.join(extra)})" if extra else ""))
         rows.append(f"| `{name}` | {FAULT_CODES[name]} | {', '.join(ps) or 'none'} | {k.doc} |")
     return "\n".join(rows)
 

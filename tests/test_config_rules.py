@@ -101,3 +101,21 @@ def test_every_old_key_is_refused_naming_its_new_one(root):
                 assert msg == f"{prefix}{old}: renamed (allowed: {full_new}, the same value)", msg
                 checked += 1
     assert checked >= {"DaemonConfig": 8, "DriveConfig": 8, "Scenario": 2}[root.__name__], checked
+
+
+def test_every_fault_parameter_in_a_unit_of_the_rule_ends_in_it_and_old_names_are_refused():
+    """The fault table's parameters are keys too (``fault.<name>`` in the simulator,
+    ``--<name>`` of ``smofc inject``): the paper's Sf and U keep their symbols."""
+    from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, make_fault
+
+    bad = [(k, p.name, p.unit) for k, spec in FAULT_KINDS.items() for p in spec.params
+           if p.unit in SUFFIX and not p.name.endswith(SUFFIX[p.unit]) and p.name not in ("slope", "u")]
+    assert not bad, bad
+    checked = 0
+    for kind, spec in FAULT_KINDS.items():
+        for old, new in RENAMED_PARAMS.items():
+            if new in {p.name for p in spec.params}:
+                with pytest.raises(FaultError, match=f"^{kind}.{old}: renamed \\(allowed: {new}, the same value\\)$"):
+                    make_fault(kind, {old: 1.0})
+                checked += 1
+    assert checked == len(RENAMED_PARAMS) + 1, checked  # magnitude in abrupt and intermittent

@@ -132,13 +132,14 @@ def _onset(pairs, pred):
         ("abrupt", ["abrupt"], lambda tail: all(m == 0.0 for _, m, w in tail) and min(w for *_, w in tail) > 100),
         (
             "abrupt-offset",
-            ["abrupt", "--magnitude", "80"],
+            ["abrupt", "--magnitude-rpm", "80"],
             lambda tail: all(abs(m - w - 80) < 2 * COUNT_RPM for _, m, w in tail),
         ),
         ("gain", ["gain", "--g", "0.5"], lambda tail: all(abs(m - 0.5 * w) < 2 * COUNT_RPM for _, m, w in tail)),
-        ("drift", ["drift", "--rate", "100"], None),
-        ("noise", ["noise", "--rms", "40"], None),
-        ("intermittent", ["intermittent", "--magnitude", "120", "--on", "0.15", "--off", "0.15", "--seed", "3"], None),
+        ("drift", ["drift", "--rate-rpm-s", "100"], None),
+        ("noise", ["noise", "--rms-rpm", "40"], None),
+        ("intermittent", ["intermittent", "--magnitude-rpm", "120", "--on-s", "0.15", "--off-s", "0.15", "--seed", "3"],
+         None),
         ("stuck", ["stuck"], None),
     ],
 )

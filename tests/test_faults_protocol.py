@@ -39,20 +39,20 @@ def test_each_kind_acts_on_the_reading():
     before = slice(0, 499)
     out = run("abrupt", {})
     assert all(x == 100.0 for x in out[before]) and all(x == 0.0 for x in out[500:])
-    assert all(x == 150.0 for x in run("abrupt", {"magnitude": 50.0})[500:])
-    assert run("drift", {"rate": 10.0})[1000] == pytest.approx(110.0)
+    assert all(x == 150.0 for x in run("abrupt", {"magnitude_rpm": 50.0})[500:])
+    assert run("drift", {"rate_rpm_s": 10.0})[1000] == pytest.approx(110.0)
     assert all(x == 50.0 for x in run("gain", {"g": 0.5})[500:])
-    noisy = run("noise", {"rms": 5.0})[500:]
+    noisy = run("noise", {"rms_rpm": 5.0})[500:]
     mean = sum(noisy) / len(noisy)
     sd = math.sqrt(sum((x - mean) ** 2 for x in noisy) / len(noisy))
     assert sd == pytest.approx(5.0, rel=0.15) and mean == pytest.approx(100.0, abs=1.0)
     stuck = run("stuck", {}, w=lambda t: 100.0 * t)
     assert stuck[499] == pytest.approx(99.8) and set(stuck[500:]) == {stuck[500]}
-    inter = run("intermittent", {"magnitude": 30.0, "on": 0.1, "off": 0.1, "seed": 7})[500:]
+    inter = run("intermittent", {"magnitude_rpm": 30.0, "on_s": 0.1, "off_s": 0.1, "seed": 7})[500:]
     assert set(inter) == {100.0, 130.0}
     toggles = sum(1 for a, b in zip(inter, inter[1:]) if a != b)
     assert toggles >= 4  # 2 s of 0.1 s mean bursts and gaps: ~20 expected
-    assert run("intermittent", {"magnitude": 30.0, "on": 0.1, "off": 0.1, "seed": 7})[500:] == inter
+    assert run("intermittent", {"magnitude_rpm": 30.0, "on_s": 0.1, "off_s": 0.1, "seed": 7})[500:] == inter
 
 
 def test_clear_and_delayed_replacement():
@@ -71,8 +71,10 @@ def test_clear_and_delayed_replacement():
         ("incipient", {"slope": 0.0, "u": 1.0}, "incipient.slope: 0.0 is out of range"),
         ("incipient", {"slope": 0.3}, "incipient.u: missing"),
         ("gain", {"g": float("nan")}, "gain.g: nan is out of range"),
-        ("noise", {"rms": 1.0, "x": 2}, "noise.x: unknown parameter"),
-        ("intermittent", {"magnitude": 1, "on": 1, "off": 1, "seed": 1.5}, "intermittent.seed: 1.5 is out of range"),
+        ("noise", {"rms_rpm": 1.0, "x": 2}, "noise.x: unknown parameter"),
+        ("noise", {"rms": 1.0}, "noise.rms: renamed (allowed: rms_rpm, the same value)"),
+        ("intermittent", {"magnitude_rpm": 1, "on_s": 1, "off_s": 1, "seed": 1.5},
+         "intermittent.seed: 1.5 is out of range"),
     ],
 )
 def test_bad_fault_requests_name_the_parameter(kind, params, needle):

@@ -20,11 +20,11 @@ from tests.support.common import ROOT
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
 
-ROW = '''    "square": KindSpec("square-wave offset: +magnitude, then -magnitude, each half_period long",
-                       lambda f, ctx: (lambda t, w, m=f.params["magnitude"], hp=f.params["half_period"], t0=f.start:
-                                       w + (m if int((t - t0) // hp) % 2 == 0 else -m)),
-                       (ParamSpec("magnitude", "rpm", "offset", min=-1e5, max=1e5, default=20.0),
-                        ParamSpec("half_period", "s", "half period", gt=0.0, max=1e4, default=0.5))),
+ROW = '''    "square": KindSpec("square-wave offset: +magnitude_rpm, then -magnitude_rpm, each half_period_s long",
+                       lambda f, ctx: (lambda t, w, m=f.params["magnitude_rpm"], hp=f.params["half_period_s"],
+                                              t0=f.start: w + (m if int((t - t0) // hp) % 2 == 0 else -m)),
+                       (ParamSpec("magnitude_rpm", "rpm", "offset", min=-1e5, max=1e5, default=20.0),
+                        ParamSpec("half_period_s", "s", "half period", gt=0.0, max=1e4, default=0.5))),
 '''
 
 #: the drive's side in the copy: FAULT_INJECT frames for the new kind through the codec,
@@ -95,7 +95,7 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
 
     # smofc inject offers it with its parameters
     r = run(["-m", "smofc.cli", "inject", "square", "--help"])
-    assert r.returncode == 0 and "--magnitude" in r.stdout and "--half_period" in r.stdout, r.stderr
+    assert r.returncode == 0 and "--magnitude-rpm" in r.stdout and "--half-period-s" in r.stdout, r.stderr
 
     # the drive: decoded (no codec error), applied to speed_meas, reported in the heartbeat
     r = run(["-c", DRIVE_SIDE])
@@ -112,7 +112,7 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
     # smofc sim runs it from --set keys (its parameters and their defaults from the row)
     out = tmp_path / "sim"
     r = run(["-m", "smofc.cli", "sim", "fault-free", "--set", "fault.kind=square", "--set", "fault.at_s=5",
-             "--set", "fault.half_period=1", "--duration", "8", "--out", str(out)])
+             "--set", "fault.half_period_s=1", "--duration", "8", "--out", str(out)])
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["fault_at_s"] == 5.0 and s["false_alarms"] == 0 and s["detected_at_s"] is not None

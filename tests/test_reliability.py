@@ -278,7 +278,7 @@ def test_implausible_speed_is_refused_and_ends_in_safe_stop_with_its_reason(bus_
     daemon = start_daemon(procs, tmp_path, channel)
     with node:
         wait_running(node, daemon)
-        r = run_cli(["inject", "abrupt", "--magnitude", "9000", "--can-channel", channel])  # 9,100 rpm read
+        r = run_cli(["inject", "abrupt", "--magnitude-rpm", "9000", "--can-channel", channel])  # 9,100 rpm read
         assert r.returncode == 0, r.stderr
         hb = node.wait_for("CTRL_HEARTBEAT", 3.0, pred=lambda v: v["state"] == SAFE_STOP)
         assert hb is not None and hb["reason"] == 7  # implausible_samples
@@ -477,7 +477,8 @@ def test_daemon_config_errors_of_every_kind_are_one_line_exit_2(tmp_path, yaml_t
     (["run", "--config", "/nonexistent/x.yaml"], "config file not found"),
     (["run", "--bogus"], "unrecognized arguments"),
     (["drive", "--stats-json"], "expected one argument"),
-    (["inject", "abrupt", "--magnitude", "lots"], "--magnitude"),
+    (["inject", "abrupt", "--magnitude-rpm", "lots"], "--magnitude-rpm"),
+    (["inject", "abrupt", "--magnitude", "3"], "--magnitude: renamed --magnitude-rpm"),
     (["status", "--listen", "-1"], "--listen: -1 is out of range"),
     # one name for one thing across the CLIs: an old name is refused naming the new one
     (["run", "--timing-json", "x.json"], "--timing-json: renamed --stats-json"),

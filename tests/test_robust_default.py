@@ -115,7 +115,7 @@ def test_intermittent_bursts_are_one_detection_each():
     sc = load_scenario("intermittent")
     spec = sc.fault.spec()
     f = sc.core.fdi
-    t_readmit = f.readmit_s + f.residual_filter_s * math.log(spec.params["magnitude"] / f.cusum_drift_rpm)
+    t_readmit = f.readmit_s + f.residual_filter_s * math.log(spec.params["magnitude_rpm"] / f.cusum_drift_rpm)
     reading = FAULT_KINDS["intermittent"].make(spec, Context(random.Random(0), 0, 0.0))
     t, bursts, on, last_end, gaps = 0.0, 0, False, None, []
     while t < 12.0:

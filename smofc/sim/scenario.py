@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from hw.config import DriveConfig
-from hw.faults import FAULT_KINDS, FaultError, FaultSpec, defaults, make_fault
+from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, FaultSpec, defaults, make_fault
 from hw.plant import ScaleParams
 from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, override, param, renamed
 from smofc_daemon.core.config import CoreConfig
@@ -45,8 +45,11 @@ class FaultConfig:
 
     def validate(self, prefix: str) -> None:
         for k in self.params:
+            key = f"{prefix}.{k}" if prefix else f"fault.{k}"
+            if k in RENAMED_PARAMS:
+                new = f"{prefix or 'fault'}.{RENAMED_PARAMS[k]}"
+                raise ConfigError(f"{key}: renamed (allowed: {new}, the same value)")
             if k not in _FAULT_PARAMS:
-                key = f"{prefix}.{k}" if prefix else f"fault.{k}"
                 raise ConfigError(f"{key}: unknown key (allowed: kind, at, {', '.join(sorted(_FAULT_PARAMS))})")
         try:
             self.spec()
@@ -159,7 +162,7 @@ BUILTIN: dict[str, dict[str, Any]] = {
     "incipient": {"duration_s": 15.0, "fault": {"kind": "incipient", "at_s": 5.0, "slope": 0.3, "u": 1.0}},
     "intermittent": {
         "duration_s": 20.0,
-        "fault": {"kind": "intermittent", "at_s": 5.0, "magnitude": 30.0, "on": 0.3, "off": 1.5, "seed": 2},
+        "fault": {"kind": "intermittent", "at_s": 5.0, "magnitude_rpm": 30.0, "on_s": 0.3, "off_s": 1.5, "seed": 2},
     },
     "reversal": {
         "duration_s": 20.0,
