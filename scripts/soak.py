@@ -67,7 +67,7 @@ def log_times(path: Path, pattern: str) -> list[float]:
 
 # the recording's modes and states: the DBC's CTRL_STATUS.mode and CTRL_HEARTBEAT.state
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR  # noqa: E402
-from smofc_daemon.daemon.node import RUNNING, SAFE_STOP  # noqa: E402
+from smofc_daemon.daemon.supervision import RUNNING, SAFE_STOP  # noqa: E402
 
 
 def read_recording(path: Path, period: float) -> dict[str, np.ndarray]:

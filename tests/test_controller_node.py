@@ -8,8 +8,8 @@ import pytest
 
 from hw.config import DriveConfig
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.node import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE, R_MISSING,
-                                      R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
+from smofc_daemon.daemon.supervision import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST, R_IMPLAUSIBLE,
+                                             R_MISSING, R_NONFINITE, REASONS, RUNNING, SAFE_STOP, WAIT_DRIVE)
 from smofc_common.config import from_dict
 from smofc_daemon.core.fdi import ESTIMATED, SENSOR as SENSOR_MODE
 from tests.support.node_harness import C, NodeHarness, _NoTiming

@@ -24,7 +24,8 @@ from smofc_protocol.protocol import Codec
 from smofc_daemon.core.config import CoreConfig
 from smofc_daemon.core.core import RPM_PER_RAD_S, ControlCore
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED, R_IMPLAUSIBLE, R_MISSING, ControllerNode
+from smofc_daemon.daemon.node import CONSUMED as DAEMON_CONSUMED, ControllerNode
+from smofc_daemon.daemon.supervision import R_IMPLAUSIBLE, R_MISSING
 from tests.support.common import ROOT, SMOFC, assert_one_line_error, run_cli, write_config
 from tests.support.stack import start_drive
 from tests.support.node_harness import NodeHarness

@@ -32,7 +32,7 @@ from benchout import emit  # noqa: E402
 from hw.config import DriveConfig  # noqa: E402
 from smofc_common.config import from_dict  # noqa: E402
 from smofc_daemon.daemon.config import DaemonConfig  # noqa: E402
-from smofc_daemon.daemon.node import REASONS, RUNNING, STATE_NAMES  # noqa: E402
+from smofc_daemon.daemon.supervision import REASONS, RUNNING, STATE_NAMES  # noqa: E402
 from tests.support.node_harness import NodeHarness  # noqa: E402
 
 RPM_PER_RAD_S = 60 / (2 * math.pi)

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 from hw.config import DriveConfig
 from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, FaultSpec, defaults, make_fault
 from hw.plant import ScaleParams
-from smofc_common.config import ConfigError, deep_merge, from_dict, load_yaml, override, param, renamed
+from smofc_common.config import ConfigError, RenamedKey, deep_merge, from_dict, load_yaml, override, param, renamed
 from smofc_daemon.core.config import CoreConfig
 
 #: every parameter name of some fault kind (a typo is an error; another kind's
@@ -47,8 +47,7 @@ class FaultConfig:
         for k in self.params:
             key = f"{prefix}.{k}" if prefix else f"fault.{k}"
             if k in RENAMED_PARAMS:
-                new = f"{prefix or 'fault'}.{RENAMED_PARAMS[k]}"
-                raise ConfigError(f"{key}: renamed (allowed: {new}, the same value)")
+                raise RenamedKey(key, RENAMED_PARAMS[k])
             if k not in _FAULT_PARAMS:
                 raise ConfigError(f"{key}: unknown key (allowed: kind, at, {', '.join(sorted(_FAULT_PARAMS))})")
         try:

@@ -34,7 +34,7 @@ from typing import Any
 
 from smofc.sim.lockstep import SUMMARY_KEYS, TIMING_KEYS
 from smofc.sim.scenario import BUILTIN, Scenario, load_scenario, set_key, to_plain
-from smofc_common.config import ConfigError, load_yaml
+from smofc_common.config import ConfigError, RenamedKey, load_yaml
 from smofc_daemon.core.observer import check_gains
 from smofc_daemon.core.presets import PRESETS
 
@@ -213,7 +213,7 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
     unless ``force``."""
     for k in data:
         if k in RENAMED:
-            raise ConfigError(f"{k}: renamed (allowed: {RENAMED[k]}, the same value)")
+            raise RenamedKey(k, RENAMED[k])
         if k not in KEYS:
             raise ConfigError(f"{k}: unknown key (allowed: {', '.join(KEYS)})")
     if "base" not in data:

@@ -32,8 +32,9 @@ from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
 from smofc_daemon.core.core import RECORD, record
 from smofc_daemon.daemon.config import DaemonConfig
-from smofc_daemon.daemon.node import (CONSUMED, EV_NONE, INIT, NAN, REASONS, RUNNING, SAFE_STOP, STATE_NAMES,
-                                      ControllerNode)
+from smofc_daemon.daemon.events import EV_NONE
+from smofc_daemon.daemon.node import NAN, ControllerNode
+from smofc_daemon.daemon.supervision import REASONS, RUNNING, SAFE_STOP, STATE_NAMES
 
 log = logging.getLogger("smofc.daemon")
 
@@ -303,4 +304,4 @@ def _short(summary: dict) -> str:
         f", overruns {summary['overruns']}, missed {summary['missed_cycles']}"
 
 
-__all__ = ["Daemon", "STATE_NAMES", "REASONS", "CONSUMED", "INIT"]
+__all__ = ["Daemon"]

@@ -39,9 +39,7 @@ from smofc_daemon.core.fdi import ESTIMATED, MODE_NAMES, SAFE_STOP as MODE_SAFE_
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.events import EV_DETECTION, EV_NONE, EV_READMISSION, EV_RUNNING, EV_SAFE_STOP
-from smofc_daemon.daemon.supervision import (INIT, R_BUS_LOST, R_DRIVE_LATCHED, R_ESTOP, R_HB_LOST,  # noqa: F401
-                                             R_IMPLAUSIBLE, R_MISSING, R_NONE, R_NONFINITE, R_SHUTDOWN, REASONS,
-                                             RUNNING, SAFE_STOP, STATE_NAMES, WAIT_DRIVE, Supervisor)
+from smofc_daemon.daemon.supervision import R_SHUTDOWN, REASONS, RUNNING, SAFE_STOP, STATE_NAMES, Supervisor
 
 log = logging.getLogger("smofc.daemon")
 
@@ -121,7 +119,6 @@ class ControllerNode:
         self.i_meas = NAN
         self.voltage = 0.0  #: the command of this tick, V
         self.event = EV_NONE  #: what telemetry marks on this tick (consumed by the shell)
-        self._now_ns = 0
         self._k = 0
         c, lay = self.codec, self.codec.layouts
         self._id_enc, self._id_cur = c.ids["DRIVE_ENCODER"], c.ids["DRIVE_CURRENT"]
@@ -259,7 +256,6 @@ class ControllerNode:
                 return
             cmd = self._commands.get(int(v["command"]))
             if cmd == "ESTOP":
-                self._now_ns = now_ns
                 self.supervisor.event("estop", self._k, now_ns)
             elif cmd == "CLEAR":
                 self._clear_target = int(v["target"])  # judged at the end of the window
@@ -305,7 +301,6 @@ class ControllerNode:
         """The window of tick k is over at ``now_ns``: supervision and the core step; the
         VOLTAGE_CMD to send at once (0 V, enable 0 unless RUNNING). ``bus_lost``: the
         shell's transport cannot carry frames now (bus-off, link down)."""
-        self._now_ns = now_ns
         c, lp = self.counters, self.cfg.loop
         enc, cur = self._enc, self._cur
         have = enc is not None and cur is not None
@@ -433,4 +428,4 @@ class ControllerNode:
                                                 for tr in self.transitions]}}
 
 
-__all__ = ["ControllerNode", "STATE_NAMES", "REASONS", "CONSUMED"]
+__all__ = ["ControllerNode", "CONSUMED"]

@@ -90,7 +90,8 @@ class _Shell:
 
     def __init__(self, cfg, bus, core, wait_drive_s: float = 3.0):
         from smofc_daemon.daemon.loop import Daemon
-        from smofc_daemon.daemon.node import ControllerNode, INIT, SAFE_STOP, WAIT_DRIVE, REASONS
+        from smofc_daemon.daemon.node import ControllerNode
+        from smofc_daemon.daemon.supervision import INIT, REASONS, SAFE_STOP, WAIT_DRIVE
 
         node = ControllerNode(cfg, core_factory=lambda _c: core)
         daemon = Daemon(cfg, bus, node=node)

@@ -144,7 +144,7 @@ def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kw
 
 
 def _event_text(code: int, row) -> str:
-    from smofc_daemon.daemon.node import REASONS
+    from smofc_daemon.daemon.supervision import REASONS
 
     name = EVENT_CODES[code] if 0 <= code < len(EVENT_CODES) else f"event {code}"
     if name == "safe_stop":
