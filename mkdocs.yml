@@ -23,6 +23,7 @@ nav:
       - The drive and fault injection: guide/drive.md
       - The control core: guide/core.md
       - The real-time daemon: guide/daemon.md
+      - Several axes on one bus: guide/axes.md
       - The lockstep simulator: guide/simulator.md
       - Experiments and robustness: guide/experiments.md
       - Studies: guide/studies.md

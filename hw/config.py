@@ -8,6 +8,7 @@ from typing import ClassVar
 from hw.plant import PlantParams
 from hw.sensors import SensorParams
 from smofc_common.config import DEFAULT_CAN, check_can_section, param
+from smofc_protocol.addressing import MAX_NODE
 from smofc_common.rt import KERNEL_TIMER_SLACK_NS, RealtimeConfig
 
 @dataclass
@@ -16,6 +17,8 @@ class DriveSection:
                                          "realtime_priority": "realtime.priority", "cpus": "realtime.cpus",
                                          "nice": "realtime.nice"}
 
+    # 1 answers on today's single-axis IDs + 1 (smofc_protocol.addressing)
+    node: int = param(1, "", "this drive's node ID on the bus", min=1, max=MAX_NODE)
     cmd_timeout_s: float = param(0.02, "s", "no valid VOLTAGE_CMD for this long -> 0 V, WATCHDOG latched",
                                  gt=0, max=10)
     heartbeat_period_s: float = param(0.1, "s", "DRIVE_HEARTBEAT's period", gt=0, max=10)

@@ -78,6 +78,8 @@ class DriveCounters:
     latched: int = 0  #: SYNCs answered with the sample latched on the SYNC grid
     early_syncs: int = 0  #: of those, SYNCs that came more than a sub-step before the latch instant
     stale_latches: int = 0  #: latches not used: the SYNC came more than a period after (master overran)
+    #: a second VOLTAGE_CMD for one SYNC: two controllers on this node ID (the second is not applied)
+    duplicate_cmd: int = 0
 
 
 class DriveNode:
@@ -85,7 +87,7 @@ class DriveNode:
 
     def __init__(self, cfg: DriveConfig):
         self.cfg = cfg
-        self.codec = Codec(accept=CONSUMED)
+        self.codec = Codec(accept=CONSUMED, node=cfg.drive.node)
         self.io = DriveIO(cfg)
         self.plant = self.io.plant
         self.faults = self.io.faults
@@ -279,6 +281,13 @@ class DriveNode:
         self.sync_clock.observe(counter, now)
 
     def _on_command(self, v: dict, now: float) -> None:
+        if int(v["enable"]) and self._cmd_counter is not None and int(v["counter"]) == self._cmd_counter \
+                == self.sync_counter:
+            # One SYNC, one command: a second one with the cycle's counter is a second
+            # controller speaking as our node. Counted (DRIVE_DIAG2) and not applied (a
+            # second 0 V with enable off is: a controller's goodbye sends it twice).
+            self.counters.duplicate_cmd += 1
+            return
         if int(v["counter"]) != self.sync_counter:
             # Not this cycle's: a late or foreign frame (CAN does not say who sent it).
             # Ignored, and it does not feed the watchdog: only the timing master's answer
@@ -380,7 +389,7 @@ class DriveNode:
                 "DRIVE_HEARTBEAT",
                 state=self.state,
                 error_flags=flags,
-                watchdog_trips=self.watchdog_trips & m16,
+                watchdog_trips=self.watchdog_trips & 0xFFF,  # 12 bits on the wire: wraps
                 fault_kind=self.faults.kind_code,
                 uptime=now,  # saturates at the DBC's maximum (46 h)
             )),
@@ -392,7 +401,8 @@ class DriveNode:
                 refused_inject=self.counters.refused_inject & m16,
             )),
             (c.ids["DRIVE_DIAG2"], c.pack("DRIVE_DIAG2", stale_cmd=self.counters.stale_cmd & m16,
-                                          refused_ctrl=self.counters.refused_ctrl & m16)),
+                                          refused_ctrl=self.counters.refused_ctrl & m16,
+                                          duplicate_cmd=self.counters.duplicate_cmd & m16)),
         ]
 
     def stats(self) -> dict:

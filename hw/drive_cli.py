@@ -12,6 +12,7 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="FILE", help="drive YAML config (default: built-in, same as configs/drive.yaml)")
     p.add_argument("--stats-json", metavar="FILE", help="write every counter (frames by kind, stale commands, "
                                                        "refusals) here at exit")
+    p.add_argument("--node", type=int, metavar="N", help="this drive's node ID, 1..31 (default: drive.node, 1)")
     add_can_overrides(p)
     p.set_defaults(func=_run)
 
@@ -29,6 +30,15 @@ def _run(args) -> int:
     from smofc_common.rt import freeze_gc
 
     cfg = load_with_can(DriveConfig, args)
+    if args.node is not None:
+        import dataclasses
+
+        from smofc_common.config import ConfigError, override
+
+        try:
+            cfg = dataclasses.replace(cfg, drive=override(cfg.drive, "node", str(args.node)))
+        except ConfigError as exc:
+            raise ConfigError(f"--{exc}") from None
     node = DriveNode(cfg)
     try:
         bus = can.Bus(**{"can_filters": node.codec.can_filters(), **cfg.can})

@@ -10,6 +10,7 @@ import sys
 from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, make_fault
 from smofc_common.cli import OneLineParser, add_can_overrides, can_kwargs, fail, renamed
 from smofc_common.config import ConfigError, load_yaml
+from smofc_protocol.addressing import add_node
 
 # The drive reports refusals in DRIVE_DIAG at 10 Hz. Each wait for one is 10 periods: a
 # new node joins the drive's sends at its next maintain(), and a drive or a tool on a
@@ -23,7 +24,7 @@ def add_parser(sub) -> None:
         "inject",
         help="inject a speed-sensor fault into the drive",
         description="Inject a speed-sensor fault into the running drive (FAULT_INJECT frames, see "
-                    "smofc_protocol/imdu.dbc). "
+                    "smofc_protocol/imdu_template.dbc). "
         "The fault acts on speed_meas only.",
     )
     kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=OneLineParser)
@@ -43,6 +44,7 @@ def add_parser(sub) -> None:
         k.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus "
                                                         "'imdu')")
         k.add_argument("--no-confirm", action="store_true", help="do not wait for the drive's DRIVE_DIAG")
+        add_node(k, 1, "the drive to inject into (its node ID)")
         add_can_overrides(k)
         k.set_defaults(func=_run)
 
@@ -90,7 +92,7 @@ def _run(args) -> int:
     except FaultError as exc:
         fail(prog, str(exc))
     params = [fault.params[ps.name] for ps in spec.params if ps.name in fault.params]
-    codec = Codec(accept={"DRIVE_DIAG"})
+    codec = Codec(accept={"DRIVE_DIAG"}, node=args.node)
     frames = multiframe(
         codec, "FAULT_INJECT", secrets.randbelow(16), {"kind": fault.code, "delay": fault.start}, params
     )

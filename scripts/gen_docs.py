@@ -5,7 +5,8 @@ Usage: python scripts/gen_docs.py [--check]
 - docs/reference/config.md: every key of the drive's and the daemon's YAML, from the
   config dataclasses' ``param`` metadata (default, unit, allowed values, doc);
 - docs/reference/cli.md: every ``smofc`` command's ``--help``, from its argparse parser;
-- docs/reference/protocol.md: the frame table, from smofc_protocol/imdu.dbc;
+- docs/reference/protocol.md: the frame table, from smofc_protocol/imdu_template.dbc (and
+  smofc_protocol/imdu.dbc, the DBC of nodes 1..8, rendered from it);
 - docs/guide/drive.md: the fault table, from hw/faults.py FAULT_KINDS.
 
 Each goes between its markers in the page. With ``--check``, writes nothing and exits 1
@@ -31,6 +32,7 @@ DOCS = ROOT / "docs"
 os.environ["COLUMNS"] = "100"
 
 from hw.faults import FAULT_CODES, FAULT_KINDS  # noqa: E402
+from smofc_protocol.addressing import BROADCAST, DBC_PATH, NODE_OR_ALL, addressing, render_dbc  # noqa: E402
 from smofc_protocol.protocol import load_dbc  # noqa: E402
 
 
@@ -90,6 +92,13 @@ def transition_table() -> str:
     return "\n".join(rows)
 
 
+def _id_cell(m) -> str:
+    a = addressing(m)
+    if a == BROADCAST:
+        return f"0x{m.frame_id:03X}"
+    return f"0x{m.frame_id:03X} + node" + (f" (0x{m.frame_id:03X}: all)" if a == NODE_OR_ALL else "")
+
+
 def protocol_table() -> str:
     db = load_dbc()
     rows = ["| ID | message | DLC | sender | period | signal | bits | scale | range | unit | values |",
@@ -109,7 +118,7 @@ def protocol_table() -> str:
             kind = "float32" if s.is_float else ("signed" if s.is_signed else "unsigned")
             rng = f"{s.minimum:.10g} .. {s.maximum:.10g}" if s.minimum is not None else ""
             vals = ", ".join(f"{k}={v}" for k, v in s.choices.items()) if s.choices else ""
-            lead = f"| 0x{m.frame_id:03X} | {name} | {m.length} | {', '.join(m.senders)} | {period} " if first \
+            lead = f"| {_id_cell(m)} | {name} | {m.length} | {', '.join(m.senders)} | {period} " if first \
                 else "| | | | | "
             rows.append(f"{lead}| `{s.name}`{mux} | {s.start}\\|{s.length} {kind} | {s.scale:g} | {rng} | "
                         f"{s.unit or ''} | {vals} |")
@@ -161,6 +170,9 @@ def config_rows(cls: type, prefix: str = "", defaults: Any = None) -> list[str]:
         meta = dict(f.metadata)
         rows.append(f"| `{key}` | `{_cell(_value(getattr(obj, f.name)))}` | {_cell(meta.get('unit', ''))} | "
                     f"{_cell(_allowed(meta))} | {_cell(meta.get('doc', ''))} |")
+        elem = typing.get_args(t)[0] if typing.get_origin(t) is list else None
+        if elem is not None and dataclasses.is_dataclass(elem):
+            rows += config_rows(elem, key + "[i].")  # the keys of each entry, with their defaults
     return rows
 
 
@@ -200,7 +212,7 @@ def cli_reference() -> str:
 PARTS = {
     "reference/config.md": [("config-reference", "the config dataclasses", config_reference)],
     "reference/cli.md": [("cli-reference", "the argparse parsers", cli_reference)],
-    "reference/protocol.md": [("protocol-table", "smofc_protocol/imdu.dbc", protocol_table)],
+    "reference/protocol.md": [("protocol-table", "smofc_protocol/imdu_template.dbc", protocol_table)],
     "guide/drive.md": [("fault-table", "hw/faults.py FAULT_KINDS", fault_table),
                        ("nominal-table", "smofc_common/nominal.py NOMINAL", nominal_table)],
     "guide/daemon.md": [("cause-table", "smofc_daemon/daemon/supervision.py CAUSES", cause_table),
@@ -229,6 +241,12 @@ def main() -> int:
             stale.append(page)
             if not check:
                 path.write_text(new)
+    # the DBC of nodes 1..8 for cantools and bus analysers: rendered from the template
+    dbc = render_dbc()
+    if DBC_PATH.read_text() != dbc:
+        stale.append("../" + str(DBC_PATH.relative_to(ROOT)))
+        if not check:
+            DBC_PATH.write_text(dbc)
     if check and stale:
         print("generated documentation is stale (python scripts/gen_docs.py rewrites it): "
               + ", ".join(f"docs/{p}" for p in stale), file=sys.stderr)

@@ -1,2 +1,2 @@
 """The CAN protocol: the contract between the controller and any drive, simulated or real
-(``imdu.dbc`` and the codecs compiled from it). Imports nothing of either side."""
+(``imdu_template.dbc``, node addressing and the codecs compiled from it). Imports nothing of either side."""

@@ -1,4 +1,4 @@
-"""The CAN protocol, read from ``smofc_protocol/imdu.dbc``: the only place frame layouts live.
+"""The CAN protocol, read from ``smofc_protocol/imdu_template.dbc``: the only place frame layouts live.
 
 Both sides encode and decode by message and signal name. Every message without
 multiplexing is compiled from the DBC at start (:mod:`smofc_protocol.frame_layout`: no cantools on
@@ -33,13 +33,17 @@ from typing import Any, cast
 import can
 import cantools
 
+from smofc_protocol.addressing import (ALL_NODES, BROADCAST, MAX_NODE, NODE_OR_ALL, TEMPLATE_PATH,
+                                      addressing, base_of, check_node, node_of)
 from smofc_protocol.frame_layout import MessageLayout, compile_database
-from smofc_common.frameio import NOT_DATA, message_flags
+from smofc_common.frameio import F_EXT, NOT_DATA, message_flags
 
-DBC_PATH = Path(__file__).with_name("imdu.dbc")
+#: the one source of every layout (smofc_protocol.addressing renders the DBC of N nodes from it)
+DBC_PATH = TEMPLATE_PATH
 
 #: Error kinds counted by :meth:`Codec.decode`.
-ERROR_KINDS = ("unknown_id", "bad_length", "bad_mux", "unknown_kind", "bad_value")
+ERROR_KINDS = ("unknown_id", "unknown_node", "extended", "bad_length", "bad_mux", "unknown_kind", "bad_value",
+               "protocol_mismatch", "node_mismatch")
 
 
 def load_dbc(path: str | Path = DBC_PATH) -> cantools.database.can.Database:
@@ -109,6 +113,20 @@ def _dbc() -> cantools.database.can.Database:
     return load_dbc()
 
 
+def _version() -> int:
+    """The protocol version: the number at the end of the DBC's VERSION ("smofc-imdu 2")."""
+    v = str(_dbc().version or "").split()
+    if not v or not v[-1].isdigit():
+        raise ValueError(f"{DBC_PATH}: VERSION {_dbc().version!r} does not end in a number")
+    return int(v[-1])
+
+
+#: the version carried in every heartbeat (``protocol``); another one is not ours
+PROTOCOL_VERSION = _version()
+#: listen to every node (tools): ``Codec(listen=EVERY_NODE)``
+EVERY_NODE = tuple(range(1, MAX_NODE + 1))
+
+
 @dataclass(frozen=True)
 class _Limits:
     lo: float
@@ -116,15 +134,26 @@ class _Limits:
 
 
 class Codec:
-    """Encode and decode frames of the IMDU DBC, counting what it refuses."""
+    """Encode and decode frames of the IMDU DBC as one node, counting what it refuses.
 
-    def __init__(self, accept: set[str] | None = None, path: str | Path = DBC_PATH):
+    ``node`` is the node this codec speaks as: ``ids[name]`` is ``base + node`` for a
+    per-node message (smofc_protocol.addressing), the base for a broadcast one. ``listen``
+    are the nodes whose frames it decodes (default: its own; :data:`EVERY_NODE` for a tool
+    that watches the whole bus); the caller reads a frame's node from its ID
+    (:func:`node_of`). A frame of a known function from a node not listened to is counted
+    as ``unknown_node``, an extended frame as ``extended``; both are ignored."""
+
+    def __init__(self, accept: set[str] | None = None, node: int = 1, listen: tuple[int, ...] | None = None,
+                 path: str | Path = DBC_PATH):
         self.db = load_dbc(path)
-        self.by_id = {m.frame_id: m for m in self.db.messages}
+        self.node = check_node(node)
+        self.listen = tuple(check_node(n) for n in (listen if listen is not None else (node,)))
+        self.version = PROTOCOL_VERSION
         self.by_name = {m.name: m for m in self.db.messages}
+        self.addressing = {m.name: addressing(m) for m in self.db.messages}
+        self.bases = {m.name: m.frame_id for m in self.db.messages}
         #: names this node consumes; frames on other known IDs are ignored uncounted
         self.accept = set(accept) if accept is not None else set(self.by_name)
-        self.accept_ids = {self.by_name[n].frame_id for n in self.accept}
         self.errors: Counter[str] = Counter()
         #: frames decoded and handed on, by message name (with ``errors``: every frame
         #: on a consumed ID is counted exactly once)
@@ -137,12 +166,37 @@ class Codec:
         self._choices = {
             m.name: {s.name: set(s.choices) for s in m.signals if s.choices} for m in self.db.messages
         }
-        self.ids = {m.name: m.frame_id for m in self.db.messages}
+        #: this node's ID of each message, and the message on each of them
+        self.ids = {name: self.frame_id(name, self.node) for name in self.by_name}
+        self.by_id = {self.ids[m.name]: m for m in self.db.messages}
         #: compiled layouts of the messages without multiplexing (smofc_protocol.frame_layout)
         self.layouts: dict[str, MessageLayout] = compile_database(self.db)
+        #: messages that carry the sender's identity (the heartbeats): stamped on encode, checked on decode
+        self._stamped = {m.name for m in self.db.messages
+                         if {"node", "protocol"} <= {s.name for s in m.signals}}
         #: frame id -> (name, compiled decode or None, consumed?) for the receive path
-        self._rx = {m.frame_id: (m.name, self.layouts[m.name].decode if m.name in self.layouts else None,
-                                 m.name in self.accept) for m in self.db.messages}
+        self._rx: dict[int, tuple[str, Any, bool]] = {}
+        for m in self.db.messages:
+            entry = (m.name, self.layouts[m.name].decode if m.name in self.layouts else None, m.name in self.accept)
+            for aid in self._rx_ids(m.name, self.listen):
+                self._rx[aid] = entry
+        self.accept_ids = {aid for aid, (name, _, consumed) in self._rx.items() if consumed}
+        self._per_node_bases = {self.bases[n] for n, a in self.addressing.items() if a != BROADCAST}
+
+    def frame_id(self, name: str, node: int) -> int:
+        """The ID of ``name`` to or from ``node`` (0: to all, for a message that may go to all)."""
+        a, base = self.addressing[name], self.bases[name]
+        if a == BROADCAST:
+            return base
+        if node == ALL_NODES and a == NODE_OR_ALL:
+            return base
+        return base + check_node(node)
+
+    def _rx_ids(self, name: str, nodes: tuple[int, ...]) -> list[int]:
+        a, base = self.addressing[name], self.bases[name]
+        if a == BROADCAST:
+            return [base]
+        return ([base] if a == NODE_OR_ALL else []) + [base + n for n in nodes]
 
     def can_filters(self) -> list[dict[str, Any]]:
         """python-can filters for the IDs this node consumes (kernel filters on SocketCAN,
@@ -155,12 +209,19 @@ class Codec:
     def pack(self, name: str, **values: Any) -> bytes:
         """The payload of ``name`` with each value clipped to the DBC's range (compiled
         messages; a non-finite value raises ValueError)."""
+        if name in self._stamped:
+            values.setdefault("node", self.node)
+            values.setdefault("protocol", self.version)
         return self.layouts[name].encode(**values)
 
-    def encode(self, name: str, strict: bool = True, **values: Any) -> can.Message:
-        """A python-can Message. ``strict=True`` refuses a value outside the DBC's range
-        (ValueError naming signal, value and range); ``strict=False`` clips it."""
+    def encode(self, name: str, strict: bool = True, to: int | None = None, **values: Any) -> can.Message:
+        """A python-can Message, on this node's ID or on ``to``'s (0: to all). ``strict=True``
+        refuses a value outside the DBC's range (ValueError naming signal, value and range);
+        ``strict=False`` clips it."""
         m = self.by_name[name]
+        if name in self._stamped:
+            values.setdefault("node", self.node)
+            values.setdefault("protocol", self.version)
         lay = self.layouts.get(name)
         if lay is None:
             data = m.encode(values, scaling=True, padding=False, strict=strict)
@@ -168,7 +229,8 @@ class Codec:
             if strict:
                 self._check_range(name, values)
             data = lay.encode(**values)
-        return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+        aid = self.ids[name] if to is None else self.frame_id(name, to)
+        return can.Message(arbitration_id=aid, data=data, is_extended_id=False)
 
     def _check_range(self, name: str, values: dict[str, Any]) -> None:
         for sig, v in values.items():
@@ -183,12 +245,15 @@ class Codec:
     def decode_frame(self, arbitration_id: int, data: bytes, flags: int = 0) -> tuple[str, dict[str, Any]] | None:
         """:meth:`decode` of a raw frame (:mod:`smofc_common.frameio`)."""
         if flags & NOT_DATA:
-            if arbitration_id in self.accept_ids:
+            if flags & F_EXT:
+                self.errors["extended"] += 1  # none of ours: all standard 11-bit IDs
+            elif arbitration_id in self.accept_ids:
                 self.errors["bad_length"] += 1
             return None
         entry = self._rx.get(arbitration_id)
         if entry is None:
-            self.errors["unknown_id"] += 1
+            known = base_of(arbitration_id) in self._per_node_bases and node_of(arbitration_id)
+            self.errors["unknown_node" if known else "unknown_id"] += 1
             return None
         name, fast, consumed = entry
         if not consumed:
@@ -198,9 +263,21 @@ class Codec:
             if values.__class__ is str:
                 self.errors[values] += 1
                 return None
+            if name in self._stamped and not self._identity_ok(arbitration_id, values):
+                return None
             self.decoded[name] += 1
             return name, values
         return self._decode_cantools(name, data)
+
+    def _identity_ok(self, arbitration_id: int, values: dict[str, Any]) -> bool:
+        """A heartbeat speaks our protocol version and names the node of its ID (else counted)."""
+        if values["protocol"] != self.version:
+            self.errors["protocol_mismatch"] += 1
+            return False
+        if values["node"] != node_of(arbitration_id):
+            self.errors["node_mismatch"] += 1
+            return False
+        return True
 
     def _decode_cantools(self, name: str, data: bytes) -> tuple[str, dict[str, Any]] | None:
         m = self.by_name[name]
@@ -304,7 +381,15 @@ def bus_counters(bus: can.BusABC) -> dict[str, int]:
 
 
 def frames_for(bus: can.BusABC, codec: Codec, seconds: float) -> Iterator[tuple[str, dict[str, Any]]]:
-    """The decoded frames a tool hears on ``bus`` within ``seconds`` (refused ones skipped)."""
+    """The decoded frames a tool hears on ``bus`` within ``seconds`` (refused ones skipped;
+    :func:`node_frames_for` for the node of each)."""
+    for name, _node, values in node_frames_for(bus, codec, seconds):
+        yield name, values
+
+
+def node_frames_for(bus: can.BusABC, codec: Codec, seconds: float) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """(name, node, values) of the frames a tool hears on ``bus`` within ``seconds`` (node 0:
+    a broadcast)."""
     deadline = time.monotonic() + seconds
     while (left := deadline - time.monotonic()) > 0:
         msg = bus.recv(timeout=left)
@@ -312,4 +397,5 @@ def frames_for(bus: can.BusABC, codec: Codec, seconds: float) -> Iterator[tuple[
             return
         d = codec.decode(msg)
         if d is not None:
-            yield d
+            aid = msg.arbitration_id
+            yield d[0], (node_of(aid) if codec.addressing[d[0]] != BROADCAST else ALL_NODES), d[1]

@@ -433,6 +433,14 @@ def test_every_safe_stop_reason_of_the_dbc_is_reachable_and_reported(reason):
             h.tick(current=30.0)  # beyond max_current_a (the ADC's range)
     elif reason == "bus_lost":
         h.tick(speed=None, bus_lost=True)  # at once: not after missing_limit ticks
+    elif reason == "axis_stopped":
+        h._out([h.node.stop_for_peer(h.k - 1, h.t_ns)])  # the shell's stop_together, in the tick just run
+    elif reason == "duplicate_node":
+        # a second drive on node 1: its encoder answer to each SYNC comes besides ours
+        from smofc_daemon.daemon.node import DUPLICATE_TICKS
+
+        for _ in range(DUPLICATE_TICKS):
+            h.tick(extra=[("DRIVE_ENCODER", dict(position=0, speed_meas=0.0, counter=h.k & 0xFFFF))])
     if reason == "shutdown":
         frames = h.node.shutdown_frames()
         h._out(frames)

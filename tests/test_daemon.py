@@ -53,9 +53,12 @@ def test_the_loop_runs_answers_every_sync_and_tracks(stack, channel):
     r = run_cli(["status", "--can-channel", channel])
     assert r.returncode == 0 and "controller: RUNNING" in r.stdout and "w_ref 100.00" in r.stdout, r.stdout
     r = run_cli(["status", "--can-channel", channel, "--json"])  # the same for a script: one object
-    st = json.loads(r.stdout)
-    assert r.returncode == 0 and st["CTRL_HEARTBEAT"]["state"] == "RUNNING" and st["CTRL_HEARTBEAT"]["mode"] == "SENSOR"
-    assert st["CTRL_SIGNALS"]["w_ref"] == pytest.approx(100.0) and st["DRIVE_HEARTBEAT"]["state"] == "ENABLED"
+    ax = json.loads(r.stdout)["axes"]
+    assert r.returncode == 0 and [a["node"] for a in ax] == [1], ax  # a single-axis config is node 1
+    st = ax[0]["frames"]
+    assert ax[0]["state"] == "RUNNING" and ax[0]["mode"] == "SENSOR" and ax[0]["drive_state"] == "ENABLED"
+    assert st["CTRL_HEARTBEAT"]["state"] == "RUNNING" and st["CTRL_HEARTBEAT"]["mode"] == "SENSOR"
+    assert ax[0]["w_ref_rpm"] == pytest.approx(100.0) and st["DRIVE_HEARTBEAT"]["state"] == "ENABLED"
 
 
 def test_abrupt_fault_switches_to_the_estimate_within_two_ticks(stack, channel, procs):

@@ -15,7 +15,8 @@ import cantools
 import pytest
 
 from hw.faults import incipient_offset
-from smofc_protocol.protocol import DBC_PATH, multiframe
+from smofc_protocol.addressing import DBC_PATH
+from smofc_protocol.protocol import multiframe
 from tests.support.common import SMOFC, assert_one_line_error, run_cli, wait_for, write_config
 from tests.support.stack import NO_FRICTION, start_drive
 
@@ -308,7 +309,7 @@ def test_can_logger_records_a_run_that_cantools_decodes(bus_env, channel, procs,
     names, sync_counters, enc_counters = set(), set(), set()
     for msg in can.LogReader(str(log_file)):
         d = db.decode_message(msg.arbitration_id, msg.data)
-        m = db.get_message_by_frame_id(msg.arbitration_id).name
+        m = db.get_message_by_frame_id(msg.arbitration_id).name.removesuffix("_N1")  # node 1's, by its DBC name
         names.add(m)
         if m == "SYNC":
             sync_counters.add(d["counter"])
@@ -391,5 +392,5 @@ def test_multiframe_helper_matches_the_cli_framing():
 
     c = Codec()
     frames = multiframe(c, "FAULT_INJECT", 1, {"kind": 2, "delay": 0.0}, [0.3, 1.0])
-    assert [f.arbitration_id for f in frames] == [0x300] * 3
+    assert [f.arbitration_id for f in frames] == [0x301] * 3  # node 1's: 0x300 + node
     assert frames[0].data[0] == 0x10 and frames[0].data[1] == 2 and frames[0].data[2] == 2

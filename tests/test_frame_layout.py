@@ -45,7 +45,11 @@ def _value_for(sig, draw):
 def message_values(draw):
     name = draw(st.sampled_from(COMPILED))
     m = CODEC.by_name[name]
-    return name, {s.name: _value_for(s, draw) for s in m.signals}
+    values = {s.name: _value_for(s, draw) for s in m.signals}
+    if {"node", "protocol"} <= set(values) and draw(st.booleans()):
+        # a heartbeat names its sender: mostly our own, else refused (node_mismatch, protocol_mismatch)
+        values.update(node=CODEC.node, protocol=CODEC.version)
+    return name, values
 
 
 def _clip(m, values):
@@ -71,8 +75,13 @@ def test_decode_is_cantools_with_the_codec_checks_on_random_payloads(name, data)
     for c in (a, b):
         c.errors.clear()
         c.decoded.clear()
-    ours = a.decode_frame(m.frame_id, payload)
+    ours = a.decode_frame(CODEC.ids[name], payload)
     theirs = b._decode_cantools(name, payload)  # the cantools path every frame took before
+    if ours is None and theirs is not None and name in a._stamped:
+        # the compiled path also checks the sender's identity a heartbeat carries
+        assert (theirs[1]["protocol"], theirs[1]["node"]) != (a.version, a.node)
+        assert sum(a.errors.values()) == 1 and set(a.errors) <= {"protocol_mismatch", "node_mismatch"}
+        return
     assert ours == theirs
     assert dict(a.errors) == dict(b.errors) and dict(a.decoded) == dict(b.decoded)
     if ours is not None:
@@ -85,10 +94,11 @@ def test_decode_is_cantools_with_the_codec_checks_on_random_payloads(name, data)
 def test_encode_then_decode_is_the_value_to_half_an_lsb(mv):
     name, values = mv
     m = CODEC.by_name[name]
-    got = CODEC.decode_frame(m.frame_id, CODEC.pack(name, **values))
-    if got is None:  # a choice signal given a value the DBC has no name for
-        assert any(s.choices and round(min(max(values[s.name], s.minimum), s.maximum)) not in s.choices
-                   for s in m.signals)
+    got = CODEC.decode_frame(CODEC.ids[name], CODEC.pack(name, **values))
+    if got is None:  # a choice signal given a value the DBC has no name for, or another sender's heartbeat
+        clipped = {s.name: round(min(max(values[s.name], s.minimum), s.maximum)) for s in m.signals}
+        assert any(s.choices and clipped[s.name] not in s.choices for s in m.signals) or (
+            name in CODEC._stamped and (clipped["node"], clipped["protocol"]) != (CODEC.node, CODEC.version))
         return
     for s in m.signals:
         want = min(max(values[s.name], s.minimum), s.maximum)

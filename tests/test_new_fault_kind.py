@@ -75,7 +75,7 @@ def _add_kind(tree):
     anchor = '    "stuck": KindSpec('
     assert anchor in text
     faults.write_text(text.replace(anchor, ROW + anchor))
-    dbc = tree / "smofc_protocol/imdu.dbc"
+    dbc = tree / "smofc_protocol/imdu_template.dbc"
     text = dbc.read_text()
     n = text.count(' 7 "stuck" ;')
     assert n == 2, "the DBC's two fault value tables end with 7 stuck"
@@ -88,7 +88,7 @@ def test_a_new_fault_kind_is_one_table_row_and_one_dbc_value(tmp_path):
     _add_kind(tree)
     changed = sorted(str(p.relative_to(tree)) for p in tree.rglob("*") if p.is_file()
                      and (p.read_bytes() != (ROOT / p.relative_to(tree)).read_bytes()))
-    assert changed == ["hw/faults.py", "smofc_protocol/imdu.dbc"]
+    assert changed == ["hw/faults.py", "smofc_protocol/imdu_template.dbc"]
     env = {**os.environ, "PYTHONPATH": str(tree)}
     run = lambda args, **kw: subprocess.run([sys.executable, *args], cwd=tree, env=env, capture_output=True,  # noqa: E731
                                             text=True, timeout=120, **kw)

@@ -339,7 +339,9 @@ def test_candump_and_the_python_can_logger_record_the_stack_and_cantools_decodes
     counters = {}
     for who, text in texts.items():
         decoded = _decoded_names(text)
-        for name in ("SYNC", "DRIVE_ENCODER", "DRIVE_CURRENT", "VOLTAGE_CMD", "CTRL_STATUS", "DRIVE_HEARTBEAT"):
+        # node 1's messages by their names in the DBC of N nodes (NAME_N1); SYNC is everyone's
+        for name in ("SYNC", "DRIVE_ENCODER_N1", "DRIVE_CURRENT_N1", "VOLTAGE_CMD_N1", "CTRL_STATUS_N1",
+                     "DRIVE_HEARTBEAT_N1"):
             assert f"{name}(" in decoded, (who, name, decoded[:500])
         # a line: "(stamp) vcan0 080#...  :: SYNC(counter: 1234)"
         counters[who] = set(re.findall(r"SYNC\(counter: (\d+)\)", decoded))

@@ -52,6 +52,19 @@ def _scenario() -> NodeHarness:
     _ticks(h, lp.start_ticks + 60)  # recovered
     h.node.core.observer.z = math.nan  # a corrupted state: non_finite
     h.tick()
+    h.tick(extra=[CLEAR_ALL])
+    _ticks(h, lp.start_ticks + 2)  # cleared
+    # another axis stops by its own cause (the shell's stop_together): this one in the same tick
+    h._out([h.node.stop_for_peer(h.k - 1, h.t_ns)])
+    h.node.peer_stopped = True
+    _ticks(h, lp.start_ticks + 2)
+    assert h.node.state == WIRE_STATE["LATCHED"]  # not while the other axis is stopped
+    h.node.peer_stopped = False
+    _ticks(h, lp.start_ticks + 2)  # recovered
+    assert h.node.state == WIRE_STATE["RUNNING"]
+    # a second drive configured as our node: its answer to each SYNC besides ours
+    for _ in range(3):
+        h.tick(extra=[("DRIVE_ENCODER", dict(position=0, speed_meas=0.0, counter=h.k & 0xFFFF))])
     return h
 
 
@@ -91,3 +104,22 @@ def test_the_second_transient_stop_within_the_holdoff_latches_and_a_later_one_do
     # bus_lost came 4 ms after the automatic recovery (hold-off 0.3 s): only the operator's CLEAR ended it
     assert h.node.supervisor.fired["clear"] >= 1
     assert tr[wd + 1][3] == "RUNNING"
+
+
+def test_a_heartbeat_read_late_does_not_hold_off_the_live_ones_and_two_drives_never_take_turns():
+    """A heartbeat taken from a queue (read 1 s after it was sent: the loop's start, a stall)
+    anchors the uptime check 1 s off; the live ones that follow are refused once, then the
+    second that follows the first is taken. Two drives on one ID interleave: the second's
+    heartbeats are refused every time."""
+    sup = NodeHarness().node.supervisor
+    t0 = 10**12
+    assert sup.drive_heartbeat(1, 10.0, t0)  # sent at uptime 10.0, read 1 s late
+    assert not sup.drive_heartbeat(1, 11.1, t0 + 100_000_000)
+    assert sup.drive_heartbeat(1, 11.2, t0 + 200_000_000) and sup.reanchored == 1
+    assert sup.drive_heartbeat(1, 11.3, t0 + 300_000_000)
+    sup = NodeHarness().node.supervisor
+    for i in range(40):
+        t = t0 + i * 100_000_000
+        assert sup.drive_heartbeat(1, 5.0 + 0.1 * i, t)  # drive A, taken
+        assert not sup.drive_heartbeat(3, 50.0 + 0.1 * i, t + 50_000_000)  # drive B, never
+    assert sup.reanchored == 0 and sup.drive_state == 1

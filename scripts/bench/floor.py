@@ -20,7 +20,12 @@ each run's ratio and C's are listed too) and the loop's targets against the floo
 the floor and the stack see the same neighbour.
 
 Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 60] [--c-seconds 20]
-           [--period-us 2000] [--neighbour bursty --procs 1] [--out FILE.json]
+           [--period-us 2000] [--neighbour bursty --procs 1] [--axes 1,2,4,8] [--out FILE.json]
+
+``--axes N[,N...]``: N answerers in the bare floor (a socketpair each: one send per
+receiver, as the local bus fans a frame out), N ``smofc drive --node i`` and ``axes:`` nodes
+1..N in the stack; SYNC -> answers is then SYNC -> every axis's answers, a missed window
+one in which any axis lacks its samples (the stack: its worst axis's missed samples).
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ from smofc_common.procs import terminate  # noqa: E402
 #: localbus record layout (time, arbitration id, flags, length) + data: the same bytes the
 #: stack moves, so the floor is not flattered by smaller records
 WIRE = struct.Struct("<dIBB")
-SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x180, 0x181, 0x100, 0x7FF
+SYNC_ID, ENC_ID, CUR_ID, CMD_ID, STOP_ID = 0x80, 0x181, 0x1A1, 0x101, 0x7FF  # node 1's (addressing.py)
 #: the stack's loop.missing_limit and the drive's cmd_timeout_s (us), the period (us): read
 #: from their defaults and the arguments in main()
 MISSING_LIMIT = [3]
@@ -127,9 +132,10 @@ def _summary(rows: list[tuple], kind: str) -> dict:
 
 
 # ------------------------------------------------------------------ bare Python
-def _py_drive(s: socket.socket) -> None:
-    """Block in recv, answer each SYNC with two records carrying its counter."""
+def _py_drive(s: socket.socket, node: int = 1) -> None:
+    """Block in recv, answer each SYNC with two records carrying its counter (on ``node``'s IDs)."""
     hdr = WIRE
+    ENC_ID, CUR_ID = 0x180 + node, 0x1A0 + node
     while True:
         b = s.recv(80)
         if not b:
@@ -143,18 +149,29 @@ def _py_drive(s: socket.socket) -> None:
             os._exit(0)
 
 
-def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> dict:
+def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes: int = 1) -> dict:
+    """The bare exchange with ``axes`` answerers: one socketpair each (the local bus fans a
+    frame out the same way, one send per receiver); the master sends SYNC to each, waits
+    for every answer, then sends each its command."""
     ticks = int(seconds * 1e6 / period_us)
-    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    pid = os.fork()
-    if pid == 0:
-        a.close()
-        try:
-            os.setpriority(os.PRIO_PROCESS, 0, nice)
-        except OSError:
-            pass
-        _py_drive(b)
-    b.close()
+    pairs = [socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET) for _ in range(axes)]
+    pids = []
+    for n, (_a, b) in enumerate(pairs, start=1):
+        pid = os.fork()
+        if pid == 0:
+            for a2, b2 in pairs:
+                a2.close()
+                if b2 is not b:
+                    b2.close()
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, nice)
+            except OSError:
+                pass
+            _py_drive(b, n)
+        pids.append(pid)
+    socks = [a for a, _b in pairs]
+    for _a, b in pairs:
+        b.close()
     old = os.getpriority(os.PRIO_PROCESS, 0)
     try:
         os.setpriority(os.PRIO_PROCESS, 0, nice)
@@ -165,9 +182,10 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
     gc.disable()
     period, window = period_us * 1000, window_us * 1000
     mono, hdr, sel = time.monotonic_ns, WIRE, select.select
+    want = 2 * axes
     rows = []
     time.sleep(0.2)
-    c0 = (_ctxt(os.getpid()), _ctxt(pid))
+    c0 = (_ctxt(os.getpid()), [_ctxt(p) for p in pids])
     deadline = mono() + period
     k = 0
     try:
@@ -177,30 +195,34 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
                 time.sleep(d / 1e9)
             t_wake = mono()
             counter = k & 0xFFFF
-            a.send(hdr.pack(time.time(), SYNC_ID, 0, 2) + struct.pack("<H", counter))
+            sync = hdr.pack(time.time(), SYNC_ID, 0, 2) + struct.pack("<H", counter)
+            for a in socks:
+                a.send(sync)
             t_sync = mono()
             end = t_sync + window
             got = 0
-            while got < 2:
+            while got < want:
                 left = end - mono()
                 if left <= 0:
                     break
-                if not sel((a,), (), (), left / 1e9)[0]:
-                    continue
-                while got < 2:
-                    try:
-                        r = a.recv(80, socket.MSG_DONTWAIT)
-                    except BlockingIOError:
-                        break
-                    if struct.unpack_from("<H", r, 20)[0] == counter:
-                        got += 1
+                ready = sel(socks, (), (), left / 1e9)[0]
+                for a in ready:
+                    while True:
+                        try:
+                            r = a.recv(80, socket.MSG_DONTWAIT)
+                        except BlockingIOError:
+                            break
+                        if struct.unpack_from("<H", r, 20)[0] == counter:
+                            got += 1
             t_ans = mono()
             t_cmd = mono()
-            a.send(hdr.pack(time.time(), CMD_ID, 0, 6) + bytes(4) + struct.pack("<H", counter))
+            for n, a in enumerate(socks, start=1):
+                a.send(hdr.pack(time.time(), 0x100 + n, 0, 6) + bytes(4) + struct.pack("<H", counter))
             t_end = mono()
             over = t_end > deadline + period
-            rows.append((k, (t_wake - deadline) / 1e3, (t_ans - t_sync) / 1e3, got, int(over), (t_cmd - t_sync) / 1e3,
-                         ((t_sync - t_wake) + (t_end - t_ans)) / 1e3))
+            # got < 2 marks a missed window in _summary: any axis short is a miss
+            rows.append((k, (t_wake - deadline) / 1e3, (t_ans - t_sync) / 1e3, 2 if got >= want else 0, int(over),
+                         (t_cmd - t_sync) / 1e3, ((t_sync - t_wake) + (t_end - t_ans)) / 1e3))
             if over:
                 missed = (t_end - deadline) // period
                 k += missed + 1
@@ -209,17 +231,21 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int) -> di
                 k += 1
                 deadline += period
     finally:
-        c1 = (_ctxt(os.getpid()), _ctxt(pid))
-        a.send(hdr.pack(time.time(), STOP_ID, 0, 0))
-        os.waitpid(pid, 0)
-        a.close()
+        c1 = (_ctxt(os.getpid()), [_ctxt(p) for p in pids])
+        for a in socks:
+            a.send(hdr.pack(time.time(), STOP_ID, 0, 0))
+        for p in pids:
+            os.waitpid(p, 0)
+        for a in socks:
+            a.close()
         gc.enable()
         try:
             os.setpriority(os.PRIO_PROCESS, 0, old)
         except OSError:
             pass
     out = _summary(rows, "bare_python")
-    out["master"], out["drive_proc"] = _per_tick(c0[0], c1[0], len(rows)), _per_tick(c0[1], c1[1], len(rows))
+    out["axes"] = axes
+    out["master"], out["drive_proc"] = _per_tick(c0[0], c1[0], len(rows)), _per_tick(c0[1][0], c1[1][0], len(rows))
     return out
 
 
@@ -237,14 +263,17 @@ def bare_c(exe: Path, seconds: float, period_us: int, window_us: int, nice: int)
 
 # --------------------------------------------------------------------- stack
 def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict | None = None,
-          drive_config: dict | None = None) -> dict:
-    """``smofc drive`` + ``smofc run`` with their built-in defaults (a config only where given)."""
+          drive_config: dict | None = None, axes: int = 1) -> dict:
+    """``smofc drive`` + ``smofc run`` with their built-in defaults (a config only where given);
+    ``axes`` > 1: that many ``smofc drive --node N`` and ``axes:`` nodes 1..N in the run's config."""
     import yaml
 
     env = {**os.environ, "SMOFC_BUS_DIR": str(tmp / f"bus-{tag}")}
     tj, sj = tmp / f"timing-{tag}.json", tmp / f"drive-{tag}.json"
     dargs = SMOFC + ["drive", "--stats-json", str(sj)]
     rargs = SMOFC + ["run", "--stats-json", str(tj)]
+    if axes > 1:
+        run_config = {**(run_config or {}), "axes": [{"node": n} for n in range(1, axes + 1)]}
     if period_us != 2000:
         run_config = {**(run_config or {}), "core": {**(run_config or {}).get("core", {}), "period_s": period_us / 1e6},
                       "loop": {**(run_config or {}).get("loop", {}), "collect_window_s": 0.6 * period_us / 1e6}}
@@ -258,6 +287,9 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
         rargs += ["--config", str(p)]
     dlog, rlog = open(tmp / f"drive-{tag}.log", "wb"), open(tmp / f"run-{tag}.log", "wb")
     d = subprocess.Popen(dargs, env=env, cwd=ROOT, stdout=dlog, stderr=subprocess.STDOUT)
+    others = [subprocess.Popen(SMOFC + ["drive", "--node", str(n), "--stats-json", str(tmp / f"drive-{tag}-{n}.json")]
+                               + dargs[len(SMOFC) + 3:], env=env, cwd=ROOT, stdout=dlog, stderr=subprocess.STDOUT)
+              for n in range(2, axes + 1)]
     r = None
     try:
         time.sleep(1.5)
@@ -267,14 +299,16 @@ def stack(seconds: float, period_us: int, tmp: Path, tag: str, run_config: dict 
         time.sleep(max(seconds - 2.0, 0.0))
         c1 = (_ctxt(r.pid), _ctxt(d.pid), time.monotonic())
     finally:
-        for p in (r, d):
+        for p in (r, d, *others):
             terminate(p, 30)
     data = json.loads(tj.read_text())
-    tm, c = data["timing"], data["counters"]
+    tm = data["timing"]
     n = data["ticks"]
+    # the worst axis: a tick is missed when any axis lacks its samples
+    c = max((a["counters"] for a in data.get("axes", [data])), key=lambda c: c["missed_samples"])
     sv = data.get("supervision", {})
     ticks_between = round((c1[2] - c0[2]) / (period_us * 1e-6))  # periods between the two readings
-    return {"kind": "stack", "ticks": n, "missed": c["missed_samples"],
+    return {"kind": "stack", "axes": axes, "ticks": n, "missed": c["missed_samples"],
             "master": _per_tick(c0[0], c1[0], ticks_between), "drive_proc": _per_tick(c0[1], c1[1], ticks_between),
             "missed_rate": round(c["missed_samples"] / n, 5) if n else None,
             "overruns": tm["overruns"], "overrun_rate": round(tm["overruns"] / n, 5) if n else None,
@@ -381,8 +415,12 @@ def main() -> int:
     ap.add_argument("--run-set", action="append", default=[], metavar="KEY=VALUE",
                     help="a daemon config key for the stack (e.g. loop.spin_wait=true), repeatable")
     ap.add_argument("--reps", type=int, default=1, help="with --stack-only: runs of the stack, one after the other")
+    ap.add_argument("--axes", default="1", metavar="N[,N...]",
+                    help="axes on the one SYNC: N answerers in the floor, N drives in the stack; a list runs each "
+                         "(the C floor with one axis only)")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
+    axes_list = [int(x) for x in a.axes.split(",")]
     if a.floor_seconds is None:
         a.floor_seconds = a.stack_seconds
 
@@ -421,18 +459,37 @@ def main() -> int:
                           drive_config=drive_cfg) for i in range(a.reps)]
             out["stack"] = runs[0] if a.reps == 1 else runs
             return _emit(out, a.out)
-        exe = None if a.no_c else build_c("floor_exchange.c", tmp)
-        floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice)]
-        cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
-        st = stack(a.stack_seconds, a.period_us, tmp, "default", run_config=run_cfg, drive_config=drive_cfg)
-        floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice))
-        if exe is not None:
-            cs.append(bare_c(exe, a.c_seconds, a.period_us, window_us, nice))
+        exe = None if a.no_c or axes_list != [1] else build_c("floor_exchange.c", tmp)
+        by_axes = {}
+        for n in axes_list:
+            floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice, n)]
+            cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
+            st = stack(a.stack_seconds, a.period_us, tmp, f"default-{n}", run_config=run_cfg, drive_config=drive_cfg,
+                       axes=n)
+            floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice, n))
+            if exe is not None:
+                cs.append(bare_c(exe, a.c_seconds, a.period_us, window_us, nice))
+            by_axes[n] = {"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors, cs)}
     finally:
         if nb is not None:
             nb.send_signal(signal.SIGTERM)
             nb.wait(10)
-    out.update({"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors, cs)})
+    if len(by_axes) == 1:
+        out.update(next(iter(by_axes.values())))
+    else:
+        out["by_axes"] = by_axes
+        out["summary"] = {n: {"floor_p50_us": r["compare"]["floor_bare_python"]["p50_us"],
+                              "floor_p99_us": r["compare"]["floor_bare_python"]["p99_us"],
+                              "stack_p50_us": r["stack"]["sync_to_answers"]["p50_us"],
+                              "stack_p99_us": r["stack"]["sync_to_answers"]["p99_us"],
+                              "ratio_p50": r["compare"]["ratio_sync_to_answers_p50"],
+                              "ratio_p99": r["compare"]["ratio_sync_to_answers_p99"],
+                              "missed_rate": r["stack"]["missed_rate"], "missed_limit": r["compare"]["missed_limit"],
+                              "floor_missed_rate": r["compare"]["floor_bare_python"]["missed_rate"],
+                              "overruns": r["stack"]["overruns"], "safe_stops": r["stack"]["safe_stops"],
+                              "exec_p99_us": r["stack"]["exec"]["p99_us"],
+                              "cpu_us_per_tick": r["stack"]["master"]["cpu_us_per_tick"]}
+                          for n, r in by_axes.items()}
     del DaemonConfig
     return _emit(out, a.out)
 

@@ -26,6 +26,7 @@ from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, FaultSpec, defaul
 from hw.plant import ScaleParams
 from smofc_common.config import ConfigError, RenamedKey, deep_merge, from_dict, load_yaml, override, param, renamed
 from smofc_daemon.core.config import CoreConfig
+from smofc_protocol.addressing import MAX_NODE
 
 #: every parameter name of some fault kind (a typo is an error; another kind's
 #: parameter is kept for when ``fault.kind`` is switched to it)
@@ -67,6 +68,15 @@ class FaultConfig:
 
 
 @dataclass
+class SimAxis:
+    """One axis of a multi-axis scenario: its own plant, its core keys over the scenario's."""
+
+    node: int = param(1, "", "the axis's node ID (names its outputs; seeds its sensors)", min=1, max=MAX_NODE)
+    core: dict = param({}, doc="this axis's core: keys; the rest from the scenario's core: (its own preset: from it)")
+    fault: dict = param({}, doc="this axis's fault: (empty: the scenario's)")
+
+
+@dataclass
 class Scenario:
     name: str = param("custom")
     RENAMED: ClassVar[dict[str, str]] = {"duration": "duration_s"}
@@ -80,12 +90,39 @@ class Scenario:
     drive: DriveConfig = field(default_factory=DriveConfig)
     core: CoreConfig = field(default_factory=CoreConfig)
     fault: FaultConfig = field(default_factory=FaultConfig)
+    axes: list[SimAxis] = param([], doc="independent axes, as the daemon's axes: (empty: one axis, node 1)")
 
     @property
     def period(self) -> float:
         return self.core.period_s
 
+    def axis_scenarios(self) -> list[tuple[int, Scenario]]:
+        """(node, the scenario of that axis alone) for each axis: its own plant, the seed
+        ``seed + 1000 (node - 1)`` (node 1 the scenario's own), its core keys over the
+        scenario's core (CoreConfig.for_axis), its fault or the scenario's."""
+        if not self.axes:
+            return [(1, self)]
+        out: list[tuple[int, Scenario]] = []
+        seen: set[int] = set()
+        for i, ax in enumerate(self.axes):
+            key = f"axes[{i}]"
+            if ax.node in seen:
+                raise ConfigError(f"{key}.node: {ax.node} is not allowed (allowed: a node no other axis has)")
+            seen.add(ax.node)
+            core = self.core.for_axis(ax.core, f"{key}.core")
+            if core.period_s != self.core.period_s:
+                raise ConfigError(f"{key}.core.period_s: {core.period_s!r} is not allowed (allowed: "
+                                  f"{self.core.period_s!r}, core.period_s: one SYNC paces every axis)")
+            fault = from_dict(FaultConfig, ax.fault, f"{key}.fault") if ax.fault else self.fault
+            out.append((ax.node, dataclasses.replace(self, core=core, fault=fault, axes=[],
+                                                     seed=self.seed + 1000 * (ax.node - 1))))
+        return out
+
     def validate(self, prefix: str) -> None:
+        if self.axes:
+            for _node, one in self.axis_scenarios():
+                one.validate(prefix)
+            return
         sub = self.drive.plant.substep_us * 1e-6
         n = self.period / sub
         if abs(n - round(n)) > 1e-6:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from pathlib import Path
 
 from smofc_common.cli import fail
 from smofc_common.config import ConfigError
@@ -76,20 +77,30 @@ def _run(args) -> int:
     except SpecError as exc:
         fail("smofc sim", f"--rerun: {exc}")
     sc = build(args)  # a ConfigError (fault parameters included) is one line, exit 2
-    problems = check_gains(sc.core.model, sc.core.observer)
-    if problems:
-        if not args.force:
-            fail("smofc sim", problems[0] + " (use --force to run anyway)")
-        for pr in problems:
-            sys.stderr.write(f"smofc sim: warning: {pr}\n")
-    res = simulate(sc)
-    write_outputs(res, args.out)
-    if spec.mode != "off":
-        from smofc_daemon.telemetry.rerun_sink import record_simulation
-
-        record_simulation(res, spec)
+    axes = sc.axis_scenarios()
+    for node, one in axes:
+        problems = check_gains(one.core.model, one.core.observer)
+        where = f"axis {node}: " if sc.axes else ""
+        if problems:
+            if not args.force:
+                fail("smofc sim", where + problems[0] + " (use --force to run anyway)")
+            for pr in problems:
+                sys.stderr.write(f"smofc sim: warning: {where}{pr}\n")
     keep = ("scenario", "fault_at_s", "detected_at_s", "detection_delay_s", "detections", "false_alarms",
             "estimate_rms_rpm", "tracking_rms_rpm", "max_speed_error_rpm", "sim_seconds", "wall_seconds",
             "realtime_factor")
-    print(json.dumps({k: res.summary.get(k) for k in keep}))
-    return 0 if res.summary["finite"] else 1
+    results = []
+    for node, one in axes:
+        res = simulate(one)
+        # one axis: DIR itself; several: DIR/axis<node>/ each
+        write_outputs(res, args.out if not sc.axes else str(Path(args.out) / f"axis{node}"))
+        results.append((node, res))
+    if spec.mode != "off":
+        from smofc_daemon.telemetry.rerun_sink import record_simulation
+
+        record_simulation([res for _n, res in results], spec, nodes=tuple(n for n, _r in results))
+    if not sc.axes:
+        print(json.dumps({k: results[0][1].summary.get(k) for k in keep}))
+    else:
+        print(json.dumps({"axes": [{"node": n, **{k: r.summary.get(k) for k in keep}} for n, r in results]}))
+    return 0 if all(r.summary["finite"] for _n, r in results) else 1

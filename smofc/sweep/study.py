@@ -241,6 +241,12 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
     for a in axes:
         if a.key in ("seed", "preset"):
             raise ConfigError(f"axes.{a.key}: not allowed (allowed: the seeds: key for seeds, preset: for the preset)")
+    if sc.axes:
+        # a multi-axis base: its axes are independent plants, each a run of its own; the
+        # node is one more axis of the study, applied last (the others set the shared core)
+        if any(a.key == "node" for a in axes):
+            raise ConfigError("axes.node: not allowed (allowed: the base scenario's axes: list)")
+        axes += (Axis("node", tuple(n for n, _one in sc.axis_scenarios())),)
     seeds = _seeds(data.get("seeds", 1))
     metrics = data.get("metrics", list(DEFAULT_METRICS))
     if not isinstance(metrics, list) or not metrics:
@@ -259,15 +265,19 @@ def parse(data: dict, source: str = "study", where: Path | None = None, force: b
     runs: list[RunSpec] = []
     for vals in itertools.product(*(a.values for a in axes)):
         pt = sc
+        node = 1
         for a, v in zip(axes, vals):
-            pt = _set(pt, "axes.", a.key, v)
+            if a.key == "node" and sc.axes:
+                node, pt = v, dict(pt.axis_scenarios())[v]
+            else:
+                pt = _set(pt, "axes.", a.key, v)
         point = tuple((a.key, v) for a, v in zip(axes, vals))
         problems = [] if force else check_gains(pt.core.model, pt.core.observer)
         if problems:
             at = ", ".join(f"{k}={v}" for k, v in point) or "every run"
             raise ConfigError(f"axes: at {at}: {problems[0]} (use --force to run anyway)")
         for seed in seeds:
-            run = dataclasses.replace(pt, seed=seed)
+            run = dataclasses.replace(pt, seed=seed + 1000 * (node - 1))  # Scenario.axis_scenarios' seeds
             run.validate("")
             runs.append(RunSpec(len(runs), point, seed, run, run_digest(run)))
     return Study(name, source, base, preset, sc.duration_s, sets, axes, seeds, tuple(metrics), tuple(runs))

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from smofc_common.config import ConfigError, deep_merge, param
+from smofc_common.config import ConfigError, deep_merge, from_dict, param, to_dict
 from smofc_common.nominal import nominal
 from smofc_daemon.core.presets import PRESETS
 from smofc_protocol.protocol import choice_names
@@ -249,6 +249,15 @@ class CoreConfig:
             key = f"{prefix}.preset" if prefix else "preset"
             raise ConfigError(f"{key}: {name!r} is not allowed (allowed: one of {', '.join(PRESETS)})")
         return deep_merge(PRESETS[name], data)
+
+    def for_axis(self, keys: dict[str, Any], prefix: str) -> CoreConfig:
+        """An axis's core: these settings with the axis's ``keys`` over them; an axis that
+        names another preset starts from that preset instead. A bad key is a ConfigError
+        under ``prefix`` (``axes[1].core``)."""
+        own = keys.get("preset", self.preset) != self.preset
+        data = dict(keys) if own else deep_merge(to_dict(self), keys)
+        core: CoreConfig = from_dict(CoreConfig, data, prefix)
+        return core
 
     def validate(self, prefix: str) -> None:
         if self.fdi.threshold_mode == "relative" and self.fdi.threshold_floor_rpm <= 0:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from smofc_common.config import DEFAULT_CAN, ConfigError, check_can_section, param
+from smofc_protocol.addressing import MAX_NODE
 from smofc_common.rt import RealtimeConfig
 from smofc_daemon.core.config import CoreConfig
 
@@ -39,6 +41,8 @@ class LoopConfig:
     # the ADC's full scale
     max_current_a: float = param(10.0, "A", "a measured current beyond this is implausible (the sample is dropped)",
                                  gt=0, max=50)
+    # a machine's axes work together (a gantry, a belt line): one axis lost, the others stop
+    stop_together: bool = param(True, doc="with several axes: any axis's SAFE_STOP stops every axis")
 
 
 @dataclass
@@ -73,6 +77,15 @@ class TelemetryConfig:
 
 
 @dataclass
+class AxisConfig:
+    """One axis: a drive's node ID and the core settings that differ from the top-level ``core:``."""
+
+    node: int = param(1, "", "the axis's node ID: its drive's (smofc drive --node)", min=1, max=MAX_NODE)
+    # checked as a core: section when the daemon's config is (DaemonConfig.validate)
+    core: dict = param({}, doc="this axis's core: keys; the rest from the top-level core: (its own preset: from it)")
+
+
+@dataclass
 class DaemonConfig:
     can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
     loop: LoopConfig = field(default_factory=LoopConfig)
@@ -80,9 +93,33 @@ class DaemonConfig:
     security: SecurityConfig = field(default_factory=SecurityConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     core: CoreConfig = field(default_factory=CoreConfig)
+    axes: list[AxisConfig] = param([], doc="the axes on one SYNC, by node (empty: one axis, node 1, the core: above)")
 
     def validate(self, prefix: str) -> None:
         check_can_section(self.can)
+        self.axis_configs()
+
+    def axis_configs(self) -> list[tuple[int, DaemonConfig]]:
+        """(node, the config of that axis alone: its ``core``, ``axes`` empty) for each axis.
+        An axis's core is the top-level ``core:`` with the axis's keys over it; an axis that
+        names another preset starts from that preset. Bad keys are ConfigErrors under
+        ``axes[i].core``."""
+        if not self.axes:
+            return [(1, self)]
+        out: list[tuple[int, DaemonConfig]] = []
+        seen: dict[int, int] = {}
+        for i, ax in enumerate(self.axes):
+            key = f"axes[{i}]"
+            if ax.node in seen:
+                raise ConfigError(f"{key}.node: {ax.node} is not allowed (allowed: a node no other axis has; "
+                                  f"axes[{seen[ax.node]}] has it)")
+            seen[ax.node] = i
+            core = self.core.for_axis(ax.core, f"{key}.core")
+            if core.period_s != self.core.period_s:
+                raise ConfigError(f"{key}.core.period_s: {core.period_s!r} is not allowed (allowed: "
+                                  f"{self.core.period_s!r}, core.period_s: one SYNC paces every axis)")
+            out.append((ax.node, dataclasses.replace(self, core=core, axes=[])))
+        return out
 
     @property
     def can_kwargs(self) -> dict[str, Any]:

@@ -25,15 +25,16 @@ import time
 
 import can
 
-from smofc_protocol.protocol import bus_counters
+from smofc_protocol.protocol import Codec, bus_counters
 from smofc_common.frameio import FrameIO
 from smofc_common.rtclock import sleep_until_ns
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
 from smofc_daemon.core.core import RECORD, record
+from smofc_daemon.daemon.axes import Axes
 from smofc_daemon.daemon.config import DaemonConfig
 from smofc_daemon.daemon.events import EV_NONE
-from smofc_daemon.daemon.node import NAN, ControllerNode
+from smofc_daemon.daemon.node import CONSUMED, NAN, ControllerNode
 from smofc_daemon.daemon.supervision import REASONS, RUNNING, SAFE_STOP, STATE_NAMES
 
 log = logging.getLogger("smofc.daemon")
@@ -51,10 +52,16 @@ class Daemon:
         self.bus = bus
         self.io = FrameIO(bus)
         self.notifier = notifier or Notifier()
-        #: the logic; smofc identify hands in a node whose core runs its experiments
-        self.node = node or ControllerNode(cfg)
-        self.node.on_transition = self._on_transition
+        #: the logic, one node per axis (cfg.axes); smofc identify hands in a node whose
+        #: core runs its experiments
+        self.nodes = [node] if node is not None else [ControllerNode(c, node=n) for n, c in cfg.axis_configs()]
+        for nd in self.nodes:
+            nd.on_transition = self._on_transition_of(nd)
+        #: the first axis (the only one of a single-axis config)
+        self.node = self.nodes[0]
         self.codec = self.node.codec
+        #: every axis on the one SYNC (smofc_daemon.daemon.axes)
+        self.axes = Axes(self.nodes, cfg.loop.stop_together)
         self.period_ns = int(round(cfg.core.period_s * 1e9))
         self.window_ns = int(cfg.loop.collect_window_s * 1e9)
         self.timing = LoopTiming()
@@ -70,6 +77,7 @@ class Daemon:
         self._telemetry_owner = None
         self.exec_ns = 0
         self._last_t0 = 0
+        self.drained_at_start = 0
         # flight recorder: the last ticks, preallocated (no per-tick allocation)
         self._fr_k, self._fr_wake, self._fr_read, self._fr_have = (
             [0] * FLIGHT,
@@ -98,13 +106,18 @@ class Daemon:
         return self.node.core
 
     # ------------------------------------------------------------ reporting
-    def _on_transition(self, old: int, state: int, reason: int) -> None:
-        if state == SAFE_STOP:
-            log.warning("SAFE_STOP: %s (0 V, enable off); last ticks (k: wake us, read us, answers): %s",
-                        REASONS[reason], self.flight_record())
-        else:
-            log.info("%s -> %s", STATE_NAMES[old], STATE_NAMES[state])
-        self.notifier.status(self.status_text())
+    def _on_transition_of(self, nd: ControllerNode):
+        axis = f"axis {nd.node_id}: " if len(self.nodes) > 1 else ""
+
+        def on_transition(old: int, state: int, reason: int) -> None:
+            if state == SAFE_STOP:
+                log.warning("%sSAFE_STOP: %s (0 V, enable off); last ticks (k: wake us, read us, answers): %s",
+                            axis, REASONS[reason], self.flight_record())
+            else:
+                log.info("%s%s -> %s", axis, STATE_NAMES[old], STATE_NAMES[state])
+            self.notifier.status(self.status_text())
+
+        return on_transition
 
     @property
     def ticks(self) -> int:
@@ -121,25 +134,33 @@ class Daemon:
         return ", ".join(out)
 
     def status_text(self) -> str:
-        return self.node.status_text(self.timing.overruns)
+        if len(self.nodes) == 1:
+            return self.node.status_text(self.timing.overruns)
+        return "; ".join(f"axis {nd.node_id} {nd.status_text(self.timing.overruns)}" for nd in self.nodes)
 
     def stats(self) -> dict:
-        """Everything counted (``--stats-json``): the node's, the transport's."""
-        return {**self.node.stats(), "bus": {**bus_counters(self.bus), **self.io.counters()}}
+        """Everything counted (``--stats-json``): the first axis's at the top (a single-axis
+        config's as always), every axis's under ``axes``, the transport's."""
+        return {**self.node.stats(), "axes": [nd.stats() for nd in self.nodes],
+                "other_frames": self.axes.other.counts()["codec_errors"], "drained_at_start": self.drained_at_start,
+                "bus": {**bus_counters(self.bus), **self.io.counters()}}
 
     # ------------------------------------------------------------------ tick
     def tick(self, k: int, deadline_ns: int) -> None:
-        node, mono = self.node, time.monotonic_ns
+        """One tick of every axis (:class:`Axes`; one axis is the case N = 1): one SYNC; the
+        window lasts until every axis has both samples; every axis's command goes out before
+        any status frame."""
+        axes, mono = self.axes, time.monotonic_ns
         send, recv = self.io.send, self.io.recv
         t0 = mono()
-        a, d = node.begin(k)
+        a, d = axes.begin(k)
         send(a, d)
         t_sync = mono()
         # The window runs from the SYNC actually sent: after a late wake-up the drive
         # still gets its full window (the overrun logic, not the read, skips cycles).
         window_end = t_sync + self.window_ns
         spin = self.cfg.loop.spin_wait
-        on_frame = node.on_frame
+        on_frame = axes.on_frame
         while True:
             left = window_end - mono()
             if left <= 0:
@@ -154,21 +175,23 @@ class Daemon:
             if on_frame(fr[1], fr[3], fr[2], mono()):
                 break
         t_read = mono()
-        a, d = node.end(k, t_read, self.io.lost)
-        t_cmd = mono()
-        send(a, d)
-        # the command reached the bus this long after the tick's sample instant (the
+        for a, d in axes.end(k, t_read, self.io.lost):
+            send(a, d)
+        # the commands reached the bus this long after the tick's sample instant (the
         # drive samples on the SYNC grid: the deadline)
-        status = node.after(k, (t_cmd - deadline_ns) / 1e9)
+        t_cmd = mono()
         t_update = t_cmd
-        for a, d in status:
+        for a, d in axes.after(k, (t_cmd - deadline_ns) / 1e9):
             send(a, d)
         t_write = mono()
+        self._account(k, deadline_ns, t0, t_sync, t_read, t_cmd, t_update, t_write, 2 * axes.complete)
 
+    def _account(self, k: int, deadline_ns: int, t0: int, t_sync: int, t_read: int, t_cmd: int, t_update: int,
+                 t_write: int, have: int) -> None:
+        """A tick's timing, flight record and telemetry row."""
         i = self._fr_pos
-        have = node._enc is not None and node._cur is not None
         self._fr_k[i], self._fr_wake[i], self._fr_read[i], self._fr_have[i] = (
-            k, (t0 - deadline_ns) / 1e3, (t_read - t_sync) / 1e3, int(have) * 2)
+            k, (t0 - deadline_ns) / 1e3, (t_read - t_sync) / 1e3, have)
         self._fr_pos = (i + 1) % FLIGHT
         self._fr_n += 1  #: entries written (the ring holds the last FLIGHT)
         tm = self.timing
@@ -184,7 +207,7 @@ class Daemon:
         self._last_t0 = t0
         if self.telemetry is not None:
             self._push(k, (t0 - deadline_ns) / 1e3)
-        if self._ready_sent is False and node.state == RUNNING and node.out is not None:
+        if self._ready_sent is False and all(nd.state == RUNNING and nd.out is not None for nd in self.nodes):
             self.notifier.ready(self.status_text())
             self._ready_sent = True
 
@@ -194,35 +217,39 @@ class Daemon:
         self.telemetry = telemetry.ring
 
     def _push(self, k: int, wake_us: float) -> None:
-        """This tick into the telemetry ring: a few microseconds, never blocks."""
-        node = self.node
+        """This tick into the telemetry ring, a record per axis: a few microseconds each,
+        never blocks."""
         t = k * self.cfg.core.period_s
-        state = node.state
-        out = node.out
+        wall = time.time()
         tm = self.timing
-        if out is not None:
-            self.telemetry.push(k, t, time.time(), state, node.reason, *record(out), wake_us, self.exec_ns / 1e3,
-                                tm.overruns, node.event)
-        else:
-            # no core output this tick: what the drive sent, the mode reported, 0 V
-            vals = dict.fromkeys(RECORD, NAN)
-            vals.update(w_meas=node.w_meas_rpm, i=node.i_meas, V=node.voltage,
-                        mode=node.mode if state in (RUNNING, SAFE_STOP) else NAN)
-            self.telemetry.push(k, t, time.time(), state, node.reason, *(vals[n] for n in RECORD), wake_us,
-                                self.exec_ns / 1e3, tm.overruns, node.event)
-        node.event = EV_NONE
+        exec_us = self.exec_ns / 1e3
+        push = self.telemetry.push
+        for node in self.nodes:
+            state = node.state
+            out = node.out
+            if out is not None:
+                push(k, t, wall, state, node.reason, *record(out), wake_us, exec_us, tm.overruns, node.event,
+                     node.node_id)
+            else:
+                # no core output this tick: what the drive sent, the mode reported, 0 V
+                vals = dict.fromkeys(RECORD, NAN)
+                vals.update(w_meas=node.w_meas_rpm, i=node.i_meas, V=node.voltage,
+                            mode=node.mode if state in (RUNNING, SAFE_STOP) else NAN)
+                push(k, t, wall, state, node.reason, *(vals[n] for n in RECORD), wake_us, exec_us, tm.overruns,
+                     node.event, node.node_id)
+            node.event = EV_NONE
 
     def _push_skipped(self, k0: int, n: int) -> None:
-        """Cycles skipped after an overrun: one row each (no sample, no command), so the
-        recording's timeline has every period and shows the gap."""
+        """Cycles skipped after an overrun: one row each per axis (no sample, no command), so
+        the recording's timeline has every period and shows the gap."""
         wall = time.time()
         h = self.cfg.core.period_s
-        node = self.node
         gap = (NAN,) * len(RECORD)
         for j in range(min(n, 1000)):
             k = k0 + j
-            self.telemetry.push(k, k * h, wall, node.state, node.reason, *gap, NAN, NAN, self.timing.overruns,
-                                EV_NONE)
+            for node in self.nodes:
+                self.telemetry.push(k, k * h, wall, node.state, node.reason, *gap, NAN, NAN, self.timing.overruns,
+                                    EV_NONE, node.node_id)
 
     def housekeeping(self, now_ns: int) -> None:
         """Heartbeat, timing report, systemd watchdog and status, the transport's upkeep
@@ -231,7 +258,7 @@ class Daemon:
         change = self.io.state_change()
         if change is not None:
             (log.info if change == "ok" else log.warning)("CAN bus: %s (%s)", change, self.io.counters())
-        frames = self.node.periodic(now_ns, self.timing)
+        frames = self.axes.periodic(now_ns, self.timing)
         if frames:
             for a, d in frames:
                 self.io.send(a, d)
@@ -249,7 +276,20 @@ class Daemon:
                                         self.timing.missed_cycles)
 
     # ------------------------------------------------------------------- run
+    def drain(self, limit: int = 100_000) -> int:
+        """Drop what the bus queued for us before the first tick (the seconds between
+        opening it and running: the telemetry's start, imports in a slow guest): those
+        heartbeats are old, and judged as read they would not be."""
+        n = 0
+        while n < limit and self.io.recv(0.0) is not None:
+            n += 1
+        self.drained_at_start = n
+        if n:
+            log.info("dropped %d frames queued before the first tick", n)
+        return n
+
     def run(self) -> int:
+        self.drain()
         period = self.period_ns
         t_start = time.monotonic_ns() + period
         k = 0
@@ -291,7 +331,10 @@ class Daemon:
     def safe_shutdown(self, k: int | None = None) -> None:
         """0 V with enable off, whatever happened; then say goodbye."""
         self.notifier.stopping()
-        for a, d in self.node.shutdown_frames(self.timing.overruns):
+        frames = [f for nd in self.nodes for f in nd.shutdown_frames(self.timing.overruns)]
+        # every axis's 0 V first: a lost frame later in the list must not delay one
+        frames.sort(key=lambda f: f[0] >= 0x700)
+        for a, d in frames:
             try:
                 self.io.send(a, d)
             except Exception:  # noqa: BLE001 - the bus may be gone; nothing else can be done
@@ -299,9 +342,18 @@ class Daemon:
         log.info("stopped: last command 0 V, enable off; timing %s", _short(self.timing.summary()))
 
 
+def can_filters(cfg: DaemonConfig) -> list[dict]:
+    """The bus filters of every axis of ``cfg`` (what the loop consumes, nothing else)."""
+    out: dict[int, dict] = {}
+    for n, _c in cfg.axis_configs():
+        for f in Codec(accept=CONSUMED, node=n).can_filters():
+            out[f["can_id"]] = f
+    return [out[i] for i in sorted(out)]
+
+
 def _short(summary: dict) -> str:
     return ", ".join(f"{k} p99 {v['p99_us']:.0f} us" for k, v in summary.items() if isinstance(v, dict) and v["n"]) + \
         f", overruns {summary['overruns']}, missed {summary['missed_cycles']}"
 
 
-__all__ = ["Daemon"]
+__all__ = ["Daemon", "can_filters"]

@@ -45,6 +45,9 @@ log = logging.getLogger("smofc.daemon")
 
 #: CTRL_HEARTBEAT's period (with CTRL_TIMING and CTRL_DIAG), from the DBC, ns
 HEARTBEAT_PERIOD_NS = round(cycle_time_s("CTRL_HEARTBEAT") * 1e9)
+#: ticks in a row with two answers of one kind to their SYNC before a duplicate node ID is
+#: declared (two drives on one ID answer every SYNC twice: 6 ms at 500 Hz)
+DUPLICATE_TICKS = 3
 CONSUMED = {"DRIVE_ENCODER", "DRIVE_CURRENT", "DRIVE_HEARTBEAT", "SPEED_REF", "CTRL_COMMAND"}
 NAN = float("nan")
 
@@ -61,6 +64,8 @@ class Counters:
     implausible_samples: int = 0  #: decoded, in the DBC's range, but not physical (loop.max_*)
     implausible_heartbeats: int = 0  #: DRIVE_HEARTBEATs whose uptime did not follow our clock
     refused_clears: int = 0  #: CLEARs refused: the cause of the stop, or the sensor's fault, still present
+    #: a second DRIVE_ENCODER or DRIVE_CURRENT with one SYNC's counter: two drives on this node ID
+    duplicate_answers: int = 0
 
 
 class Throttle:
@@ -86,12 +91,18 @@ class ControllerNode:
 
     def __init__(self, cfg: DaemonConfig, codec: Codec | None = None,
                  on_transition: Callable[[int, int, int], None] | None = None,
-                 core_factory: Callable[..., ControlCore] = ControlCore):
+                 core_factory: Callable[..., ControlCore] = ControlCore, node: int = 1):
         self.cfg = cfg
         #: builds what runs each tick from cfg.core: the control core, or another step
         #: function with its interface (smofc_daemon.identify's experiments)
         self._core_factory = core_factory
-        self.codec = codec or Codec(accept=CONSUMED)
+        self.codec = codec or Codec(accept=CONSUMED, node=node)
+        #: this axis's node ID: its drive's, and its own frames' (smofc_protocol.addressing)
+        self.node_id = self.codec.node
+        #: set by the shell each tick: another axis is stopped by its own cause (loop.stop_together)
+        self.peer_stopped = False
+        self._duplicate = False
+        self._duplicate_in_row = 0  #: ticks in a row with a second answer of one kind
         #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
         self.on_transition = on_transition
         self.period_ns = int(round(cfg.core.period_s * 1e9))
@@ -155,6 +166,11 @@ class ControllerNode:
     @property
     def safe_stops(self) -> int:
         return self.supervisor.safe_stops
+
+    @property
+    def complete(self) -> bool:
+        """Both samples of this tick are in."""
+        return self._enc is not None and self._cur is not None
 
     def _transition(self, old: int, state: int, reason: int) -> None:
         if state in (SAFE_STOP, RUNNING):
@@ -228,7 +244,12 @@ class ControllerNode:
         """A decoded DRIVE_ENCODER (``enc``) or DRIVE_CURRENT: this tick's sample if its
         counter is this tick's SYNC's, else stale. True once both samples are in."""
         if v["counter"] == self.last_counter:
-            if enc:
+            if (self._enc if enc else self._cur) is not None:
+                # one SYNC, one answer of each kind per node: a second is a second drive
+                # configured as this node (judged in end(): the feedback is not ours)
+                self.counters.duplicate_answers += 1
+                self._duplicate = True
+            elif enc:
                 self._enc = v
             else:
                 self._cur = v
@@ -315,8 +336,16 @@ class ControllerNode:
         self.i_meas = cur["current"] if have else NAN
         if not have:
             c.missed_samples += 1
-        clear = self.supervisor.tick(k, now_ns, have, implausible, bus_lost, self._clear_target)
+        clear = self.supervisor.tick(k, now_ns, have, implausible, bus_lost, self._clear_target, self.peer_stopped)
         self._clear_target = None
+        # two drives on one node ID answer every SYNC twice; a single second answer is a
+        # stray or forged frame (a fuzz of the bus sends them), counted but not a stop
+        self._duplicate_in_row = self._duplicate_in_row + 1 if self._duplicate else 0
+        self._duplicate = False
+        if self._duplicate_in_row >= DUPLICATE_TICKS:
+            if self.supervisor.event("duplicate_node", k, now_ns):
+                self.throttle.warn("duplicate", "node %d: two answers to one SYNC: two drives configured as one "
+                                                "node ID", self.node_id)
         if clear:
             if clear == "running":
                 self._clear_running(k)
@@ -351,6 +380,14 @@ class ControllerNode:
         self._last_v = v
         # the DBC's range (+-100 V) clips; v is finite here (a non-finite output stopped above)
         return self._id_cmd, self._pack_cmd(voltage=v, counter=self.last_counter, enable=int(enable))
+
+    def stop_for_peer(self, k: int, now_ns: int) -> Frame:
+        """Another axis stopped for its own cause in this tick (``loop.stop_together``): this
+        one stops too, in the same tick; its 0 V command replaces the one end() gave."""
+        self.supervisor.event("axis_stopped", k, now_ns)
+        self.out = None
+        self.voltage = self._last_v = 0.0
+        return self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0)
 
     def after(self, k: int, command_delay: float) -> list[Frame]:
         """The command has left, ``command_delay`` s after the tick's sample instant (its
@@ -395,7 +432,7 @@ class ControllerNode:
         tm = timing
         return [
             (codec.ids["CTRL_HEARTBEAT"], codec.pack("CTRL_HEARTBEAT", state=self.state, mode=self.mode,
-                                                     overruns=tm.overruns & 0xFFFFFF,
+                                                     overruns=tm.overruns & m16,
                                                      missed_samples=c.missed_samples & m16, reason=self.reason,
                                                      latched=int(self.state == SAFE_STOP and self.latched))),
             (codec.ids["CTRL_TIMING"], codec.pack("CTRL_TIMING", wake_p99=tm.wake.percentile(0.99),
@@ -415,15 +452,16 @@ class ControllerNode:
         codec = self.codec
         cmd = (self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0))
         return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
-            "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFFFF,
+            "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFF,
             missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN, latched=1))]
 
     def stats(self, bus=None) -> dict:
         """Everything counted (``--stats-json``): counters, frames by kind, supervision."""
         wait = self.supervisor.wait_drive_s()
-        return {"counters": dataclasses.asdict(self.counters), **self.codec.counts(),
+        return {"node": self.node_id, "counters": dataclasses.asdict(self.counters), **self.codec.counts(),
                 "assembler_orphans": self.assembler.orphans, **({"bus": bus_counters(bus)} if bus is not None else {}),
                 "supervision": {"safe_stops": self.safe_stops, "wait_drive_max_s": round(wait, 3),
+                                "heartbeats_reanchored": self.supervisor.reanchored,
                                 "transitions": [dict(zip(("k", "t_s", "from", "to", "reason"), tr))
                                                 for tr in self.transitions]}}
 

@@ -44,17 +44,17 @@ def _run(args) -> int:
         except SpecError as exc:
             fail("smofc run", f"--rerun: {exc}")
         cfg.telemetry.rerun = args.rerun
-    problems = check_gains(cfg.core.model, cfg.core.observer)
-    if problems and not args.force:
-        fail("smofc run", "core." + problems[0] + " (use --force to run anyway)")
-    for pr in problems:
-        sys.stderr.write(f"smofc run: warning: core.{pr}\n")
-    from smofc_protocol.protocol import Codec
-
-    from smofc_daemon.daemon.node import CONSUMED
+    for i, (_node, axis) in enumerate(cfg.axis_configs()):
+        where = f"axes[{i}].core." if cfg.axes else "core."
+        problems = check_gains(axis.core.model, axis.core.observer)
+        if problems and not args.force:
+            fail("smofc run", where + problems[0] + " (use --force to run anyway)")
+        for pr in problems:
+            sys.stderr.write(f"smofc run: warning: {where}{pr}\n")
+    from smofc_daemon.daemon.loop import can_filters
 
     try:
-        bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED).can_filters(), **cfg.can})
+        bus = can.Bus(**{"can_filters": can_filters(cfg), **cfg.can})
     except Exception as exc:  # noqa: BLE001 - any interface error: say it in one line
         fail("smofc run", f"cannot open the bus {cfg.can}: {exc}", code=1)
     daemon = Daemon(cfg, bus, Notifier())
@@ -71,7 +71,8 @@ def _run(args) -> int:
         from smofc_daemon.telemetry.process import Telemetry
 
         tc = cfg.telemetry
-        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch_s, tc.nice, cfg.can_kwargs, tc.sched_idle)
+        telemetry = Telemetry(tc.rerun, tc.capacity, tc.batch_s, tc.nice, cfg.can_kwargs, tc.sched_idle,
+                              axes=tuple(n for n, _c in cfg.axis_configs()))
         telemetry.wait_ready(tc.ready_timeout_s, stop=lambda: daemon.stop_requested)
         daemon.attach_telemetry(telemetry)
     cfg.realtime.apply()

@@ -33,9 +33,10 @@ STATE_NAMES = choice_names("CTRL_HEARTBEAT", "state")
 INIT, WAIT_DRIVE, RUNNING, SAFE_STOP = enum_codes("CTRL_HEARTBEAT", "state", "INIT", "WAIT_DRIVE", "RUNNING",
                                                   "SAFE_STOP")
 REASONS = choice_names("CTRL_HEARTBEAT", "reason")
-R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE, R_BUS_LOST = \
-    enum_codes("CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
-               "drive_latched", "shutdown", "implausible_samples", "bus_lost")
+(R_NONE, R_HB_LOST, R_MISSING, R_NONFINITE, R_ESTOP, R_DRIVE_LATCHED, R_SHUTDOWN, R_IMPLAUSIBLE, R_BUS_LOST,
+ R_AXIS_STOPPED, R_DUPLICATE) = enum_codes(
+    "CTRL_HEARTBEAT", "reason", "none", "drive_heartbeat_lost", "samples_missing", "non_finite", "estop",
+    "drive_latched", "shutdown", "implausible_samples", "bus_lost", "axis_stopped", "duplicate_node")
 DRIVE_OK_STATES = enum_codes("DRIVE_HEARTBEAT", "state", "DISABLED", "ENABLED")  # WATCHDOG, ESTOP, FAULT latch
 DRIVE_WATCHDOG, = enum_codes("DRIVE_HEARTBEAT", "state", "WATCHDOG")  #: acknowledged by our enable = 0 commands
 #: state transitions kept for --stats-json
@@ -76,6 +77,11 @@ CAUSES = {c.reason: c for c in (
     Cause(R_IMPLAUSIBLE, True, "a run of `missing_limit` in which a tick's samples were beyond `max_speed_rpm` / "
                                "`max_current_a` (a broken frame source)"),
     Cause(R_NONFINITE, True, "the core's output is not finite"),
+    Cause(R_DUPLICATE, True, "two answers of one kind to their SYNC from this axis's node ID, 3 ticks in a row "
+                             "(`node.DUPLICATE_TICKS`): two drives configured as one node"),
+    Cause(R_AXIS_STOPPED, False, "another axis stopped for a cause of its own, and `loop.stop_together` is on; "
+                                 "it lasts while that axis is stopped (no hold-off latch: that axis's own stop "
+                                 "latches by its rule)"),
     Cause(R_ESTOP, True, "a CTRL_COMMAND ESTOP (any target)"),
     Cause(R_SHUTDOWN, True, "SIGTERM / SIGINT: the last frames are 0 V"),
 )}
@@ -108,15 +114,19 @@ RULES: tuple[Rule, ...] = (
          "a drive latched in ESTOP/FAULT only with target ALL); else refused, not kept"),
     Rule("start", "init", ("INIT",), "WAIT_DRIVE", R_NONE, "the first tick"),
     Rule("start", "drive_ready", ("WAIT_DRIVE",), "RUNNING", R_NONE,
-         "more than `start_ticks` good ticks (both samples, a live heartbeat, the bus up) and the drive "
-         "DISABLED or ENABLED"),
+         "more than `start_ticks` good ticks (both samples, a live heartbeat, the bus up), the drive "
+         "DISABLED or ENABLED, and no other axis stopped by its own cause"),
     Rule("start", "recovered", (RECOVERING,), "RUNNING", R_NONE,
-         "as drive_ready, counted from the stop, the drive also in WATCHDOG: an automatic recovery, remembered for "
-         "`recover_holdoff_s`"),
+         "as drive_ready, counted from the stop, the drive also in WATCHDOG, and no other axis stopped by its own "
+         "cause (`stop_together`): an automatic recovery, remembered for `recover_holdoff_s`"),
     Rule("start", "cleared", (CLEARED,), "RUNNING", R_NONE,
          "as recovered, counted from the CLEAR for an operator's cause"),
     Rule("event", "estop", ALL_STATES, STOP, R_ESTOP, "CTRL_COMMAND ESTOP"),
     Rule("event", "non_finite", ("RUNNING",), STOP, R_NONFINITE, "the core's output is not finite"),
+    Rule("event", "duplicate_node", ALL_STATES, STOP, R_DUPLICATE,
+         "a second answer of one kind to its SYNC on this axis's node ID, 3 ticks in a row"),
+    Rule("event", "axis_stopped", ("RUNNING",), STOP, R_AXIS_STOPPED,
+         "another axis entered SAFE_STOP for a cause of its own (`loop.stop_together`): in the same tick"),
 )
 EVENTS = {r.on: r for r in RULES if r.group == "event"}
 CLEAR_RULE, = (r for r in RULES if r.group == "clear")
@@ -138,6 +148,9 @@ class Supervisor:
         self.drive_state: int | None = None
         self.drive_hb_ns: int | None = None
         self._drive_uptime: float | None = None
+        #: a refused heartbeat (uptime, when): the start of another sequence
+        self._hb_pending: tuple[float, int] | None = None
+        self.reanchored = 0  #: heartbeat sequences taken over from a stale one
         #: when a CLEAR to all was accepted: the drive's state is stale until a heartbeat
         #: newer than this (ns), since the same CLEAR released the drive's own latch
         self._drive_cleared_ns: int | None = None
@@ -156,6 +169,7 @@ class Supervisor:
         self._k = 0
         # this tick's observation (tick())
         self._bus_lost = False
+        self._peer_stopped = False
         self._hb_age: float | None = None
         #: per state, the tick rules that apply, by group, in the table's order
         self._tick_rules = {s: [[(r, getattr(self, "_on_" + r.on)) for r in RULES if r.group == g and s in r.sources]
@@ -182,21 +196,34 @@ class Supervisor:
             silent = (now_ns - self.drive_hb_ns) / 1e9
             if silent <= self.cfg.drive_heartbeat_timeout_s and \
                     abs(uptime_s - (self._drive_uptime + silent)) > UPTIME_SLACK_S:
-                return False
+                # Not the taken one's sequence. Two in a row that follow each other are
+                # one drive's sequence, and the taken one was what was stale: a heartbeat
+                # read late from a queue (the loop's start, a stall) is judged by when it
+                # was read. Two drives on one ID interleave, and never re-anchor.
+                p = self._hb_pending
+                self._hb_pending = (uptime_s, now_ns)
+                if p is None or abs(uptime_s - (p[0] + (now_ns - p[1]) / 1e9)) > UPTIME_SLACK_S:
+                    return False
+                self.reanchored += 1
+                log.info("drive heartbeat: two in a row follow each other, not the one taken before: taken "
+                         "(uptime %.2f s)", uptime_s)
+        self._hb_pending = None
         self._drive_uptime = uptime_s
         self.drive_state = state
         self.drive_hb_ns = now_ns
         return True
 
     def tick(self, k: int, now_ns: int, have: bool, implausible: bool, bus_lost: bool,
-             clear_target: int | None) -> str:
+             clear_target: int | None, peer_stopped: bool = False) -> str:
         """The end of tick k's window: ``have`` both samples of the tick, plausible;
         ``implausible`` they came but were refused as implausible; ``bus_lost`` the shell's
         transport cannot carry frames now; ``clear_target`` a CLEAR of this tick
         (CTRL_COMMAND target), judged between the stops and the starts. The rules of the
-        table; returns what the CLEAR did ("" none, "running" the node's, "accepted", or
-        why it was refused)."""
+        table; ``peer_stopped``: another axis is stopped by a cause of its own and
+        ``stop_together`` is on (this one does not start or recover meanwhile). Returns what
+        the CLEAR did ("" none, "running" the node's, "accepted", or why it was refused)."""
         self._k, self._now_ns, self._bus_lost = k, now_ns, bus_lost
+        self._peer_stopped = peer_stopped
         if self._t_first_ns is None:
             self._t_first_ns = now_ns
         hb = self.drive_hb_ns
@@ -273,11 +300,12 @@ class Supervisor:
         return True
 
     def _on_drive_ready(self) -> bool:
-        return self._ready() and self.drive_state in DRIVE_OK_STATES
+        return self._ready() and self.drive_state in DRIVE_OK_STATES and not self._peer_stopped
 
     def _on_recovered(self) -> bool:
         # WATCHDOG is acknowledged by our enable = 0 commands (the drive is off)
-        return self._ready() and (self.drive_state in DRIVE_OK_STATES or self.drive_state == DRIVE_WATCHDOG)
+        return self._ready() and (self.drive_state in DRIVE_OK_STATES or self.drive_state == DRIVE_WATCHDOG) \
+            and not self._peer_stopped
 
     _on_cleared = _on_recovered
 
@@ -336,6 +364,8 @@ class Supervisor:
             return f"the drive is latched in state {self.drive_state} (its own CLEAR)"
         if not self.cfg.auto_recover:
             return "auto_recover off"
+        if reason == R_AXIS_STOPPED:
+            return ""  # it follows the other axis: that one's own stop is what latches
         t = self._t_auto_recovered_ns
         holdoff = self.cfg.recover_holdoff_s
         if t is not None and (self._now_ns - t) / 1e9 < holdoff:

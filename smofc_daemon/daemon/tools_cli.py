@@ -10,6 +10,7 @@ import time
 
 from smofc_common.cli import add_can_overrides, can_kwargs, fail
 from smofc_common.config import ConfigError, load_yaml
+from smofc_protocol.addressing import add_node
 
 
 def _bus(args):
@@ -37,8 +38,8 @@ def add_parser(sub) -> None:
 
     p = sub.add_parser("status", help="show drive and controller state, read from the bus")
     p.add_argument("--watch", action="store_true", help="refresh twice a second until Ctrl-C")
-    p.add_argument("--json", action="store_true", help="one JSON object: each frame heard, its signals by name, "
-                                                       "coded ones (states, modes, reasons) as their names")
+    p.add_argument("--json", action="store_true", help="one JSON object with an entry per axis heard: node, state, "
+                                                       "mode, reason, speeds, residual, and its frames by name")
     p.add_argument("--listen", type=float, default=0.4, metavar="S",
                    help="how long to listen per report (default 0.4 s)")
     _common(p)
@@ -54,13 +55,16 @@ def add_parser(sub) -> None:
         for par in params:
             q.add_argument(f"--{par.replace('_', '-')}", dest=par, type=float, metavar="VALUE",
                            help=f"{par} ({units[par]})" if units[par] else par)
+        add_node(q)
         _common(q)
         q.set_defaults(func=_ref)
 
     for name, helptext in (("clear", "leave SAFE_STOP / clear a latched detection and a latched drive"),
-                           ("estop", "emergency stop: controller to SAFE_STOP and the drive to 0 V, latched")):
+                           ("estop", "emergency stop: every axis's controller to SAFE_STOP and drive to 0 V, latched")):
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--target", choices=["all", "ctrl", "drive"], default="all")
+        if name == "clear":
+            add_node(q, None, "clear this node only")
         _common(q)
         q.set_defaults(func=_command, command=name)
 
@@ -68,16 +72,19 @@ def add_parser(sub) -> None:
 def _command(args) -> int:
     from smofc_protocol.protocol import Codec
 
+    from smofc_protocol.addressing import ALL_NODES
+
     codec = Codec()
+    node = getattr(args, "node", None)  # an ESTOP goes to all: the machine stops as one
     bus = _bus(args)
     try:
         cmd = codec.choice_code("CTRL_COMMAND", "command", args.command.upper())
         tgt = codec.choice_code("CTRL_COMMAND", "target", args.target.upper())
-        bus.send(codec.encode("CTRL_COMMAND", command=cmd, target=tgt))
+        bus.send(codec.encode("CTRL_COMMAND", to=ALL_NODES if node is None else node, command=cmd, target=tgt))
         time.sleep(0.05)  # let every node's link take it before we leave the bus
     finally:
         bus.shutdown()
-    print(f"sent {args.command} to {args.target}")
+    print(f"sent {args.command} to {args.target}" + (f" of node {node}" if node is not None else " of every node"))
     return 0
 
 
@@ -96,7 +103,7 @@ def _ref(args) -> int:
         params.append(given[n])
     if len(params) != len(given):
         fail(f"smofc ref {args.profile}", f"give the parameters in order: {', '.join(names)}")
-    codec = Codec()
+    codec = Codec(node=args.node)
     frames = multiframe(codec, "SPEED_REF", secrets.randbelow(16),
                         {"profile": codec.choice_code("SPEED_REF", "profile", args.profile)}, params)
     bus = _bus(args)
@@ -110,10 +117,23 @@ def _ref(args) -> int:
     return 0
 
 
-def _collect(bus, codec, seconds: float) -> dict:
-    from smofc_protocol.protocol import frames_for
+def _collect(bus, codec, seconds: float) -> dict[int, dict]:
+    """The last frame of each kind heard, by node (broadcast ones under every node heard)."""
+    from smofc_protocol.protocol import node_frames_for
 
-    return {name: v for name, v in frames_for(bus, codec, seconds)}
+    by_node: dict[int, dict] = {}
+    for name, node, v in node_frames_for(bus, codec, seconds):
+        by_node.setdefault(node, {})[name] = v
+    common = by_node.pop(0, {})
+    return {n: {**common, **f} for n, f in sorted(by_node.items())} or ({1: common} if common else {})
+
+
+def format_axes(axes: dict[int, dict], codec) -> str:
+    """:func:`format_status` of each axis heard; a heading per axis when there are several."""
+    if len(axes) == 1:
+        return format_status(next(iter(axes.values())), codec)
+    return "\n".join(f"axis {n}:\n" + "\n".join("  " + line for line in format_status(last, codec).splitlines())
+                     for n, last in axes.items())
 
 
 def format_status(last: dict, codec) -> str:
@@ -165,7 +185,8 @@ def format_status(last: dict, codec) -> str:
                          f"{dd['unknown_kind']}, "
                          f"refused injections {dd['refused_inject']}")
         if d2:
-            parts.append(f"stale commands {d2['stale_cmd']}, refused commands {d2['refused_ctrl']}")
+            parts.append(f"stale commands {d2['stale_cmd']}, refused commands {d2['refused_ctrl']}, duplicate "
+                         f"commands {d2['duplicate_cmd']}")
         lines.append("drive rx:   " + ", ".join(parts))
     return "\n".join(lines)
 
@@ -180,6 +201,22 @@ def status_json(last: dict, codec) -> dict:
     return out
 
 
+def axes_json(axes: dict[int, dict], codec) -> dict:
+    """One object: an entry per axis heard (node, state, mode, reason, latched, speeds in rpm,
+    residual and threshold in rpm, the drive's state) and that axis's frames by name."""
+    out = []
+    for n, last in axes.items():
+        fr = status_json(last, codec)
+        hb, st, sg = fr.get("CTRL_HEARTBEAT", {}), fr.get("CTRL_STATUS", {}), fr.get("CTRL_SIGNALS", {})
+        out.append({"node": n, "state": hb.get("state"), "mode": st.get("mode", hb.get("mode")),
+                    "reason": hb.get("reason"), "latched": bool(hb.get("latched", 0)),
+                    "w_ref_rpm": sg.get("w_ref"), "w_meas_rpm": fr.get("DRIVE_ENCODER", {}).get("speed_meas"),
+                    "w_hat_rpm": st.get("omega_hat"), "residual_rpm": st.get("residual"),
+                    "threshold_rpm": st.get("threshold"), "drive_state": fr.get("DRIVE_HEARTBEAT", {}).get("state"),
+                    "frames": fr})
+    return {"axes": out}
+
+
 def _status(args) -> int:
     from smofc_protocol.protocol import Codec
 
@@ -187,12 +224,14 @@ def _status(args) -> int:
         from smofc_common.cli import fail
 
         fail("smofc status", f"--listen: {args.listen:g} is out of range (allowed: a number > 0 and <= 60 (s))")
-    codec = Codec()
+    from smofc_protocol.protocol import EVERY_NODE
+
+    codec = Codec(listen=EVERY_NODE)
     bus = _bus(args)
     try:
         while True:
             last = _collect(bus, codec, args.listen)
-            text = json.dumps(status_json(last, codec)) if args.json else format_status(last, codec)
+            text = json.dumps(axes_json(last, codec)) if args.json else format_axes(last, codec)
             if args.watch:
                 sys.stdout.write("\x1b[2J\x1b[H" + text + "\n")
                 sys.stdout.flush()

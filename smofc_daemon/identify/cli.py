@@ -36,6 +36,9 @@ def add_parser(sub) -> None:
                                    "both directions (Kb = Kt, B, Tc) and their transients (J), then a fault-free "
                                    "closed-loop stretch on the identified model (the detector's allowance). Writes "
                                    "DIR/identification.json, DIR/identified.yaml and DIR/report.md.")
+    from smofc_protocol.addressing import add_node
+
+    add_node(p, 1, "the drive to commission (its node ID); its identified.yaml is that axis's core:")
     p.add_argument("--config", metavar="FILE", help="daemon YAML config: the bus and the model's first guesses "
                                                   "(default: built-in = configs/default.yaml)")
     p.add_argument("--out", metavar="DIR", default="out/identify", help="output directory (default: %(default)s)")
@@ -70,16 +73,17 @@ def other_master(can_kwargs: dict, seconds: float = LISTEN_S) -> str | None:
 
     from smofc_protocol.protocol import Codec
 
-    codec = Codec()
-    ids = {codec.ids["SYNC"]: "SYNC", codec.ids["CTRL_HEARTBEAT"]: "CTRL_HEARTBEAT",
-           codec.ids["VOLTAGE_CMD"]: "VOLTAGE_CMD"}
+    from smofc_protocol.addressing import base_of
+
+    # any node's: a master of any axis paces the bus with its SYNC
+    bases = {Codec().bases[n]: n for n in ("SYNC", "CTRL_HEARTBEAT", "VOLTAGE_CMD")}
     bus = can.Bus(**can_kwargs)
     try:
         end = time.monotonic() + seconds
         while (left := end - time.monotonic()) > 0:
             msg = bus.recv(left)
-            if msg is not None and msg.arbitration_id in ids:
-                return ids[msg.arbitration_id]
+            if msg is not None and not msg.is_extended_id and base_of(msg.arbitration_id) in bases:
+                return bases[base_of(msg.arbitration_id)]
     finally:
         bus.shutdown()
     return None
@@ -88,12 +92,12 @@ def other_master(can_kwargs: dict, seconds: float = LISTEN_S) -> str | None:
 class _Shell:
     """The daemon's shell around a node whose core is ``core``; stops when the core says so."""
 
-    def __init__(self, cfg, bus, core, wait_drive_s: float = 3.0):
+    def __init__(self, cfg, bus, core, wait_drive_s: float = 3.0, node_id: int = 1):
         from smofc_daemon.daemon.loop import Daemon
         from smofc_daemon.daemon.node import ControllerNode
         from smofc_daemon.daemon.supervision import INIT, REASONS, SAFE_STOP, WAIT_DRIVE
 
-        node = ControllerNode(cfg, core_factory=lambda _c: core)
+        node = ControllerNode(cfg, core_factory=lambda _c: core, node=node_id)
         daemon = Daemon(cfg, bus, node=node)
         shell_tick = daemon.tick
         started = time.monotonic()
@@ -152,14 +156,14 @@ def _run(args) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     cfg.realtime.apply()
-    bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED).can_filters(), **cfg.can})
+    bus = can.Bus(**{"can_filters": Codec(accept=CONSUMED, node=args.node).can_filters(), **cfg.can})
 
     def progress(msg: str) -> None:
         sys.stderr.write(f"{PROG}: {msg}\n")
 
     try:
         exp = Experiments(cfg.core, limits, progress)
-        shell = _Shell(cfg, bus, exp)
+        shell = _Shell(cfg, bus, exp, node_id=args.node)
         shells.append(shell)
         freeze_gc()
         t0 = time.monotonic()
@@ -187,7 +191,7 @@ def _run(args) -> int:
         progress(f"closed loop on the identified model, {STRETCH_S:g} s at "
                  f"{cfg2.core.reference.speed_rpm:.0f} rpm (the detector's allowance)")
         core = StretchCore(cfg2.core, limits, duration)
-        shell2 = _Shell(cfg2, bus, core)
+        shell2 = _Shell(cfg2, bus, core, node_id=args.node)
         shells.append(shell2)
         t1 = time.monotonic()
         shell2.run()

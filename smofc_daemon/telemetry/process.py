@@ -25,13 +25,14 @@ def _ring_dir() -> Path:
 class Telemetry:
     """Owns the ring and the telemetry process; reports drops and a dead consumer once."""
 
-    def __init__(self, spec: str, capacity: int, batch: float, nice: int, can_kwargs: dict, sched_idle: bool = True):
+    def __init__(self, spec: str, capacity: int, batch: float, nice: int, can_kwargs: dict, sched_idle: bool = True,
+                 axes: tuple[int, ...] = (1,)):
         self.dir = _ring_dir()
         self.ring = RingWriter(self.dir / "samples.ring", capacity)
         args = [sys.executable, "-m", "smofc_daemon.telemetry.streamer", "--ring", str(self.ring.path),
                 "--rerun", spec, "--producer-pid", str(os.getpid()), "--batch", str(batch), "--nice", str(nice),
                 *(["--sched-idle"] if sched_idle else []),
-                "--can", json.dumps(can_kwargs)]
+                "--can", json.dumps(can_kwargs), "--axes", ",".join(map(str, axes))]
         # started before the loop's real-time settings, so it inherits none of them
         self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL)
         self._reported_dropped = 0

@@ -11,6 +11,8 @@ Timelines: ``sample_time`` (duration, s: the SYNC counter times the period) and
 rpm, ``residual/{residual,threshold}`` rpm, ``current/{i_ref,i}`` A, ``voltage/V`` V,
 ``mode/{feedback,state}``, ``sliding/{sigma_w,sigma_i}``, ``timing/{wake_us,exec_us}`` us,
 ``timing/overruns``, and ``events`` (text log: detections, re-admissions, SAFE_STOP).
+With several axes each has these under ``axis<node>/`` (``axis2/speed/measured``) and the
+blueprint a tab per axis; one axis keeps the paths above.
 """
 
 from __future__ import annotations
@@ -92,26 +94,37 @@ class Spec:
         return self.mode + (f"={self.arg}" if self.arg else "")
 
 
-def blueprint():
+def prefix(axes: tuple[int, ...], node: int) -> str:
+    """The entity prefix of ``node``'s signals: none with one axis, ``axis<node>/`` with several."""
+    return "" if len(axes) <= 1 else f"axis{node}/"
+
+
+def blueprint(axes: tuple[int, ...] = (1,)):
     """Speed (ref, measured, estimate, true), residual with threshold, currents, voltage,
-    mode, timing, events."""
+    mode, timing, events; with several axes one tab each."""
     import rerun.blueprint as rrb
 
-    return rrb.Blueprint(
-        rrb.Vertical(
-            rrb.TimeSeriesView(origin="/speed", name="speed (rpm)"),
-            rrb.TimeSeriesView(origin="/residual", name="residual and threshold (rpm)"),
+    def axis_view(node: int, name: str | None = None):
+        p = "/" + prefix(axes, node)
+        return rrb.Vertical(
+            rrb.TimeSeriesView(origin=p + "speed", name="speed (rpm)"),
+            rrb.TimeSeriesView(origin=p + "residual", name="residual and threshold (rpm)"),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin="/current", name="current (A)"),
-                rrb.TimeSeriesView(origin="/voltage", name="voltage (V)"),
+                rrb.TimeSeriesView(origin=p + "current", name="current (A)"),
+                rrb.TimeSeriesView(origin=p + "voltage", name="voltage (V)"),
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin="/mode", name="mode / state"),
-                rrb.TimeSeriesView(origin="/timing", name="loop timing (us)"),
-                rrb.TextLogView(origin="/events", name="events"),
+                rrb.TimeSeriesView(origin=p + "mode", name="mode / state"),
+                rrb.TimeSeriesView(origin=p + "timing", name="loop timing (us)"),
+                rrb.TextLogView(origin=p + "events", name="events"),
             ),
             row_shares=[3, 2, 2, 2],
-        ),
+            name=name,
+        )
+
+    top = axis_view(axes[0]) if len(axes) <= 1 else rrb.Tabs(*(axis_view(n, f"axis {n}") for n in axes))
+    return rrb.Blueprint(
+        top,
         rrb.TimePanel(timeline="sample_time", play_state="following", state="collapsed"),
         collapse_panels=True,
     )
@@ -120,15 +133,17 @@ def blueprint():
 class RerunSink:
     """A recording stream on one sink; ``send`` takes a batch of samples as columns."""
 
-    def __init__(self, spec: Spec, app_id: str = "smofc", recording_id: str | None = None):
+    def __init__(self, spec: Spec, app_id: str = "smofc", recording_id: str | None = None,
+                 axes: tuple[int, ...] = (1,)):
         import rerun as rr
 
         self.rr = rr
         self.spec = spec
+        self.axes = tuple(axes)
         self.server: subprocess.Popen | None = None
         self.url: str | None = None
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=True)
-        bp = blueprint()
+        bp = blueprint(self.axes)
         if spec.mode == "save":
             Path(spec.arg).parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(spec.arg, default_blueprint=bp)
@@ -145,13 +160,18 @@ class RerunSink:
         else:
             raise SpecError("off has no sink")
         self.rec.send_blueprint(bp)
-        for path, (name, rgb, width) in STYLE.items():
-            self.rec.log(path, rr.SeriesLines(colors=[rgb], widths=[width], names=[name]), static=True)
+        for node in self.axes:
+            for path, (name, rgb, width) in STYLE.items():
+                self.rec.log(prefix(self.axes, node) + path, rr.SeriesLines(colors=[rgb], widths=[width], names=[name]),
+                             static=True)
 
-    def send(self, cols: dict[str, np.ndarray], truth: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
-        """``cols``: ring fields as arrays of one length (``t`` and ``wall`` included);
-        ``truth``: (t, wall, w_true) of the samples that have a true speed."""
+    def send(self, cols: dict[str, np.ndarray], truth: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+             node: int | None = None) -> None:
+        """``cols``: ring fields as arrays of one length (``t`` and ``wall`` included) of one
+        axis, ``node`` (default: the first); ``truth``: (t, wall, w_true) of the samples that
+        have a true speed."""
         rr = self.rr
+        pre = prefix(self.axes, self.axes[0] if node is None else node)
         n = len(cols["t"])
         if n:
             idx = [rr.TimeColumn("sample_time", duration=cols["t"]), rr.TimeColumn("wall_time", timestamp=cols["wall"])]
@@ -159,19 +179,21 @@ class RerunSink:
                 if field not in cols:  # e.g. no loop timing in the lockstep simulator
                     continue
                 self.rec.send_columns(
-                    path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(cols[field], dtype=np.float64))
+                    pre + path, indexes=idx,
+                    columns=rr.Scalars.columns(scalars=np.asarray(cols[field], dtype=np.float64)),
                 )
         if truth is not None and len(truth[0]):
             t, wall, w = truth
             idx = [rr.TimeColumn("sample_time", duration=t), rr.TimeColumn("wall_time", timestamp=wall)]
             self.rec.send_columns(
-                TRUE_SPEED, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(w, dtype=np.float64))
+                pre + TRUE_SPEED, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(w, dtype=np.float64))
             )
 
-    def event(self, t: float, wall: float, text: str, level: str = "WARN") -> None:
+    def event(self, t: float, wall: float, text: str, level: str = "WARN", node: int | None = None) -> None:
         rr = self.rr
+        pre = prefix(self.axes, self.axes[0] if node is None else node)
         idx = [rr.TimeColumn("sample_time", duration=[t]), rr.TimeColumn("wall_time", timestamp=[wall])]
-        self.rec.send_columns(EVENTS, indexes=idx, columns=rr.TextLog.columns(text=[text], level=[level]))
+        self.rec.send_columns(pre + EVENTS, indexes=idx, columns=rr.TextLog.columns(text=[text], level=[level]))
 
     def alive(self) -> bool:
         """Is there anybody to receive? (a file always; a server: its process or port)."""
@@ -274,21 +296,25 @@ def _wait_port(host: str, port: int, timeout: float, p: subprocess.Popen) -> Non
     raise RuntimeError(f"rerun server not listening on {host}:{port} after {timeout} s")
 
 
-def record_simulation(res, spec: Spec) -> None:
+def record_simulation(res, spec: Spec, nodes: tuple[int, ...] = (1,)) -> None:
     """The lockstep simulator's signals (``smofc sim --rerun``): the same entities as the
-    daemon's stream, sample time = k * period; wall time = now + sample time."""
-    sig = res.signals
-    t = np.asarray(sig["t"], dtype=np.float64)
-    wall = time.time() + t
-    cols = {name: np.asarray(v, dtype=np.float64) for name, v in sig.items() if name != "w_true"}
-    cols["wall"] = wall
-    cols["state"] = np.full(len(t), 2.0)  # RUNNING throughout
-    sink = RerunSink(spec, app_id="smofc-sim")
+    daemon's stream, sample time = k * period; wall time = now + sample time. ``res``: one
+    run, or a run per axis of ``nodes`` (a multi-axis scenario)."""
+    runs = list(res) if isinstance(res, (list, tuple)) else [res]
+    sink = RerunSink(spec, app_id="smofc-sim", axes=nodes)
+    now = time.time()
     try:
-        sink.send(cols, (t, wall, np.asarray(sig["w_true"], dtype=np.float64)))
-        for e in res.events:
-            sink.event(e.t, time.time() + e.t, f"{e.kind} at t = {e.t:.3f} s (tick {e.tick}): residual "
-                       f"{e.residual_rpm:.2f} rpm, threshold {e.threshold_rpm:.2f} rpm; {e.reason}",
-                       "WARN" if e.kind == "detection" else "INFO")
+        for node, r in zip(nodes, runs):
+            sig = r.signals
+            t = np.asarray(sig["t"], dtype=np.float64)
+            wall = now + t
+            cols = {name: np.asarray(v, dtype=np.float64) for name, v in sig.items() if name != "w_true"}
+            cols["wall"] = wall
+            cols["state"] = np.full(len(t), 2.0)  # RUNNING throughout
+            sink.send(cols, (t, wall, np.asarray(sig["w_true"], dtype=np.float64)), node)
+            for e in r.events:
+                sink.event(e.t, now + e.t, f"{e.kind} at t = {e.t:.3f} s (tick {e.tick}): residual "
+                           f"{e.residual_rpm:.2f} rpm, threshold {e.threshold_rpm:.2f} rpm; {e.reason}",
+                           "WARN" if e.kind == "detection" else "INFO", node)
     finally:
         sink.close()

@@ -52,6 +52,7 @@ HEAD = (
 TAIL = (
     "wake_us", "exec_us", "overruns",
     "event",      # 0 none, else EVENT_CODES index
+    "node",       # the axis's node ID (one record per axis and tick)
 )
 #: ``mode`` in the ring is the mode reported (SAFE_STOP 2 outside RUNNING, DBC CTRL_STATUS.mode)
 FIELDS = HEAD + RECORD + TAIL

@@ -29,19 +29,18 @@ log = logging.getLogger("smofc.telemetry")
 
 
 class TruthTap:
-    """DRIVE_TRUTH frames off the bus, by SYNC counter (simulation only)."""
+    """DRIVE_TRUTH frames off the bus, by axis and SYNC counter (simulation only)."""
 
-    def __init__(self, can_kwargs: dict | None):
+    def __init__(self, can_kwargs: dict | None, axes: tuple[int, ...] = (1,)):
         self.bus = None
-        self.by_counter: dict[int, float] = {}
+        self.by_counter: dict[tuple[int, int], float] = {}
         if not can_kwargs:
             return
         import can
 
         from smofc_protocol.protocol import Codec
 
-        self.codec = Codec(accept={"DRIVE_TRUTH"})
-        self.id = self.codec.ids["DRIVE_TRUTH"]
+        self.codec = Codec(accept={"DRIVE_TRUTH"}, node=axes[0], listen=axes)
         try:
             self.bus = can.Bus(can_filters=self.codec.can_filters(), **can_kwargs)
         except Exception as exc:  # noqa: BLE001 - telemetry must not take the stack down
@@ -50,19 +49,22 @@ class TruthTap:
     def drain(self) -> None:
         if self.bus is None:
             return
+        from smofc_protocol.addressing import node_of
+
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             d = self.codec.decode(msg)
             if d is not None and d[0] == "DRIVE_TRUTH":
-                self.by_counter[int(d[1]["counter"])] = float(d[1]["speed_true"])
+                self.by_counter[(node_of(msg.arbitration_id), int(d[1]["counter"]))] = float(d[1]["speed_true"])
         if len(self.by_counter) > 20000:  # keep the recent ones (counters wrap at 65536)
             for c in list(self.by_counter)[:10000]:
                 del self.by_counter[c]
 
-    def match(self, batch: np.ndarray):
+    def match(self, batch: np.ndarray, node: int):
+        """(t, wall, w_true) of the rows of ``batch`` (one axis's, ``node``) with a true speed."""
         if not self.by_counter:
             return None
         ks = batch["k"].astype(np.int64) & 0xFFFF
-        hit = [(i, self.by_counter.pop(int(c))) for i, c in enumerate(ks) if int(c) in self.by_counter]
+        hit = [(i, self.by_counter.pop((node, int(c)))) for i, c in enumerate(ks) if (node, int(c)) in self.by_counter]
         if not hit:
             return None
         rows = np.fromiter((i for i, _ in hit), dtype=np.int64)
@@ -73,7 +75,8 @@ class TruthTap:
             self.bus.shutdown()
 
 
-def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kwargs: dict | None) -> int:
+def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kwargs: dict | None,
+           axes: tuple[int, ...] = (1,)) -> int:
     stop = False
 
     def _stop(_sig, _frm):
@@ -84,11 +87,11 @@ def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kw
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the daemon; it closes the ring
     ring = RingReader(ring_path)
     try:
-        sink = RerunSink(spec)
+        sink = RerunSink(spec, axes=axes)
     except Exception as exc:  # noqa: BLE001 - one line for the operator; the loop runs without us
         log.error("telemetry: cannot open %s: %s", spec, exc)
         return 1
-    tap = TruthTap(can_kwargs)
+    tap = TruthTap(can_kwargs, axes)
     ring.read(limit=0)  # the first heartbeat: the loop waits for it before it starts
     log.info("telemetry: %s%s", spec, f" ({sink.url})" if sink.url else "")
     if sink.server is not None:
@@ -117,12 +120,15 @@ def stream(ring_path: str, spec: Spec, producer_pid: int, batch_s: float, can_kw
                 ring.discard(len(batch))
                 batch = batch[:0]
             if len(batch):
-                cols = {f: batch[f] for f in batch.dtype.names}
-                sink.send(cols, tap.match(batch))
-                for row in batch[batch["event"] != 0]:
-                    code = int(row["event"])
-                    text = _event_text(code, row)
-                    sink.event(float(row["t"]), float(row["wall"]), text, "INFO" if code in (2, 4) else "WARN")
+                for node in axes:
+                    rows = batch[batch["node"] == node] if len(axes) > 1 else batch
+                    cols = {f: rows[f] for f in rows.dtype.names}
+                    sink.send(cols, tap.match(rows, node), node)
+                    for row in rows[rows["event"] != 0]:
+                        code = int(row["event"])
+                        text = _event_text(code, row)
+                        sink.event(float(row["t"]), float(row["wall"]), text, "INFO" if code in (2, 4) else "WARN",
+                                   node)
                 sent += len(batch)
                 if spec.mode == "save":
                     sink.flush(1.0)  # a crash of the loop loses at most one batch
@@ -165,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nice", type=int, default=10)
     ap.add_argument("--sched-idle", action="store_true")
     ap.add_argument("--can", default="", help="JSON can.Bus keyword arguments (for DRIVE_TRUTH)")
+    ap.add_argument("--axes", default="1", help="the axes' node IDs, comma-separated")
     a = ap.parse_args(argv)
     # SCHED_IDLE before anything else (threads the SDK starts inherit it): this process
     # runs only on CPU time the loop and the drive leave over; its start-up alone (import
@@ -186,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
-    return stream(a.ring, Spec.parse(a.rerun), a.producer_pid, a.batch, json.loads(a.can) if a.can else None)
+    return stream(a.ring, Spec.parse(a.rerun), a.producer_pid, a.batch, json.loads(a.can) if a.can else None,
+                  tuple(int(n) for n in a.axes.split(",")))
 
 
 if __name__ == "__main__":

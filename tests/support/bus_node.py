@@ -10,6 +10,7 @@ import can
 
 from smofc_common.frameio import FrameIO
 
+from smofc_protocol.addressing import BROADCAST, node_of
 from smofc_protocol.protocol import Codec
 
 
@@ -21,13 +22,18 @@ class Sample:
 
 
 class BusNode:
-    def __init__(self, channel: str, interface: str = "localbus", raw: bool = False, **kw):
+    def __init__(self, channel: str, interface: str = "localbus", raw: bool = False,
+                 listen: tuple[int, ...] | None = None, **kw):
         """``raw``: read through the loops' own frame path (FrameIO: no can.Message per
-        frame), for a tap that must keep up where Python is slow (the SocketCAN guest)."""
+        frame), for a tap that must keep up where Python is slow (the SocketCAN guest);
+        ``listen``: the nodes whose frames are decoded (default node 1), each recorded in
+        ``by_node`` too."""
         self.bus = can.Bus(interface=interface, channel=channel, **kw)
         self.io = FrameIO(self.bus) if raw else None
-        self.codec = Codec()
+        self.codec = Codec(listen=listen)
         self.seen: dict[str, list] = defaultdict(list)
+        #: (name, node) -> [(monotonic s, values)]; node 0: a broadcast
+        self.by_node: dict[tuple[str, int], list] = defaultdict(list)
         #: the bus time of each frame in ``seen`` (its sender's stamp, CLOCK_REALTIME s)
         self.stamps: dict[str, list[float]] = defaultdict(list)
 
@@ -38,6 +44,7 @@ class BusNode:
         """Forget what was seen (frames and their stamps)."""
         self.seen.clear()
         self.stamps.clear()
+        self.by_node.clear()
 
     def __enter__(self):
         return self
@@ -73,23 +80,28 @@ class BusNode:
             if fr is None:
                 return False
             d = self.codec.decode_frame(fr[1], fr[3], fr[2])
-            stamp = fr[0]
+            stamp, aid = fr[0], fr[1]
         else:
             msg = self.bus.recv(timeout=timeout)
             if msg is None:
                 return False
             d = self.codec.decode(msg)
-            stamp = msg.timestamp
+            stamp, aid = msg.timestamp, msg.arbitration_id
         if d is not None:
-            self.seen[d[0]].append((time.monotonic(), d[1]))
-            self.stamps[d[0]].append(stamp)
+            self._keep(d, stamp, aid)
         return d
+
+    def _keep(self, d, stamp: float, aid: int) -> None:
+        t = time.monotonic()
+        self.seen[d[0]].append((t, d[1]))
+        self.stamps[d[0]].append(stamp)
+        node = node_of(aid) if self.codec.addressing[d[0]] != BROADCAST else 0
+        self.by_node[(d[0], node)].append((t, d[1]))
 
     def _record(self, msg: can.Message):
         d = self.codec.decode(msg)
         if d is not None:
-            self.seen[d[0]].append((time.monotonic(), d[1]))
-            self.stamps[d[0]].append(msg.timestamp)
+            self._keep(d, msg.timestamp, msg.arbitration_id)
         return d
 
     def wait_for(self, name: str, timeout: float, pred=lambda v: True):
@@ -101,6 +113,18 @@ class BusNode:
             if d is not None and d[0] == name and pred(d[1]):
                 return d[1]
         return None
+
+    def wait_all(self, name: str, nodes, timeout: float, pred=lambda v: True) -> set[int]:
+        """Wait until a ``name`` frame of each of ``nodes`` has satisfied ``pred``; the nodes
+        still missing (empty: all came)."""
+        missing = set(nodes)
+        deadline = time.monotonic() + timeout
+        while missing and (left := deadline - time.monotonic()) > 0:
+            self._next(left)
+            for n in list(missing):
+                if any(pred(v) for _t, v in self.by_node.get((name, n), ())):
+                    missing.discard(n)
+        return missing
 
     def run_sync(self, duration: float, voltage=lambda k, s: 0.0, period: float = 0.002,
                  enable: int = 1, send_cmd=lambda k: True, counter0: int = 0) -> list[Sample]:

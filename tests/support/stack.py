@@ -19,15 +19,16 @@ NO_FRICTION = {"friction": {"Tc": 0.0, "Ts": 0.0}, "ripple": []}
 TEST_CMD_TIMEOUT = 0.5
 
 
-def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive"):
-    """Start the drive and return (process, node) once its first heartbeat is heard."""
+def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: str = "drive", node_id: int = 1,
+                listen: tuple[int, ...] | None = None):
+    """Start the drive (``smofc drive --node node_id``) and return (process, tap) once its
+    first heartbeat is heard; the tap decodes ``listen``'s frames (default: node_id's)."""
     base = {"can": {"interface": "localbus", "channel": channel}, "drive": {"cmd_timeout_s": TEST_CMD_TIMEOUT}}
     cfg = deep_merge(base, extra or {})
     path = write_config(tmp_path, f"{name}.yaml", cfg)
-    node = BusNode(channel)
-    p = procs.start(SMOFC + ["drive", "--config", str(path)], name=name)
-    hb = node.wait_for("DRIVE_HEARTBEAT", timeout=15.0)
-    if hb is None:
+    node = BusNode(channel, listen=listen or (node_id,))
+    p = procs.start(SMOFC + ["drive", "--config", str(path), "--node", str(node_id)], name=name)
+    if node.wait_all("DRIVE_HEARTBEAT", (node_id,), timeout=15.0):
         node.close()
         raise AssertionError(f"drive sent no heartbeat; log: {open(p.log_path).read()[-2000:]}")
     return p, node
@@ -36,7 +37,7 @@ def start_drive(procs, tmp_path, channel: str, extra: dict | None = None, name: 
 RUNNING, SAFE_STOP = 2, 3
 
 
-def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon"):
+def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon", args=()):
     cfg = {"can": {"interface": "localbus", "channel": channel}}
     for k, v in (extra or {}).items():
         cfg[k] = v
@@ -48,11 +49,11 @@ def start_daemon(procs, tmp_path, channel, extra=None, env=None, name="daemon"):
         kw["env"] = e
     if kw:
         log = open(tmp_path / f"{name}.log", "wb")
-        p = subprocess.Popen(SMOFC + ["run", "--config", str(path)], stdout=log, stderr=subprocess.STDOUT, **kw)
+        p = subprocess.Popen(SMOFC + ["run", "--config", str(path), *args], stdout=log, stderr=subprocess.STDOUT, **kw)
         p.log_path = log.name
         procs.procs.append(p)
     else:
-        p = procs.start(SMOFC + ["run", "--config", str(path)], name=name)
+        p = procs.start(SMOFC + ["run", "--config", str(path), *args], name=name)
     return p
 
 

@@ -1,0 +1,109 @@
+"""Three axes on SocketCAN (vcan0): three `smofc drive --node N` and one `smofc run` with
+configs/axes3.yaml's axes, the can: section swapped for configs/can-socketcan.yaml's, in the
+guest where this kernel has no vcan (scripts/test.sh). Each program's kernel filters are
+its own node's IDs; a fault injected on node 2 switches node 2 only; node 3's drive killed
+stops every axis (stop_together, the default).
+
+In the guest the stack runs at 2.5 times tests/test_socketcan.py's guest period, 50 ms, with
+what scales with it: three drives and the loop there are four Python processes on two
+emulated CPUs (one drive alone takes 0.46 of a CPU at 20 ms, tests/test_socketcan.py). The
+test is of function: the addressing over SocketCAN, not the loop's timing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from smofc_common.config import deep_merge
+from smofc_protocol.protocol import EVERY_NODE, Codec, multiframe
+from tests.support.bus_node import BusNode
+from tests.support.common import GUEST, ROOT, SMOFC, START_S, Procs, require_vcan0
+from tests.support.guest import GUEST_TIMING
+
+pytestmark = pytest.mark.vcan
+
+CAN = yaml.safe_load((ROOT / "configs" / "can-socketcan.yaml").read_text())["can"]
+NODES = (1, 2, 3)
+RUNNING, SAFE_STOP = 2, 3
+SCALE = 2.5  # of the guest's timing (module docstring)
+
+
+def _scaled(role: str) -> dict:
+    t = GUEST_TIMING[role]
+    if role == "drive":
+        return deep_merge(t, {"drive": {"cmd_timeout_s": t["drive"]["cmd_timeout_s"] * SCALE,
+                                        "presync_us": t["drive"]["presync_us"] * SCALE, "send_truth": False}})
+    lp = t["loop"]
+    return deep_merge(t, {"core": {"period_s": t["core"]["period_s"] * SCALE},
+                          "loop": {"collect_window_s": lp["collect_window_s"] * SCALE,
+                                   "drive_heartbeat_timeout_s": lp["drive_heartbeat_timeout_s"] * SCALE}})
+
+
+def _config(tmp: Path, shipped: str, role: str) -> str:
+    data = yaml.safe_load((ROOT / "configs" / shipped).read_text())
+    data["can"] = dict(CAN)
+    if GUEST:
+        data = deep_merge(data, _scaled(role))
+    path = tmp / f"axes-{shipped}"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_three_axes_over_socketcan_keep_to_their_node_ids(tmp_path):
+    require_vcan0()
+    keep = os.environ.get("SMOFC_VM_OUT")  # the guest's run directory: the logs outlive the guest
+    tmp = Path(keep) / "socketcan-axes" if keep else tmp_path
+    tmp.mkdir(parents=True, exist_ok=True)
+    procs = Procs(tmp)
+    tap = BusNode(CAN["channel"], interface=CAN["interface"], raw=True, listen=NODES)
+    try:
+        drive_cfg = _config(tmp, "drive.yaml", "drive")
+        drives = {n: procs.start(SMOFC + ["drive", "--config", drive_cfg, "--node", str(n)], name=f"drive{n}")
+                  for n in NODES}
+        assert not tap.wait_all("DRIVE_HEARTBEAT", NODES, START_S), [open(p.log_path).read()[-2000:]
+                                                                       for p in drives.values()]
+        daemon = procs.start(SMOFC + ["run", "--config", _config(tmp, "axes3.yaml", "daemon")], name="daemon")
+        missing = tap.wait_all("CTRL_HEARTBEAT", NODES, START_S, pred=lambda v: v["state"] == RUNNING)
+        assert not missing, (missing, open(daemon.log_path).read()[-3000:])
+        tap.clear()
+        tap.pump(time.monotonic() + 4.0)
+        syncs = {v["counter"] for _, v in tap.seen["SYNC"]}
+        assert len(syncs) > 20, len(syncs)
+        for n in NODES:
+            cmds = {v["counter"] for _, v in tap.by_node[("VOLTAGE_CMD", n)]}
+            enc = {v["counter"] for _, v in tap.by_node[("DRIVE_ENCODER", n)]}
+            # each drive answered and each axis commanded the SYNCs the tap heard (the tap's own
+            # losses in the guest: tests/test_socketcan.py's 95 % / 90 %)
+            assert len(syncs & enc) >= 0.95 * len(syncs) and len(syncs & cmds) >= 0.90 * len(syncs), (
+                n, len(syncs), len(syncs & enc), len(syncs & cmds))
+        # an abrupt fault on node 2: the frames `smofc inject abrupt --node 2` sends (a tool's
+        # start costs ~20 s in the guest)
+        for m in multiframe(Codec(node=2), "FAULT_INJECT", 1, {"kind": 1, "delay": 0.0}, []):
+            tap.bus.send(m)
+        assert tap.wait_all("CTRL_STATUS", (2,), 20.0, pred=lambda v: v["mode"] == 1) == set()
+        tap.clear()
+        tap.pump(time.monotonic() + 2.0)
+        modes = {n: {v["mode"] for _, v in tap.by_node[("CTRL_STATUS", n)]} for n in NODES}
+        assert modes == {1: {0}, 2: {1}, 3: {0}}, modes
+        # node 3's drive silenced: every axis stops (stop_together), the others naming
+        # axis_stopped. In the guest it is frozen (SIGSTOP), not killed: a process torn down
+        # there stalls the guest's other processes (measured: the other drives' SYNC read
+        # latency reached 0.93 s at a SIGKILL, every axis lost its samples at once and
+        # stopped on samples_missing). The local-bus test kills it (tests/test_axes_stack.py).
+        if GUEST:
+            os.kill(drives[3].pid, signal.SIGSTOP)  # killed (SIGKILL works on it) at the end
+        else:
+            procs.stop(drives[3], signal.SIGKILL)
+        reasons = Codec(listen=EVERY_NODE).choices("CTRL_HEARTBEAT", "reason")
+        assert not tap.wait_all("CTRL_HEARTBEAT", NODES, 30.0, pred=lambda v: v["state"] == SAFE_STOP)
+        last = {n: tap.by_node[("CTRL_HEARTBEAT", n)][-1][1] for n in NODES}
+        assert {n: reasons[v["reason"]] for n, v in last.items() if n != 3} == {1: "axis_stopped",
+                                                                                2: "axis_stopped"}, last
+    finally:
+        tap.close()
+        procs.stop_all()
