@@ -77,3 +77,22 @@ def test_a_bad_axis_is_refused_in_one_line_naming_the_key(tmp_path):
         load_scenario(_file(tmp_path, bad)).axis_scenarios()
     r = run_cli(["sim", _file(tmp_path, {**AXES, "axes": [{"node": 2}, {"node": 2}]}, "dup.yaml")])
     assert_one_line_error(r, "axes[1].node: 2 is not allowed (allowed: a node no other axis has)")
+
+
+def test_the_recording_has_each_axis_under_its_node_and_a_tab_each(tmp_path):
+    from smofc_daemon.telemetry.rerun_sink import blueprint
+    from tests.support.rrd import read_rrd
+
+    bp = blueprint((1, 2, 5)).root_container
+    assert type(bp).__name__ == "Tabs" and [c.name for c in bp.contents] == ["axis 1", "axis 2", "axis 5"]
+    assert bp.contents[1].contents[0].origin == "/axis2/speed"
+    one = blueprint((1,)).root_container  # one axis: the paths it always had
+    assert type(one).__name__ == "Vertical" and one.contents[0].origin == "/speed"
+    rrd = tmp_path / "axes.rrd"
+    r = run_cli(["sim", _file(tmp_path, {**AXES, "duration_s": 4.0}), "--out", str(tmp_path / "o"),
+                 "--rerun", f"save={rrd}"])
+    assert r.returncode == 0, r.stderr
+    rows, _t = read_rrd(rrd)
+    n = round(4.0 / 0.002)
+    assert all(rows[f"/axis{k}/speed/measured"] == n and rows[f"/axis{k}/speed/true"] == n for k in (1, 2, 5))
+    assert "/speed/measured" not in rows

@@ -63,13 +63,14 @@ def test_three_axes_over_socketcan_keep_to_their_node_ids(tmp_path):
     tap = BusNode(CAN["channel"], interface=CAN["interface"], raw=True, listen=NODES)
     try:
         drive_cfg = _config(tmp, "drive.yaml", "drive")
+        # all four at once: a start is ~1 min of imports in the guest, and the loop waits in
+        # WAIT_DRIVE for drives that are not up yet
         drives = {n: procs.start(SMOFC + ["drive", "--config", drive_cfg, "--node", str(n)], name=f"drive{n}")
                   for n in NODES}
-        assert not tap.wait_all("DRIVE_HEARTBEAT", NODES, START_S), [open(p.log_path).read()[-2000:]
-                                                                       for p in drives.values()]
         daemon = procs.start(SMOFC + ["run", "--config", _config(tmp, "axes3.yaml", "daemon")], name="daemon")
         missing = tap.wait_all("CTRL_HEARTBEAT", NODES, START_S, pred=lambda v: v["state"] == RUNNING)
-        assert not missing, (missing, open(daemon.log_path).read()[-3000:])
+        assert not missing, (missing, open(daemon.log_path).read()[-3000:],
+                             [open(p.log_path).read()[-1000:] for p in drives.values()])
         tap.clear()
         tap.pump(time.monotonic() + 4.0)
         syncs = {v["counter"] for _, v in tap.seen["SYNC"]}

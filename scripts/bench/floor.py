@@ -456,7 +456,7 @@ def main() -> int:
     try:
         if a.stack_only:
             runs = [stack(a.stack_seconds, a.period_us, tmp, f"default-{i}", run_config=run_cfg,
-                          drive_config=drive_cfg) for i in range(a.reps)]
+                          drive_config=drive_cfg, axes=axes_list[0]) for i in range(a.reps)]
             out["stack"] = runs[0] if a.reps == 1 else runs
             return _emit(out, a.out)
         exe = None if a.no_c or axes_list != [1] else build_c("floor_exchange.c", tmp)
