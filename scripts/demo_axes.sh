@@ -10,13 +10,7 @@ source "$(dirname "$0")/_env.sh"
 OUT=${OUT:-out/demo-axes}
 mkdir -p "$OUT"
 export SMOFC_BUS_DIR=${SMOFC_BUS_DIR:-$(mktemp -d /tmp/smofc-demo-axes-XXXX)}
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
-}
-trap cleanup EXIT
-trap 'exit 130' INT TERM
+source "$(dirname "$0")/_procs.sh"
 rm -f "$OUT/run.log"
 python -m can.logger -i localbus -c imdu -f "$OUT/run.log" >/dev/null 2>&1 &
 pids+=($!)

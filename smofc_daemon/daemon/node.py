@@ -387,6 +387,10 @@ class ControllerNode:
         self.supervisor.event("axis_stopped", k, now_ns)
         self.out = None
         self.voltage = self._last_v = 0.0
+        return self._off_frame()
+
+    def _off_frame(self) -> Frame:
+        """0 V with enable off, for the latest SYNC (the drive applies only its cycle's command)."""
         return self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0)
 
     def after(self, k: int, command_delay: float) -> list[Frame]:
@@ -450,7 +454,7 @@ class ControllerNode:
         counter is the last SYNC's: the drive applies only the current cycle's command."""
         self.supervisor.shutdown()
         codec = self.codec
-        cmd = (self._id_cmd, self._pack_cmd(voltage=0.0, counter=self.last_counter, enable=0))
+        cmd = self._off_frame()
         return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
             "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFF,
             missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN, latched=1))]
