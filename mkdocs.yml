@@ -7,7 +7,16 @@ site_dir: site
 theme:
   name: material
   features: [navigation.sections, content.code.copy]
-markdown_extensions: [tables, admonition, toc]
+markdown_extensions:
+  - tables
+  - admonition
+  - toc
+  # the client guide includes docs/examples/*.py as they are, the files the suite runs
+  - pymdownx.snippets:
+      base_path: [docs/examples]
+      check_paths: true
+  - pymdownx.highlight
+  - pymdownx.superfences
 # the home page is README.md itself (one source): scripts/mkdocs_hooks.py
 hooks: [scripts/mkdocs_hooks.py]
 validation:
@@ -16,6 +25,7 @@ validation:
   unrecognized_links: warn
 exclude_docs: |
   bench/
+  examples/
 nav:
   - Home: index.md
   - Guides:
@@ -24,6 +34,7 @@ nav:
       - The control core: guide/core.md
       - The real-time daemon: guide/daemon.md
       - Several axes on one bus: guide/axes.md
+      - The Python client: guide/client.md
       - The lockstep simulator: guide/simulator.md
       - Experiments and robustness: guide/experiments.md
       - Studies: guide/studies.md

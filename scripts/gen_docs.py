@@ -41,7 +41,7 @@ def _markers(name: str, source: str) -> tuple[str, str]:
 
 
 def fault_table() -> str:
-    from hw.inject_cli import flag
+    from smofc.tools.inject_cli import flag
 
     rows = ["| kind | code | `smofc inject` parameters (units; sim default, as `fault.<name>`) "
             "| effect on `speed_meas` |", "|---|---|---|---|"]

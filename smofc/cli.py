@@ -17,13 +17,13 @@ from smofc_common.config import ConfigError
 # (a tool's start is ~40x slower in the SocketCAN guest, where it counts).
 SUBCOMMANDS = {
     "drive": "hw.drive_cli",
-    "inject": "hw.inject_cli",
+    "inject": "smofc.tools.inject_cli",
     "sim": "smofc.sim.sim_cli",
     "run": "smofc_daemon.daemon.run_cli",
-    "status": "smofc_daemon.daemon.tools_cli",
-    "ref": "smofc_daemon.daemon.tools_cli",
-    "clear": "smofc_daemon.daemon.tools_cli",
-    "estop": "smofc_daemon.daemon.tools_cli",
+    "status": "smofc.tools.tools_cli",
+    "ref": "smofc.tools.tools_cli",
+    "clear": "smofc.tools.tools_cli",
+    "estop": "smofc.tools.tools_cli",
     "view": "smofc_daemon.telemetry.view_cli",
     "identify": "smofc_daemon.identify.cli",
     "experiment": "smofc.experiments.experiment_cli",

@@ -407,7 +407,8 @@ def test_the_restart_is_bumpless_no_speed_step_and_no_detection_from_it():
 
 @pytest.mark.parametrize("reason", [r for r in REASONS if r != "none"])
 def test_every_safe_stop_reason_of_the_dbc_is_reachable_and_reported(reason):
-    from smofc_daemon.daemon.tools_cli import format_status
+    from smofc.client.view import BusView
+    from smofc.tools.tools_cli import format_status
 
     assert list(C.choices("CTRL_HEARTBEAT", "reason").values()) == list(REASONS)
     cfg = DaemonConfig()
@@ -451,8 +452,13 @@ def test_every_safe_stop_reason_of_the_dbc_is_reachable_and_reported(reason):
         h._out(h.node.periodic(h.t_ns, _NoTiming()))
     hb = _last(h, "CTRL_HEARTBEAT")
     assert hb["state"] == SAFE_STOP and hb["reason"] == code and hb["latched"] == 1
-    text = format_status({"CTRL_HEARTBEAT": hb}, C)
+    text = format_status({"CTRL_HEARTBEAT": hb})
     assert f"SAFE_STOP ({reason}" in text and "latched" in text
+    # the client reads the frame itself the same way: the reason by its DBC name, latched
+    view = BusView()
+    view.feed(0.0, C.ids["CTRL_HEARTBEAT"], 0, C.pack("CTRL_HEARTBEAT", **hb), 0.0)
+    st = view.status(1)
+    assert (st.state, st.reason, st.latched) == ("SAFE_STOP", reason, True)
 
 
 def test_a_forged_heartbeat_whose_uptime_does_not_follow_the_clock_is_ignored():

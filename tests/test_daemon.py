@@ -278,7 +278,9 @@ def test_speed_ref_is_refused_when_not_accepted(bus_env, channel, procs, tmp_pat
     daemon = start_daemon(procs, tmp_path, channel, {"security": {"accept_remote_reference": False}})
     with node:
         wait_running(node, daemon)
-        assert run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel]).returncode == 0
+        # the tool reads the controller's CTRL_DIAG: the refusal is its exit, not only a log line
+        r = run_cli(["ref", "step", "--speed-rpm", "150", "--can-channel", channel])
+        assert r.returncode == 1 and "refused by the controller" in r.stderr, r.stderr
         node.pump(time.monotonic() + 1.0)
         refs = {round(v["w_ref"]) for _, v in node.seen["CTRL_SIGNALS"][-100:]}
         assert 150 not in refs

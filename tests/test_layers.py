@@ -108,7 +108,9 @@ def test_the_tree_passes_its_lint():
 
 def test_the_core_the_protocol_and_the_common_layer_type_check_strictly(tmp_path):
     """mypy with pyproject.toml's [tool.mypy] (strict on smofc_daemon/core, smofc_protocol,
-    smofc_common); the same configuration refuses an unannotated function."""
+    smofc_common, the client and the documentation's examples that use it); the same
+    configuration refuses an unannotated function, and a script that takes a field the
+    client may leave None for a number."""
     def run(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "cache"), *args],
                               capture_output=True, text=True, cwd=ROOT)
@@ -119,3 +121,18 @@ def test_the_core_the_protocol_and_the_common_layer_type_check_strictly(tmp_path
     bad.write_text("def f(x):\n    return x\n")
     r = run(str(bad))
     assert r.returncode == 1 and "no-untyped-def" in r.stdout, r.stdout + r.stderr
+    user = tmp_path / "user.py"
+    user.write_text("from smofc.client import Client\n\n\ndef f(c: Client) -> float:\n"
+                    "    return c.status(1).w_hat_rpm + 1.0\n")
+    r = run(str(user))
+    assert r.returncode == 1 and "Unsupported operand types" in r.stdout, r.stdout + r.stderr
+
+
+def test_the_tools_decode_nothing_themselves():
+    """One decoding path: `smofc status`, `ref`, `clear`, `estop` and `inject` are shells
+    over smofc.client; none of them opens a bus, reads a frame or decodes one."""
+    for path in sorted((ROOT / "smofc/tools").glob("*.py")):
+        text = path.read_text()
+        for needle in ("can.Bus(", ".recv(", "decode", "frames_for", "FrameIO"):
+            assert needle not in text, f"{path.relative_to(ROOT)}: {needle}"
+    assert "smofc.client" in (ROOT / "smofc/tools/common.py").read_text()

@@ -1,36 +1,24 @@
-"""Operator tools on the bus: ``smofc status``, ``smofc ref``, ``smofc clear``, ``smofc estop``."""
+"""Operator tools on the bus: ``smofc status``, ``smofc ref``, ``smofc clear``, ``smofc estop``.
+
+Shells over :mod:`smofc.client`: the client reads the bus and makes sense of it, these parse the
+arguments and print.
+"""
 
 from __future__ import annotations
 
 import json
-
-import secrets
 import sys
 import time
+from typing import Any
 
-from smofc_common.cli import add_can_overrides, can_kwargs, fail
-from smofc_common.config import ConfigError, load_yaml
+from smofc_common.cli import fail
 from smofc_protocol.addressing import add_node
 
+from smofc.tools.common import add_bus_options, client, exit_for
 
-def _bus(args):
-    import can
-
-    from smofc_common.config import DEFAULT_CAN, check_can_section
-
-    section = dict(DEFAULT_CAN)
-    if getattr(args, "config", None):
-        data = load_yaml(args.config)
-        section = data.get("can", section)
-        if not isinstance(section, dict):
-            raise ConfigError(f"{args.config}: can: {section!r} is not allowed (allowed: a mapping)")
-        check_can_section(section)
-    return can.Bus(**can_kwargs(section, args))
-
-
-def _common(p) -> None:
-    p.add_argument("--config", metavar="FILE", help="YAML whose can: section names the bus (default: local bus 'imdu')")
-    add_can_overrides(p)
+#: ``smofc status --watch`` refreshes this often, and forgets a frame this much older, s
+WATCH_EVERY_S = 0.5
+WATCH_FORGET_S = 1.0
 
 
 def add_parser(sub) -> None:
@@ -41,8 +29,8 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object with an entry per axis heard: node, state, "
                                                        "mode, reason, speeds, residual, and its frames by name")
     p.add_argument("--listen", type=float, default=0.4, metavar="S",
-                   help="how long to listen per report (default 0.4 s)")
-    _common(p)
+                   help="how long to listen before the first report (default 0.4 s)")
+    add_bus_options(p)
     p.set_defaults(func=_status)
 
     p = sub.add_parser("ref", help="change the speed reference at run time (SPEED_REF)")
@@ -55,8 +43,9 @@ def add_parser(sub) -> None:
         for par in params:
             q.add_argument(f"--{par.replace('_', '-')}", dest=par, type=float, metavar="VALUE",
                            help=f"{par} ({units[par]})" if units[par] else par)
+        q.add_argument("--no-confirm", action="store_true", help="do not wait for the controller's CTRL_DIAG")
         add_node(q)
-        _common(q)
+        add_bus_options(q)
         q.set_defaults(func=_ref)
 
     for name, helptext in (("clear", "leave SAFE_STOP / clear a latched detection and a latched drive"),
@@ -65,79 +54,61 @@ def add_parser(sub) -> None:
         q.add_argument("--target", choices=["all", "ctrl", "drive"], default="all")
         if name == "clear":
             add_node(q, None, "clear this node only")
-        _common(q)
+        add_bus_options(q)
         q.set_defaults(func=_command, command=name)
 
 
 def _command(args) -> int:
-    from smofc_protocol.protocol import Codec
+    from smofc.client import ClientError
 
-    from smofc_protocol.addressing import ALL_NODES
-
-    codec = Codec()
     node = getattr(args, "node", None)  # an ESTOP goes to all: the machine stops as one
-    bus = _bus(args)
     try:
-        cmd = codec.choice_code("CTRL_COMMAND", "command", args.command.upper())
-        tgt = codec.choice_code("CTRL_COMMAND", "target", args.target.upper())
-        bus.send(codec.encode("CTRL_COMMAND", to=ALL_NODES if node is None else node, command=cmd, target=tgt))
-        time.sleep(0.05)  # let every node's link take it before we leave the bus
-    finally:
-        bus.shutdown()
+        with client(args) as c:
+            if args.command == "clear":
+                c.clear(args.target, node=node)
+            else:
+                c.estop(args.target)
+    except ClientError as exc:
+        exit_for(f"smofc {args.command}", exc)
     print(f"sent {args.command} to {args.target}" + (f" of node {node}" if node is not None else " of every node"))
     return 0
 
 
 def _ref(args) -> int:
-    from smofc_protocol.protocol import Codec, multiframe
-    from smofc_daemon.core.reference import PROFILE_PARAMS, reference_from_params
+    from smofc.client import ClientError
+    from smofc_daemon.core.reference import PROFILE_PARAMS
 
     names = PROFILE_PARAMS[args.profile]
     given = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
-    reference_from_params(args.profile, given, start_s=0.0)  # validates: ConfigError names the parameter
-    # trailing parameters may be omitted; an inner gap would shift the order
-    params = []
-    for n in names:
-        if n not in given:
-            break
-        params.append(given[n])
-    if len(params) != len(given):
-        fail(f"smofc ref {args.profile}", f"give the parameters in order: {', '.join(names)}")
-    codec = Codec(node=args.node)
-    frames = multiframe(codec, "SPEED_REF", secrets.randbelow(16),
-                        {"profile": codec.choice_code("SPEED_REF", "profile", args.profile)}, params)
-    bus = _bus(args)
+    rpm = given.pop("speed_rpm", 0.0)
     try:
-        for f in frames:
-            bus.send(f)
-        time.sleep(0.05)
-    finally:
-        bus.shutdown()
-    print(f"reference {args.profile} " + " ".join(f"{k}={v:g}" for k, v in zip(names, params)))
+        with client(args) as c:
+            c.set_speed(rpm, profile=args.profile, node=args.node, confirm=not args.no_confirm, **given)
+    except ClientError as exc:
+        exit_for(f"smofc ref {args.profile}", exc)
+    shown = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
+    print(f"reference {args.profile} " + " ".join(f"{k}={v:g}" for k, v in shown.items()))
     return 0
 
 
-def _collect(bus, codec, seconds: float) -> dict[int, dict]:
-    """The last frame of each kind heard, by node (broadcast ones under every node heard)."""
-    from smofc_protocol.protocol import node_frames_for
-
-    by_node: dict[int, dict] = {}
-    for name, node, v in node_frames_for(bus, codec, seconds):
-        by_node.setdefault(node, {})[name] = v
-    common = by_node.pop(0, {})
-    return {n: {**common, **f} for n, f in sorted(by_node.items())} or ({1: common} if common else {})
-
-
-def format_axes(axes: dict[int, dict], codec) -> str:
-    """:func:`format_status` of each axis heard; a heading per axis when there are several."""
+def format_axes(axes: dict[int, Any]) -> str:
+    """:func:`format_status` of each axis (an AxisStatus); a heading per axis when there are several."""
     if len(axes) == 1:
-        return format_status(next(iter(axes.values())), codec)
-    return "\n".join(f"axis {n}:\n" + "\n".join("  " + line for line in format_status(last, codec).splitlines())
-                     for n, last in axes.items())
+        return format_status(next(iter(axes.values())).frames)
+    return "\n".join(f"axis {n}:\n" + "\n".join("  " + line for line in format_status(st.frames).splitlines())
+                     for n, st in axes.items())
 
 
-def format_status(last: dict, codec) -> str:
-    ch = lambda msg, sig, v: codec.choices(msg, sig).get(int(v), str(v))  # noqa: E731
+def _choices():
+    from smofc_protocol.protocol import Codec
+
+    codec = Codec()
+    return lambda msg, sig, v: codec.choices(msg, sig).get(int(v), str(v))
+
+
+def format_status(last: dict) -> str:
+    """One axis's frames (AxisStatus.frames) as the lines ``smofc status`` prints."""
+    ch = _choices()
     lines = []
     hb = last.get("DRIVE_HEARTBEAT")
     lines.append(
@@ -191,8 +162,11 @@ def format_status(last: dict, codec) -> str:
     return "\n".join(lines)
 
 
-def status_json(last: dict, codec) -> dict:
-    """The frames ``last`` holds, their signals decoded, a coded value as its DBC name."""
+def frames_json(last: dict) -> dict:
+    """One axis's frames with each coded value as its DBC name."""
+    from smofc_protocol.protocol import Codec
+
+    codec = Codec()
     out = {}
     for name, values in sorted(last.items()):
         msg = codec.message(name)
@@ -201,44 +175,39 @@ def status_json(last: dict, codec) -> dict:
     return out
 
 
-def axes_json(axes: dict[int, dict], codec) -> dict:
-    """One object: an entry per axis heard (node, state, mode, reason, latched, speeds in rpm,
-    residual and threshold in rpm, the drive's state) and that axis's frames by name."""
-    out = []
-    for n, last in axes.items():
-        fr = status_json(last, codec)
-        hb, st, sg = fr.get("CTRL_HEARTBEAT", {}), fr.get("CTRL_STATUS", {}), fr.get("CTRL_SIGNALS", {})
-        out.append({"node": n, "state": hb.get("state"), "mode": st.get("mode", hb.get("mode")),
-                    "reason": hb.get("reason"), "latched": bool(hb.get("latched", 0)),
-                    "w_ref_rpm": sg.get("w_ref"), "w_meas_rpm": fr.get("DRIVE_ENCODER", {}).get("speed_meas"),
-                    "w_hat_rpm": st.get("omega_hat"), "residual_rpm": st.get("residual"),
-                    "threshold_rpm": st.get("threshold"), "drive_state": fr.get("DRIVE_HEARTBEAT", {}).get("state"),
-                    "frames": fr})
-    return {"axes": out}
+def axes_json(axes: dict[int, Any]) -> dict:
+    """One object: an entry per axis (an AxisStatus) with node, state, mode, reason, latched,
+    speeds in rpm, residual and threshold in rpm, the drive's state, and its frames by name."""
+    return {"axes": [{"node": n, "state": st.state, "mode": st.mode, "reason": st.reason, "latched": st.latched,
+                      "w_ref_rpm": st.w_ref_rpm, "w_meas_rpm": st.w_meas_rpm, "w_hat_rpm": st.w_hat_rpm,
+                      "residual_rpm": st.residual_rpm, "threshold_rpm": st.threshold_rpm,
+                      "drive_state": st.drive_state, "frames": frames_json(dict(st.frames))}
+                     for n, st in axes.items()]}
 
 
 def _status(args) -> int:
-    from smofc_protocol.protocol import Codec
+    from smofc.client import ClientError, NoAnswer
 
     if not 0 < args.listen <= 60:
-        from smofc_common.cli import fail
-
         fail("smofc status", f"--listen: {args.listen:g} is out of range (allowed: a number > 0 and <= 60 (s))")
-    from smofc_protocol.protocol import EVERY_NODE
-
-    codec = Codec(listen=EVERY_NODE)
-    bus = _bus(args)
     try:
-        while True:
-            last = _collect(bus, codec, args.listen)
-            text = json.dumps(axes_json(last, codec)) if args.json else format_axes(last, codec)
-            if args.watch:
+        with client(args) as c:
+            while True:
+                try:
+                    axes = c.status(listen=args.listen, max_age=WATCH_FORGET_S if args.watch else None)
+                except NoAnswer as exc:
+                    if not args.watch:
+                        raise
+                    axes, text = {}, str(exc)
+                if axes:
+                    text = json.dumps(axes_json(axes)) if args.json else format_axes(axes)
+                if not args.watch:
+                    print(text)
+                    return 0
                 sys.stdout.write("\x1b[2J\x1b[H" + text + "\n")
                 sys.stdout.flush()
-            else:
-                print(text)
-                return 0 if last else 1
+                time.sleep(WATCH_EVERY_S)
     except KeyboardInterrupt:
         return 0
-    finally:
-        bus.shutdown()
+    except ClientError as exc:
+        exit_for("smofc status", exc)
