@@ -93,14 +93,39 @@ def test_the_record_is_in_display_units_and_in_order():
     assert vals["mode"] == SENSOR and RECORD_UNITS["w_ref"] == "rpm" and RECORD_UNITS["V"] == "V"
 
 
-def test_missed_samples_stretch_the_observer_step():
-    """``periods`` = 3 (two samples lost): the observer integrates over 3 h once, then h."""
-    core = settled()
-    core.step(T_SETTLED, W, I0, periods=3)
-    assert core.observer.h == pytest.approx(3 * core.h)
-    core.update()
-    core.step(T_SETTLED + 3 * core.h, W, I0)
-    assert core.observer.h == pytest.approx(core.h)
+def test_missed_samples_are_crossed_a_period_at_a_time():
+    """``periods`` = 3 (two samples lost): the observer takes three steps of h, the first
+    with the command before the last one (held for the command delay), then the last held."""
+    cfg = CoreConfig()
+    core = ControlCore(cfg)
+    core.observer = oracle = _Oracle(cfg.model, cfg.observer, core.h)
+    core.v_before, core.v_held = 1.0, 2.0
+    core.step(0.5, W, I0, periods=3)
+    assert oracle.h == core.h
+    assert [c for c in oracle.calls if c[0] == "update"] == [("update", I0, 2.0, 1.0), ("update", I0, 2.0, 2.0),
+                                                             ("update", I0, 2.0, 2.0)]
+
+
+@pytest.mark.parametrize("gap", [1, 5, 20, 25])
+def test_a_long_gap_in_the_samples_raises_no_false_alarm(gap):
+    """A healthy sensor and a gap of ``gap`` periods at a 50 ms period (the SocketCAN guest's
+    configuration, whose missing_limit of 25 lets a loop go on across up to 1.25 s): no
+    detection after it. Stepping over a 20-period gap at once gave a 3,000 rpm transient
+    in the guest and about 40 rpm here, far past the threshold."""
+    from hw.plant import Plant, PlantParams
+
+    core = ControlCore(dataclasses.replace(CoreConfig(), period_s=0.05))
+    plant = Plant(PlantParams())
+    t, v, modes = 0.0, 0.0, []
+    for k in range(120):  # past the 3 s commissioning window, a gap at k = 80 (4 s), 2 s after it
+        periods = gap if k == 80 else 1
+        plant.advance(v, core.h * periods)
+        t += core.h * periods
+        out = core.step(t, plant.state.w, plant.state.i, periods=periods)
+        core.update()
+        v = out.V
+        modes.append(out.mode)
+    assert set(modes) == {SENSOR}, modes.index(ESTIMATED)
 
 
 def _commissioning_run(offset_rpm: float, at: float = 0.2):

@@ -170,14 +170,20 @@ class ControlCore:
         """One sample: ``w_meas`` rad/s and ``i_meas`` A at time ``t`` s -> the command.
         ``command_delay`` (s): how long after its sample the last command reached the
         drive, if the caller measured it (the daemon does); else ``model.command_delay_s``."""
-        # ``periods`` > 1: samples were missed and this one closes that many periods
-        # (the last command held throughout); the observer steps over all of it.
-        self._h_step = h_step = self.h * max(periods, 1)
+        # ``periods`` > 1: samples were missed and this one closes that many periods (the
+        # last command held throughout). The observer crosses them a period at a time, this
+        # sample's current standing in for the missing ones: one step over the whole gap
+        # leaves the discrete observer's stable range (a 1 s gap at a 50 ms period gave a
+        # 3,000 rpm transient and a false detection on a healthy sensor).
+        self._h_step = self.h * max(periods, 1)
         self.t_last = t
-        self.observer.set_step(h_step)
+        obs = self.observer
+        obs.set_step(self.h)
         if command_delay is not None:
-            self.observer.set_delay(command_delay)
-        w_hat = self.observer.update(i_meas, self.v_held, self.v_before)
+            obs.set_delay(command_delay)
+        w_hat = obs.update(i_meas, self.v_held, self.v_before)
+        for _ in range(periods - 1):
+            w_hat = obs.update(i_meas, self.v_held, self.v_held)
         w_ref, dw_ref = self.reference(t)
         commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
         if self._commissioning and not commissioning and self.rls is not None:
