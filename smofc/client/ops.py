@@ -121,6 +121,7 @@ def _confirmed(s: Session, what: str, node: int, message: str, field: str, role:
         raise NoAnswer(f"{what}: sent, but no {role} of node {node} answered to confirm (no {message})")
     with s.cond:
         after = s.view.last[node][message][field]
+    s.unconfirmed = False  # the node has answered since: our frames were on its queue before
     if after != before:
         raise Refused(f"{what}: refused by the {role} ({refusal})")
 

@@ -22,6 +22,8 @@ from smofc.client.view import BusView, can_filters, codec
 #: frames fed to the view per wake-up of the waiters at most (a burst is handed on in
 #: batches, so waiters see progress while it lasts)
 BATCH = 64
+#: the reader's longest wait for a frame, s: how long closing may wait for it to stop
+READ_WAIT_S = 0.02
 #: how long a send may wait for room in a slow receiver's queue, s (the local bus; a
 #: request's few frames must reach every node)
 SEND_TIMEOUT_S = 0.2
@@ -57,6 +59,9 @@ class Session:
         self.started = time.monotonic()
         self.error: BaseException | None = None
         self.sent = 0
+        #: frames sent that no node has yet shown it received (a request confirmed by its
+        #: diagnostics clears it): closing waits for those to be delivered
+        self.unconfirmed = False
         self._send_lock = threading.Lock()
         self._stop = False
         #: called (from the reader thread, outside the lock) after each batch: the asyncio
@@ -69,7 +74,7 @@ class Session:
         recv, view, mono = self.io.recv, self.view, time.monotonic
         try:
             while not self._stop:
-                fr = recv(0.05)
+                fr = recv(READ_WAIT_S)
                 if fr is None:
                     continue
                 with self.cond:
@@ -102,6 +107,7 @@ class Session:
                 except (can.CanError, OSError) as exc:
                     raise BusFailed(f"send 0x{m.arbitration_id:03X}: {exc}") from exc
                 self.sent += 1
+                self.unconfirmed = True
 
     def wait(self, pred: Callable[[], bool], deadline: float) -> bool:
         """Block until ``pred()`` (evaluated under the lock) or the monotonic ``deadline``."""
@@ -118,7 +124,7 @@ class Session:
     def close(self) -> None:
         if self._stop:
             return
-        if self.sent:
+        if self.unconfirmed:
             # every node's link takes what we sent before we leave the bus
             time.sleep(0.05)
         self._stop = True
