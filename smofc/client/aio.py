@@ -10,11 +10,9 @@ from types import TracebackType
 from typing import Any, AsyncIterator, Callable, overload
 
 from smofc.client import ops
-from smofc.client.errors import ClientTimeout
-from smofc.client.model import AxisStatus, Losses, NodeInfo, Sample
+from smofc.client.model import AxisStatus, NodeInfo, Sample
 from smofc.client.session import Session, bus_kwargs
-from smofc.client.sync import MAXLEN
-from smofc.client.view import SampleQueue
+from smofc.client.sync import MAXLEN, StreamBase
 
 
 class _Waker:
@@ -39,42 +37,30 @@ class _Waker:
         self.event.set()
 
 
-class AsyncSignalStream:
+class AsyncSignalStream(StreamBase):
     """An async iterator of :class:`Sample` (see :class:`~smofc.client.sync.SignalStream`)."""
 
     def __init__(self, client: AsyncClient, node: int | None, timeout: float, maxlen: int):
+        super().__init__(client._session, node, timeout, maxlen)
         self._c = client
-        self.queue = SampleQueue(node, maxlen)
-        self.timeout = timeout
-        s = client._session
-        with s.cond:
-            s.view.queues.append(self.queue)
 
     def __aiter__(self) -> AsyncIterator[Sample]:
         return self
 
     async def __anext__(self) -> Sample:
-        q, s = self.queue, self._c._session
+        q, s = self.queue, self._s
         with s.cond:
             if q.items:
                 return q.items.popleft()
         if not await self._c._wait(lambda: bool(q.items) or q.closed, time.monotonic() + self.timeout):
-            raise ClientTimeout(f"signals(node={q.node!r}): no sample within {self.timeout:g} s")
+            raise self._timed_out()
         with s.cond:
             if not q.items:
                 raise StopAsyncIteration
             return q.items.popleft()
 
-    def losses(self) -> Losses:
-        with self._c._session.cond:
-            return self.queue.losses()
-
     def close(self) -> None:
-        s = self._c._session
-        with s.cond:
-            self.queue.closed = True
-            if self.queue in s.view.queues:
-                s.view.queues.remove(self.queue)
+        super().close()
         self._c._waker.event.set()
 
 

@@ -58,7 +58,6 @@ class Session:
         self.cond = threading.Condition()
         self.started = time.monotonic()
         self.error: BaseException | None = None
-        self.sent = 0
         #: frames sent that no node has yet shown it received (a request confirmed by its
         #: diagnostics clears it): closing waits for those to be delivered
         self.unconfirmed = False
@@ -106,7 +105,6 @@ class Session:
                     self.bus.send(m, timeout=SEND_TIMEOUT_S)
                 except (can.CanError, OSError) as exc:
                     raise BusFailed(f"send 0x{m.arbitration_id:03X}: {exc}") from exc
-                self.sent += 1
                 self.unconfirmed = True
 
     def wait(self, pred: Callable[[], bool], deadline: float) -> bool:

@@ -16,10 +16,8 @@ from smofc.client.view import SampleQueue
 MAXLEN = 4000
 
 
-class SignalStream:
-    """An iterator of :class:`Sample`; :meth:`losses` says what it missed so far.
-    Iteration ends with :class:`ClientTimeout` when no sample comes within ``timeout``
-    (a controller that stopped sending is an error, not the end of the data)."""
+class StreamBase:
+    """What both clients' streams share: the queue the view fills, its losses, closing."""
 
     def __init__(self, session: Session, node: int | None, timeout: float, maxlen: int):
         self._s = session
@@ -27,6 +25,27 @@ class SignalStream:
         self.timeout = timeout
         with session.cond:
             session.view.queues.append(self.queue)
+
+    def _timed_out(self) -> ClientTimeout:
+        return ClientTimeout(f"signals(node={self.queue.node!r}): no sample within {self.timeout:g} s")
+
+    def losses(self) -> Losses:
+        with self._s.cond:
+            return self.queue.losses()
+
+    def close(self) -> None:
+        """No more samples: iteration ends once those queued are taken."""
+        with self._s.cond:
+            self.queue.closed = True
+            if self.queue in self._s.view.queues:
+                self._s.view.queues.remove(self.queue)
+            self._s.cond.notify_all()
+
+
+class SignalStream(StreamBase):
+    """An iterator of :class:`Sample`; :meth:`losses` says what it missed so far.
+    Iteration ends with :class:`ClientTimeout` when no sample comes within ``timeout``
+    (a controller that stopped sending is an error, not the end of the data)."""
 
     def __iter__(self) -> Iterator[Sample]:
         return self
@@ -37,21 +56,10 @@ class SignalStream:
             if not q.items:
                 items = q.items
                 if not s.wait(lambda: bool(items) or q.closed, time.monotonic() + self.timeout):
-                    raise ClientTimeout(f"signals(node={q.node!r}): no sample within {self.timeout:g} s")
+                    raise self._timed_out()
                 if not q.items:
                     raise StopIteration
             return q.items.popleft()
-
-    def losses(self) -> Losses:
-        with self._s.cond:
-            return self.queue.losses()
-
-    def close(self) -> None:
-        with self._s.cond:
-            self.queue.closed = True
-            if self.queue in self._s.view.queues:
-                self._s.view.queues.remove(self.queue)
-            self._s.cond.notify_all()
 
 
 class Client:

@@ -6,6 +6,7 @@ arguments and print.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -99,10 +100,16 @@ def format_axes(axes: dict[int, Any]) -> str:
                      for n, st in axes.items())
 
 
-def _choices():
+@functools.lru_cache(maxsize=1)
+def _codec():
+    """The DBC's value tables, for the names of coded values (one Codec for every report)."""
     from smofc_protocol.protocol import Codec
 
-    codec = Codec()
+    return Codec()
+
+
+def _choices():
+    codec = _codec()
     return lambda msg, sig, v: codec.choices(msg, sig).get(int(v), str(v))
 
 
@@ -164,9 +171,7 @@ def format_status(last: dict) -> str:
 
 def frames_json(last: dict) -> dict:
     """One axis's frames with each coded value as its DBC name."""
-    from smofc_protocol.protocol import Codec
-
-    codec = Codec()
+    codec = _codec()
     out = {}
     for name, values in sorted(last.items()):
         msg = codec.message(name)
