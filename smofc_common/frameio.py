@@ -98,12 +98,13 @@ class FrameIO:
     receiver once for all of them; on other buses they go one by one.
 
     ``native=False`` forces python-can's generic path even on a bus that has a native
-    one (the tests run both over the same local bus)."""
+    one (the tests run both over the same local bus). ``rcvbuf``: a SocketCAN socket's
+    receive buffer, bytes (:class:`~smofc_common.socketcan.SocketcanFrames`)."""
 
     send: Callable[[int, bytes], None]
     _recv: Callable[[Optional[float]], Optional[Frame]]
 
-    def __init__(self, bus: can.BusABC, native: bool = True):
+    def __init__(self, bus: can.BusABC, native: bool = True, rcvbuf: int | None = None):
         from smofc_common.socketcan import SocketcanFrames, is_socketcan
 
         self.bus = bus
@@ -117,7 +118,7 @@ class FrameIO:
             self.send_many = getattr(bus, "send_frames", self._send_each)
         elif native and is_socketcan(bus):
             self.native = True
-            self.socketcan = sc = SocketcanFrames(bus)
+            self.socketcan = sc = SocketcanFrames(bus, rcvbuf)
             self.send, self._recv, self.send_many = sc.send_frame, sc.recv_frame, sc.send_frames
         else:
             self.send = self._send_message

@@ -18,6 +18,11 @@ Errors the socket reports are not exceptions on the hot path: a full transmit qu
 and counts it; a link that is down or gone (ENETDOWN, ENODEV, ENXIO) is reported in
 :attr:`SocketcanFrames.link_down` (the loop turns it into a SAFE_STOP cause) until a
 send succeeds again.
+
+Frames the kernel drops because this socket's receive queue was full (its reader was too
+slow or stopped) are counted from the socket itself (``SO_RXQ_OVFL``: the drop count rides
+on the next frame read) in :attr:`SocketcanFrames.rx_dropped`: a loop or a tap knows what
+it missed, not only what it heard.
 """
 
 from __future__ import annotations
@@ -36,10 +41,15 @@ CAN_MTU, CANFD_MTU = 16, 72
 CANFD_BRS, CANFD_ESI = 0x01, 0x02
 #: <asm-generic/socket.h>; the socket module does not export it
 SO_TIMESTAMPNS = 35
+#: <asm-generic/socket.h>: the socket's drop count as ancillary data (u32, cumulative)
+SO_RXQ_OVFL = 40
+#: root may set a receive buffer above net.core.rmem_max
+SO_RCVBUFFORCE = 33
 #: struct can_frame's header: can_id, len, flags (FD), two reserved bytes
 _HEAD = struct.Struct("=IBB2x")
 _TIMESPEC = struct.Struct("@qq")
-_ANC = socket.CMSG_SPACE(_TIMESPEC.size)
+_DROPS = struct.Struct("@I")
+_ANC = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_DROPS.size)
 _PAD = bytes(8)
 #: errors meaning "no link": the interface is down, gone or not there
 LINK_ERRNOS = frozenset((errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.ENETUNREACH))
@@ -55,9 +65,25 @@ class SocketcanFrames:
     """``send_frame``, ``send_frames`` and ``recv_frame`` of the local bus's native API,
     on the raw socket of a python-can ``SocketcanBus``."""
 
-    def __init__(self, bus: Any) -> None:
+    def __init__(self, bus: Any, rcvbuf: int | None = None) -> None:
+        """``rcvbuf``: the receive buffer, bytes (the kernel's default, ~200 KiB, holds a
+        few hundred frames: a reader stopped that long loses the rest); above
+        ``net.core.rmem_max`` it needs CAP_NET_ADMIN."""
         self.sock: socket.socket = bus.socket
         self._fileno = self.sock.fileno()
+        #: frames the kernel dropped for this socket's full receive queue (SO_RXQ_OVFL)
+        self.rx_dropped = 0
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        except OSError:  # a kernel without it: the count stays 0, and says so in rx_drops_known
+            self.rx_drops_known = False
+        else:
+            self.rx_drops_known = True
+        if rcvbuf is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, rcvbuf)
+            except PermissionError:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
         self.tx_dropped = 0  #: frames the transmit queue refused (ENOBUFS/EAGAIN)
         self.link_errors = 0  #: send or receive errors meaning the link is down or gone
         self.link_down = False  #: the last link error has not been followed by a good send
@@ -112,10 +138,21 @@ class SocketcanFrames:
                 self.last_errno = exc.errno
                 return None
             raise
+        if len(anc) > 1:  # the kernel adds the drop count only once there is one
+            self.rx_dropped = drops(anc, self.rx_dropped)
         return parse(cf, anc, mflags)
 
     def counters(self) -> dict[str, int]:
-        return {"tx_dropped": self.tx_dropped, "link_errors": self.link_errors}
+        return {"tx_dropped": self.tx_dropped, "rx_dropped": self.rx_dropped, "link_errors": self.link_errors}
+
+
+def drops(anc: list[tuple[int, int, bytes]], last: int) -> int:
+    """The socket's cumulative drop count from a ``recvmsg``'s ancillary data (``last`` if
+    it carries none)."""
+    for level, kind, payload in anc:
+        if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(payload) >= _DROPS.size:
+            return int(_DROPS.unpack_from(payload)[0])
+    return last
 
 
 def parse(cf: bytes, anc: list[tuple[int, int, bytes]], mflags: int) -> Frame:

@@ -238,6 +238,11 @@ class Codec:
             if b is not None and not (b.lo <= v <= b.hi):
                 raise ValueError(f"{name}.{sig}: {v!r} is out of range (allowed: {b.lo} .. {b.hi})")
 
+    def name_of(self, arbitration_id: int) -> str | None:
+        """The message a standard frame of this ID would decode as (None: not one we read)."""
+        entry = self._rx.get(arbitration_id)
+        return entry[0] if entry is not None and entry[2] else None
+
     def decode(self, msg: can.Message) -> tuple[str, dict[str, Any]] | None:
         """(message name, signal values) or ``None`` (counted) for a frame we refuse."""
         return self.decode_frame(msg.arbitration_id, bytes(msg.data), message_flags(msg))

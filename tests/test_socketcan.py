@@ -183,23 +183,21 @@ def test_the_drive_answers_every_sync_and_the_stack_holds_100_rpm(stack):
     stack.ensure_running()
     # past the 2 s ramp and the robust default's 3 s commissioning window
     stack.listen(5.0)
-    stack.listen(5.0)
+    # 5 s of the stack, then the answers of its last SYNCs (a guest's worst stall: 0.93 s)
+    t_end = stack.node.window(5.0, settle=1.5)
     seen = stack.node.seen
-    syncs = {v["counter"] for _, v in seen["SYNC"]}
+    syncs = {v["counter"] for t, v in seen["SYNC"] if t < t_end}
     enc = {v["counter"] for _, v in seen["DRIVE_ENCODER"]}
     cmds = {v["counter"] for _, v in seen["VOLTAGE_CMD"]}
     # natively the loop holds its period; in the guest the rate is the emulator's (one run
     # heard 157 of 250: overruns skip cycles) and the test is of function: enough SYNCs to
-    # judge the fractions below on
+    # judge on
     assert len(syncs) >= (100 if GUEST else 0.9 * 5.0 / PERIOD), len(syncs)
-    # every SYNC heard was answered by the drive and commanded by the controller (the
-    # defect: 0 of 1,745 answered on vcan0): 99 % natively. In the guest the tap is this
-    # test's Python at normal priority beside two SCHED_FIFO processes on an emulated
-    # CPU, and what it hears is its own loss as well (one guest: 233 answers and 219
-    # commands of 236 SYNCs heard, while the same run's other tests passed): 95 % / 90 %
-    answered, commanded = (0.95, 0.90) if GUEST else (0.99, 0.99)
-    assert len(syncs & enc) >= answered * len(syncs) and len(syncs & cmds) >= commanded * len(syncs), (
-        len(syncs), len(syncs & enc), len(syncs & cmds))
+    # The tap heard every frame on the bus (a 16 MiB buffer, and the kernel counts what it
+    # dropped): what it did not hear was not sent. Every SYNC was answered by the drive and
+    # commanded by the controller (the defect: 0 of 1,745 answered on vcan0).
+    assert stack.node.window_dropped == 0, stack.node.window_dropped
+    assert syncs <= enc and syncs <= cmds, (len(syncs), sorted(syncs - enc), sorted(syncs - cmds))
     truth = [v["speed_true"] for _, v in seen["DRIVE_TRUTH"]]
     # held: on average at the reference (the simulator's mean error is under 0.1 rpm at
     # either period), and every sample within TRACK_BOUND_RPM
@@ -447,3 +445,38 @@ def test_the_recording_holds_the_true_speed_its_tap_read_over_socketcan(stack):
 
     rows, _ = read_rrd(stack.tmp / "run.rrd")
     assert rows.get("/speed/true", 0) > 0 and rows.get("/speed/measured", 0) > 0, rows
+
+
+def test_a_tap_that_cannot_keep_up_counts_every_frame_the_kernel_dropped():
+    """The count the taps above rely on: with a receive buffer of a few frames and nobody
+    reading, what was sent is what was heard plus what the kernel says it dropped."""
+    import can
+
+    from smofc_common.frameio import FrameIO
+
+    require_vcan0()
+    # an extended ID: no node of the stack reads one (their kernel filters are their own
+    # standard IDs), and the tap's filter lets nothing of the stack's through
+    probe = 0x1ABC0DE
+    tap = can.Bus(interface=CAN["interface"], channel=CAN["channel"],
+                  can_filters=[{"can_id": probe, "can_mask": 0x1FFFFFFF, "extended": True}])
+    sender = can.Bus(interface=CAN["interface"], channel=CAN["channel"])
+    try:
+        io = FrameIO(tap, rcvbuf=4096)  # the kernel's floor: a handful of frames
+        sent = 100  # within the sender's own send buffer: none refused there
+        for i in range(sent):
+            sender.send(can.Message(arbitration_id=probe, data=i.to_bytes(2, "little"), is_extended_id=True))
+        heard = []
+        while (fr := io.recv(0.5)) is not None:
+            heard.append(int.from_bytes(fr[3], "little"))
+        # the count rides on the next frame queued after the drops: one more, read at once
+        sender.send(can.Message(arbitration_id=probe, data=sent.to_bytes(2, "little"), is_extended_id=True))
+        fr = io.recv(5.0)
+        assert fr is not None and int.from_bytes(fr[3], "little") == sent
+        assert io.socketcan is not None and io.socketcan.rx_drops_known
+        dropped = io.counters()["rx_dropped"]
+        assert 0 < len(heard) < sent and len(heard) + dropped == sent, (len(heard), dropped)
+        assert heard == sorted(heard)  # what was kept arrived in order
+    finally:
+        tap.shutdown()
+        sender.shutdown()

@@ -6,8 +6,13 @@ stops every axis (stop_together, the default).
 
 In the guest the stack runs at 2.5 times tests/test_socketcan.py's guest period, 50 ms, with
 what scales with it: three drives and the loop there are four Python processes on two
-emulated CPUs (one drive alone takes 0.46 of a CPU at 20 ms, tests/test_socketcan.py). The
-test is of function: the addressing over SocketCAN, not the loop's timing."""
+emulated CPUs, and they use both whole (measured over 3.6 s: 6.2 s of CPU for the three
+drives, and a normal-priority process beside them waited 1-4 s for a 0.1 s sleep). Every
+5-10 s the drives there answered nothing for 1.1-1.7 s (their SYNC read latency's
+maximum), past the 25 missing samples (1.25 s) of the guest's timing, and the axes stopped
+on samples_missing in two runs of three; here the loop stops after 50 (2.5 s), past the
+longest stall measured. The test is of function: the addressing over SocketCAN, not the
+loop's timing."""
 
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ CAN = yaml.safe_load((ROOT / "configs" / "can-socketcan.yaml").read_text())["can
 NODES = (1, 2, 3)
 RUNNING, SAFE_STOP = 2, 3
 SCALE = 2.5  # of the guest's timing (module docstring)
+LAG_S = 2.0  #: how long after a SYNC its answers may still come, s (the worst measured in the guest: 1.7 s at 50 ms)
 
 
 def _scaled(role: str) -> dict:
@@ -40,7 +46,8 @@ def _scaled(role: str) -> dict:
                                         "presync_us": t["drive"]["presync_us"] * SCALE, "send_truth": False}})
     lp = t["loop"]
     return deep_merge(t, {"core": {"period_s": t["core"]["period_s"] * SCALE},
-                          "loop": {"collect_window_s": lp["collect_window_s"] * SCALE,
+                          # room for the guest's stalls (module docstring): 50 samples, 2.5 s
+                          "loop": {"collect_window_s": lp["collect_window_s"] * SCALE, "missing_limit": 50,
                                    "drive_heartbeat_timeout_s": lp["drive_heartbeat_timeout_s"] * SCALE}})
 
 
@@ -71,17 +78,20 @@ def test_three_axes_over_socketcan_keep_to_their_node_ids(tmp_path):
         missing = tap.wait_all("CTRL_HEARTBEAT", NODES, START_S, pred=lambda v: v["state"] == RUNNING)
         assert not missing, (missing, open(daemon.log_path).read()[-3000:],
                              [open(p.log_path).read()[-1000:] for p in drives.values()])
-        tap.clear()
-        tap.pump(time.monotonic() + 4.0)
-        syncs = {v["counter"] for _, v in tap.seen["SYNC"]}
+        # 4 s of the stack, then the answers of its last SYNCs (a drive's read latency in the
+        # guest: LAG_S)
+        t_end = tap.window(4.0, settle=LAG_S)
+        syncs = {v["counter"] for t, v in tap.seen["SYNC"] if t < t_end}
         assert len(syncs) > 20, len(syncs)
+        # the tap heard every frame on the bus (its buffer holds 40 s of them, and the kernel
+        # counts what it dropped): what it did not hear was not sent
+        assert tap.window_dropped == 0, tap.window_dropped
         for n in NODES:
             cmds = {v["counter"] for _, v in tap.by_node[("VOLTAGE_CMD", n)]}
             enc = {v["counter"] for _, v in tap.by_node[("DRIVE_ENCODER", n)]}
-            # each drive answered and each axis commanded the SYNCs the tap heard (the tap's own
-            # losses in the guest: tests/test_socketcan.py's 95 % / 90 %)
-            assert len(syncs & enc) >= 0.95 * len(syncs) and len(syncs & cmds) >= 0.90 * len(syncs), (
-                n, len(syncs), len(syncs & enc), len(syncs & cmds))
+            # each drive answered every SYNC (it answers each one it reads) and each axis
+            # commanded it (every tick sends every axis's command)
+            assert syncs <= enc and syncs <= cmds, (n, len(syncs), sorted(syncs - enc), sorted(syncs - cmds))
         # an abrupt fault on node 2: the frames `smofc inject abrupt --node 2` sends (a tool's
         # start costs ~20 s in the guest)
         for m in multiframe(Codec(node=2), "FAULT_INJECT", 1, {"kind": 1, "delay": 0.0}, []):
