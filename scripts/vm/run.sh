@@ -49,7 +49,13 @@ if [ "$mode" = systemd ]; then
   esac
 fi
 "${hide[@]}" timeout "${SMOFC_VM_TIMEOUT:-1500}" "$VNG" "${opts[@]}" </dev/null >"$out/console.log" 2>&1 &
-vm=$!
+vm=$!  # timeout itself (unshare and empty-tmp.sh exec into it): its process group is the guest's
+# Stopped ourselves (an outer timeout, a test's teardown), we stop the guest: timeout kills
+# its group (vng, QEMU) on TERM. Before this a killed run.sh left its guest running, and
+# the next guest shared the host's two CPUs with it.
+trap 'kill -TERM "$vm" 2>/dev/null || true' EXIT
+trap 'exit 143' TERM
+trap 'exit 130' INT
 if [ "$mode" = exec ]; then
   tail -n +1 --pid=$vm -f "$out/log" &
   tailer=$!
