@@ -11,8 +11,13 @@ drives, and a normal-priority process beside them waited 1-4 s for a 0.1 s sleep
 5-10 s the drives there answered nothing for 1.1-1.7 s (their SYNC read latency's
 maximum), past the 25 missing samples (1.25 s) of the guest's timing, and the axes stopped
 on samples_missing in two runs of three; here the loop stops after 50 (2.5 s), past the
-longest stall measured. The test is of function: the addressing over SocketCAN, not the
-loop's timing."""
+longest stall measured. After such a stall the healthy axes' residuals reached 10.6-12.1
+rpm (a CI run: two axes at once, as the stall began, and one 2 s later), past the guest's
+allowance of 5 rpm (GUEST_FDI), and they switched to their estimates; here the allowance is
+15 rpm and the threshold 30 rpm (STALL_FDI), past those transients, while node 2's abrupt
+fault (a residual of 175-191 rpm) is still detected at once (instant_factor: 4 thresholds, 128
+rpm), and a fault that reached another node's drive would be too. The test is of function:
+the addressing over SocketCAN, not the loop's timing or the detector's margins."""
 
 from __future__ import annotations
 
@@ -37,6 +42,8 @@ NODES = (1, 2, 3)
 RUNNING, SAFE_STOP = 2, 3
 SCALE = 2.5  # of the guest's timing (module docstring)
 LAG_S = 2.0  #: how long after a SYNC its answers may still come, s (the worst measured in the guest: 1.7 s at 50 ms)
+#: the detector past the guest's stall transients (module docstring)
+STALL_FDI = {"threshold_rpm": 30.0, "cusum_drift_rpm": 15.0, "fast_drift_rpm": 40.0}
 
 
 def _scaled(role: str) -> dict:
@@ -45,7 +52,7 @@ def _scaled(role: str) -> dict:
         return deep_merge(t, {"drive": {"cmd_timeout_s": t["drive"]["cmd_timeout_s"] * SCALE,
                                         "presync_us": t["drive"]["presync_us"] * SCALE, "send_truth": False}})
     lp = t["loop"]
-    return deep_merge(t, {"core": {"period_s": t["core"]["period_s"] * SCALE},
+    return deep_merge(t, {"core": {"period_s": t["core"]["period_s"] * SCALE, "fdi": STALL_FDI},
                           # room for the guest's stalls (module docstring): 50 samples, 2.5 s
                           "loop": {"collect_window_s": lp["collect_window_s"] * SCALE, "missing_limit": 50,
                                    "drive_heartbeat_timeout_s": lp["drive_heartbeat_timeout_s"] * SCALE}})
