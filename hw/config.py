@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
-from hw.plant import PlantParams
-from hw.sensors import SensorParams
+from hw.params import PlantParams, SensorParams
 from smofc_common.config import DEFAULT_CAN, check_can_section, param
 from smofc_protocol.addressing import MAX_NODE
 from smofc_common.rt import KERNEL_TIMER_SLACK_NS, RealtimeConfig
@@ -39,7 +38,7 @@ class DriveSection:
 
 @dataclass
 class DriveConfig:
-    can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
+    can: dict[str, Any] = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     drive: DriveSection = field(default_factory=DriveSection)

@@ -23,117 +23,11 @@ from __future__ import annotations
 
 import collections
 import math
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import dataclass
 
 import numpy as np
 
-from smofc_common.config import ConfigError, param
-from smofc_common.nominal import nominal
-
-
-
-@dataclass
-class MotorParams:
-    """Nominal electrical and mechanical constants (before scaling)."""
-
-    R: float = param(nominal("R"), "ohm", "armature resistance at ambient temperature", gt=0)
-    L: float = param(nominal("L"), "H", "effective armature inductance", gt=0)
-    Kt: float = param(nominal("Kt"), "N m/A", "torque constant", gt=0)
-    Kb: float = param(nominal("Kb"), "V s/rad", "back-emf constant", gt=0)
-    J: float = param(nominal("J"), "kg m^2", "total inertia, rotor + belt + disc", gt=0)
-    B: float = param(nominal("B"), "N m s/rad", "total viscous friction", min=0)
-
-
-@dataclass
-class FrictionParams:
-    """Stribeck + Coulomb friction, smoothed through zero by tanh(w/eps)."""
-
-    Tc: float = param(nominal("Tc"), "N m", "Coulomb friction", min=0)
-    Ts: float = param(nominal("Ts"), "N m", "static (breakaway) friction", min=0)
-    ws: float = param(0.5, "rad/s", "Stribeck velocity", gt=0)
-    eps: float = param(nominal("friction_eps"), "rad/s", "zero-speed smoothing width", gt=0)
-
-
-@dataclass
-class RippleHarmonic:
-    """One harmonic of position-dependent belt torque: a sin(n theta + phase)."""
-
-    amplitude: float = param(0.0, "N m", min=0)
-    cycles_per_rev: float = param(1.0, "1/rev", gt=0)
-    phase: float = param(0.0, "rad")
-
-
-@dataclass
-class LoadEvent:
-    """A load-torque event (opposing positive rotation when positive)."""
-
-    kind: str = param("step", choices=["step", "pulse", "periodic"])
-    RENAMED: ClassVar[dict[str, str]] = {"at": "at_s", "duration": "duration_s", "period": "period_s"}
-
-    at_s: float = param(0.0, "s", "start time", min=0)
-    magnitude: float = param(0.0, "N m")
-    duration_s: float = param(0.1, "s", "pulse length", gt=0)
-    period_s: float = param(1.0, "s", "period of a periodic load", gt=0)
-    shape: str = param("sine", choices=["sine", "square"])
-
-
-@dataclass
-class AmplifierParams:
-    """100 W linear amplifier: voltage rails and current limit."""
-
-    RENAMED: ClassVar[dict[str, str]] = {"v_max": "max_voltage_v", "i_max": "max_current_a",
-                                         "tau_current_limit": "current_limit_tau_s"}
-
-    max_voltage_v: float = param(nominal("max_voltage_v"), "V", gt=0)
-    max_current_a: float = param(nominal("max_current_a"), "A", gt=0)
-    current_limit_tau_s: float = param(2e-4, "s", "time constant of the current-limit loop", gt=0)
-
-
-@dataclass
-class ThermalParams:
-    """First-order winding temperature: C dT/dt = i^2 R - (T - T_amb)/R_th."""
-
-    enabled: bool = param(True, doc="a winding warms: R follows its temperature")
-    alpha: float = param(nominal("alpha"), "1/K", "copper resistance coefficient", min=0)
-    R_th: float = param(nominal("R_th"), "K/W", "winding-to-ambient thermal resistance", gt=0)
-    C_th: float = param(nominal("C_th"), "J/K", "winding heat capacity (~30 g of copper)", gt=0)
-    T_amb: float = param(nominal("T_amb"), "degC")
-    T_start: float = param(nominal("T_amb"), "degC", "initial winding temperature")
-
-
-@dataclass
-class ScaleParams:
-    """Multiplicative factors for robustness studies (1 = nominal)."""
-
-    r_scale: float = param(1.0, gt=0, max=10)
-    l_scale: float = param(1.0, gt=0, max=10)
-    k_scale: float = param(1.0, "", "scales Kt and Kb together", gt=0, max=10)
-    j_scale: float = param(1.0, gt=0, max=10)
-    b_scale: float = param(1.0, min=0, max=10)
-
-
-def _default_ripple() -> list[RippleHarmonic]:
-    # Pulley eccentricity once per revolution and a belt-tooth harmonic.
-    return [RippleHarmonic(0.003, 1.0, 0.0), RippleHarmonic(0.0015, 20.0, 0.0)]
-
-
-@dataclass
-class PlantParams:
-    motor: MotorParams = field(default_factory=MotorParams)
-    friction: FrictionParams = field(default_factory=FrictionParams)
-    ripple: list[RippleHarmonic] = field(default_factory=_default_ripple)
-    loads: list[LoadEvent] = field(default_factory=list)
-    amplifier: AmplifierParams = field(default_factory=AmplifierParams)
-    thermal: ThermalParams = field(default_factory=ThermalParams)
-    scale: ScaleParams = field(default_factory=ScaleParams)
-    substep_us: float = param(50.0, "us", "integration sub-step", min=1, max=2000)
-
-    def validate(self, prefix: str) -> None:
-        if self.friction.Ts < self.friction.Tc:
-            key = f"{prefix}.friction.Ts" if prefix else "friction.Ts"
-            raise ConfigError(f"{key}: {self.friction.Ts!r} is out of range (allowed: >= friction.Tc = "
-                              f"{self.friction.Tc})")
+from hw.params import PlantParams
 
 
 def expm(a: np.ndarray) -> np.ndarray:
@@ -173,6 +67,16 @@ class Plant:
         self.J = p.motor.J * s.j_scale
         self.B = p.motor.B * s.b_scale
         self.h = p.substep_us * 1e-6
+        # what a sub-step reads, copied out of the parameter dataclasses once: the compiled
+        # plant reads its own fields in C, a dataclass's through Python's attribute lookup
+        amp, f, th = p.amplifier, p.friction, p.thermal
+        self._vmax, self._imax = amp.max_voltage_v, amp.max_current_a
+        self._gain = self.L / amp.current_limit_tau_s  #: the current limit's loop gain, V/A
+        self._Tc, self._dT, self._ws, self._eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
+        self._has_fric = bool(f.Tc or f.Ts)
+        self._has_loads = bool(p.loads)
+        self._thermal = th.enabled
+        self._alpha, self._T_amb, self._R_th, self._C_th = th.alpha, th.T_amb, th.R_th, th.C_th
         self.state = PlantState(temp=p.thermal.T_start if p.thermal.enabled else p.thermal.T_amb)
         self.R = self._resistance()
         self._discretise()
@@ -199,10 +103,9 @@ class Plant:
 
     # ----------------------------------------------------------- parameters
     def _resistance(self) -> float:
-        th = self.p.thermal
-        if not th.enabled:
+        if not self._thermal:
             return self.R0
-        return self.R0 * (1.0 + th.alpha * (self.state.temp - th.T_amb))
+        return self.R0 * (1.0 + self._alpha * (self.state.temp - self._T_amb))
 
     def _discretise(self) -> None:
         """Exact ZOH transition of x = (i, w, theta) for inputs u = (V, Delta)."""
@@ -211,9 +114,12 @@ class Plant:
         m[0, 0], m[0, 1], m[0, 3] = -R / L, -Kb / L, 1.0 / L
         m[1, 0], m[1, 1], m[1, 4] = Kt / J, -B / J, -1.0 / J
         m[2, 1] = 1.0
-        e = expm(m * self.h)
-        self._phi = tuple(tuple(float(v) for v in row[:3]) for row in e[:3])
-        self._gam = tuple(tuple(float(v) for v in row[3:]) for row in e[:3])
+        e = [[float(v) for v in row] for row in expm(m * self.h)[:3]]
+        # fixed-length tuples of floats: plain C doubles in the compiled plant
+        self._phi: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]] = (
+            (e[0][0], e[0][1], e[0][2]), (e[1][0], e[1][1], e[1][2]), (e[2][0], e[2][1], e[2][2]))
+        self._gam: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+            (e[0][3], e[0][4]), (e[1][3], e[1][4]), (e[2][3], e[2][4]))
         self._R_disc = R
 
     def set_resistance_scale(self, factor: float) -> None:
@@ -269,20 +175,18 @@ class Plant:
         (load events, friction, ripple), the exact ZOH transition, the thermal model.
         The one implementation of a sub-step; the state lives in locals while it runs
         (a third of the cost of attribute access per sub-step)."""
-        st, amp, f = self.state, self.p.amplifier, self.p.friction
+        st = self.state
         i, w, th, t = st.i, st.w, st.theta, st.t
         R, Kb, h = self.R, self.Kb, self.h
-        gain = self.L / amp.current_limit_tau_s
-        vmax, imax = amp.max_voltage_v, amp.max_current_a
-        Tc, dT, ws, eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
-        has_fric = bool(f.Tc or f.Ts)
+        gain = self._gain
+        vmax, imax = self._vmax, self._imax
+        Tc, dT, ws, eps = self._Tc, self._dT, self._ws, self._eps
+        has_fric = self._has_fric
         ripple = self._ripple
-        loads = self.load if self.p.loads else None
-        thermal = self.p.thermal if self.p.thermal.enabled else None
+        has_loads = self._has_loads
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
         (g00, g01), (g10, g11), (g20, g21) = self._gam
         hist = self.theta_history
-        exp, tanh, sin = math.exp, math.tanh, math.sin
         va = v_cmd
         sat = limited = False
         delta = load = i2 = 0.0
@@ -307,13 +211,13 @@ class Plant:
                 va, sat = vmax, True
             elif va < -vmax:
                 va, sat = -vmax, True
-            load = loads(t) if loads is not None else 0.0
+            load = self.load(t) if has_loads else 0.0
             delta = load
             if has_fric:
                 x = w / ws
-                delta += (Tc + dT * exp(-x * x)) * tanh(w / eps)
+                delta += (Tc + dT * math.exp(-x * x)) * math.tanh(w / eps)
             for a, nn, ph in ripple:
-                delta += a * sin(nn * th + ph)
+                delta += a * math.sin(nn * th + ph)
             i_old = i
             i, w, th = (p00 * i + p01 * w + p02 * th + g00 * va + g01 * delta,
                         p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta,
@@ -321,10 +225,10 @@ class Plant:
             t += h
             hist.append(th)
             i2 += i_old * i_old
-        if thermal is not None:
+        if self._thermal:
             # once per call, not per sub-step: the winding's time constant (R_th C_th, ~100 s)
             # against at most a control period here; the heat is that of every sub-step
-            st.temp += h * (i2 * self.R - n * (st.temp - thermal.T_amb) / thermal.R_th) / thermal.C_th
+            st.temp += h * (i2 * self.R - n * (st.temp - self._T_amb) / self._R_th) / self._C_th
             self.R = self._resistance()
             if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
                 self._discretise()

@@ -17,25 +17,8 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
-from typing import ClassVar
 
-from smofc_common.config import param
-
-
-@dataclass
-class SensorParams:
-    RENAMED: ClassVar[dict[str, str]] = {"speed_window": "speed_window_s", "current_noise_rms": "current_noise_rms_a",
-                                         "speed_noise_rms": "speed_noise_rms_rpm", "adc_full_scale": "adc_full_scale_a"}
-
-    encoder_cpr: int = param(40000, "counts/rev", min=100, max=10_000_000)
-    speed_window_s: float = param(0.002, "s", "window of the count difference that gives speed", gt=0, max=1.0)
-    current_noise_rms_a: float = param(0.005, "A", min=0)
-    speed_noise_rms_rpm: float = param(0.0, "rpm", "white noise on the measured speed (a noisy speed sensor; 0: only "
-                                               "quantisation)", min=0)
-    adc_bits: int = param(16, "bit", min=8, max=24)
-    adc_full_scale_a: float = param(10.0, "A", "current at ADC full scale (+-)", gt=0)
-    seed: int = param(1, "", "seed of every random draw of the drive", min=0)
+from hw.params import SensorParams
 
 
 class Encoder:

@@ -15,7 +15,7 @@ import json
 
 import numpy as np
 
-from hw.plant import MotorParams
+from hw.params import MotorParams
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario, set_key
 

@@ -21,7 +21,7 @@ import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
 
-from hw.plant import MotorParams, ThermalParams
+from hw.params import MotorParams, ThermalParams
 from smofc.experiments.robustness import PROFILES
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario, set_key

@@ -4,9 +4,7 @@ brought to a steady 100 rpm on hw's plant (no sensors, no bus), then fed by hand
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import functools
 import math
 
 import pytest
@@ -24,9 +22,9 @@ pytestmark = pytest.mark.lockstep
 T_SETTLED = 4.0  # s: the default 2 s ramp to 100 rpm, and 2 s of hold
 
 
-@functools.lru_cache(maxsize=None)
 def _settled() -> tuple[ControlCore, float, float]:
-    from hw.plant import Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import PlantParams
 
     core, plant = ControlCore(CoreConfig()), Plant(PlantParams(substep_us=500.0))
     n = int(T_SETTLED / core.h)
@@ -38,12 +36,19 @@ def _settled() -> tuple[ControlCore, float, float]:
 
 
 def settled() -> ControlCore:
-    """A fresh copy of a core at a steady 100 rpm in SENSOR mode (W, I0: the plant's last
-    speed and current)."""
-    return copy.deepcopy(_settled()[0])
+    """A fresh core at a steady 100 rpm in SENSOR mode (W, I0: the plant's last speed and
+    current), run there anew each time: the run is deterministic, and the compiled core's
+    classes are not copyable (~2,000 steps, milliseconds)."""
+    return _settled()[0]
 
 
 W, I0 = _settled()[1:]
+
+
+def attributes(obj: object) -> dict:
+    """Every attribute of ``obj``: its ``__dict__``, or a compiled (mypyc) class's slots."""
+    names = getattr(type(obj), "__mypyc_attrs__", None)
+    return {n: getattr(obj, n) for n in names} if names is not None else dict(vars(obj))
 
 
 def test_step_does_not_commit_until_update():
@@ -56,10 +61,10 @@ def test_step_does_not_commit_until_update():
     core2 = settled()
     b = core2.step(t, W, I0)
     assert record(a) == record(b) and state == (core2.v_held, core2.v_before, core2.tick)
-    cascade = copy.deepcopy(vars(core.cascade))
+    cascade = attributes(core.cascade)  # a new dict; the integrals are floats
     core.update()
     assert core.v_held == a.V and core.v_before == state[0] and core.tick == state[2] + 1
-    assert vars(core.cascade) != cascade  # the cascade's integrals move in update, not in step
+    assert attributes(core.cascade) != cascade  # the cascade's integrals move in update, not in step
 
 
 def test_the_feedback_follows_the_mode():
@@ -112,7 +117,8 @@ def test_a_long_gap_in_the_samples_raises_no_false_alarm(gap):
     configuration, whose missing_limit of 25 lets a loop go on across up to 1.25 s): no
     detection after it. Stepping over a 20-period gap at once gave a 3,000 rpm transient
     in the guest and about 40 rpm here, far past the threshold."""
-    from hw.plant import Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import PlantParams
 
     core = ControlCore(dataclasses.replace(CoreConfig(), period_s=0.05))
     plant = Plant(PlantParams())
@@ -129,7 +135,8 @@ def test_a_long_gap_in_the_samples_raises_no_false_alarm(gap):
 
 
 def _commissioning_run(offset_rpm: float, at: float = 0.2):
-    from hw.plant import Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import PlantParams
 
     cfg = CoreConfig(rls=RlsConfig(enabled=True, commissioning_s=1.0))
     core, plant = ControlCore(cfg), Plant(PlantParams(substep_us=500.0))
@@ -154,15 +161,13 @@ def test_commissioning_inhibits_detection_then_lets_it_act():
     assert any(m == ESTIMATED for t, m, *_ in modes if t >= 1.2)
 
 
-class _Oracle:
-    """A throw-away observer: it 'estimates' a fixed 42 rpm and records what it is told."""
-
-    s = 0.0
+class _Oracle(observer_mod.SpeedObserver):
+    """A throw-away observer: it 'estimates' a fixed 42 rpm and records what it is told
+    (a Python subclass, as a user's would be, plugged into the compiled core too)."""
 
     def __init__(self, model, cfg, h):
+        super().__init__(model, cfg, h)
         self.h, self.calls = h, []
-
-    check = staticmethod(lambda model, cfg: [])
 
     def set_step(self, h):
         self.h = h

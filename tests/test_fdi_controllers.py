@@ -241,7 +241,8 @@ def test_full_cascade_on_the_plant_current_follows_its_reference(kind):
     loop holds i at i_ref and the speed loop holds w at 100 rpm. Tolerances: 20 mA
     (the steady current is 0.33 A) and 0.5 rpm (SMC: its boundary layer leaves an
     offset, 3 rpm)."""
-    from hw.plant import FrictionParams, LoadEvent, Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import FrictionParams, LoadEvent, PlantParams
 
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
                               loads=[LoadEvent(kind="step", magnitude=0.02)]))
@@ -269,7 +270,8 @@ def test_at_ten_times_the_design_period_the_current_loop_settles_instead_of_alte
     of 100 rpm (the stack's tracking promise, tests/test_daemon.py) for ITSM, whose speed
     loop's super-twisting terms limit-cycle at this period (+-5 %), and 0.5 rpm for PI as
     at 2 ms."""
-    from hw.plant import FrictionParams, LoadEvent, Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import FrictionParams, LoadEvent, PlantParams
 
     h = 0.02
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[],
@@ -327,7 +329,8 @@ def _saturate_then_release(kind: str, w_first_rpm: float, seconds: float):
     """The cascade on eq. (1)-(2) (hw.plant, friction, ripple and warming off): ``seconds`` at
     ``w_first_rpm``, then a step to 1,000 rpm for 2 s. Returns (cascade, integrals after
     1.5 s, integrals at the release, speeds after the release in rpm)."""
-    from hw.plant import FrictionParams, Plant, PlantParams, ThermalParams
+    from hw.plant import Plant
+    from hw.params import FrictionParams, PlantParams, ThermalParams
 
     plant = Plant(PlantParams(friction=FrictionParams(Tc=0.0, Ts=0.0), ripple=[], thermal=ThermalParams(enabled=False)))
     m = ModelParams(command_delay_s=0.0)

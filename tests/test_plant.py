@@ -7,16 +7,8 @@ import math
 
 import pytest
 
-from hw.plant import (
-    AmplifierParams,
-    FrictionParams,
-    LoadEvent,
-    Plant,
-    PlantParams,
-    ScaleParams,
-    ThermalParams,
-    expm,
-)
+from hw.plant import Plant, expm
+from hw.params import AmplifierParams, FrictionParams, LoadEvent, PlantParams, ScaleParams, ThermalParams
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep

@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from hw.plant import MotorParams
+from hw.params import MotorParams
 from smofc.experiments.robustness import PROFILES, warming_sets
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario, set_key

@@ -27,7 +27,8 @@ def main() -> int:
     ap.add_argument("--tree", default=str(Path(__file__).resolve().parents[2]))
     a = ap.parse_args()
     sys.path.insert(0, a.tree)
-    from hw.plant import Plant, PlantParams
+    from hw.plant import Plant
+    from hw.params import PlantParams
 
     plant = Plant(PlantParams())
     runs = []

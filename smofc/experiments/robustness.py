@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hw.plant import MotorParams
+from hw.params import MotorParams
 from smofc.experiments.runner import Job, run_all
 from smofc.sweep.engine import Engine
 from smofc.sweep.stats import poisson_upper

@@ -12,16 +12,15 @@ import csv
 import json
 import math
 import time
-from array import array
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hw.drive_io import DriveIO
-from smofc_common.units import RAD_S_PER_RPM
-from smofc_daemon.core.core import RECORD, ControlCore, record
+from smofc_daemon.core.core import RECORD, ControlCore
 from smofc_daemon.core.fdi import MODE_NAMES
+from smofc.sim import steps
 from smofc.sim.scenario import Scenario
 
 #: the columns of a run: sample time, the control core's per-tick record (rpm, A, V) and
@@ -65,38 +64,19 @@ def simulate(sc: Scenario, sink=None) -> Result:
     sub = drive_cfg.plant.substep_us * 1e-6
     delay = round(sc.command_delay_us * 1e-6 / sub) * sub
     plant = io.plant
-    # one flat buffer of records: no object per tick survives the tick (a list of tuples
-    # would keep the garbage collector busy; measured 5 % of the run)
-    rows = array("d")
-    truth = array("d")
-    r_drift = sc.r_drift
-    v_old = 0.0
+    # one flat list of the records' floats: no container per tick survives the tick (a
+    # list of tuples would keep the garbage collector busy, measured 5 % of the run; floats
+    # are not tracked), and extending it costs half what an array("d")'s conversions do
+    rows: list[float] = []
+    truth: list[float] = []
     wall0 = time.perf_counter()
-    for k in range(n):
-        t = k * h
-        if r_drift:
-            plant.set_resistance_scale(1.0 + r_drift * t / sc.duration_s)
-        sm = io.sample()
-        out = core.step(t, sm.speed_meas * RAD_S_PER_RPM, sm.current)
-        if not out.finite:
-            break
-        if delay > 0:
-            plant.advance(v_old, delay)
-            plant.advance(out.V, h - delay)
-        else:
-            plant.advance(out.V, h)
-        v_old = out.V
-        core.update()
-        rows.extend(record(out))
-        truth.append(sm.speed_true)
-        if sink is not None:
-            sink(k, t, out, sm)
+    steps.run(io, core, n, h, delay, sc.r_drift, sc.duration_s, rows, truth, sink)
     wall = time.perf_counter() - wall0
     done = len(truth)
-    cols = np.frombuffer(rows, dtype=np.float64).reshape(done, len(RECORD)).T
+    cols = np.array(rows, dtype=np.float64).reshape(done, len(RECORD)).T
     sig = {"t": [k * h for k in range(done)]}
     sig.update(zip(RECORD, cols.tolist()))
-    sig["w_true"] = truth.tolist()
+    sig["w_true"] = truth
     res = Result(sc, sig, list(core.events))
     res.summary = summarise(sc, sig, res.events, wall, finite=done == n)
     if core.electrical_identified is not None:
@@ -181,5 +161,5 @@ def write_outputs(res: Result, out_dir: str | Path) -> None:
         for k in range(len(sig["t"])):
             w.writerow([f"{sig[c][k]:.6g}" if c != "mode" else MODE_NAMES[int(sig[c][k])] for c in cols])
     summary = dict(res.summary)
-    summary["events"] = [e.__dict__ for e in res.events]
+    summary["events"] = [asdict(e) for e in res.events]
     (d / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 from hw.config import DriveConfig
 from hw.faults import FAULT_KINDS, RENAMED_PARAMS, FaultError, FaultSpec, defaults, make_fault
-from hw.plant import ScaleParams
+from hw.params import ScaleParams
 from smofc_common.config import ConfigError, RenamedKey, deep_merge, from_dict, load_yaml, override, param, renamed
 from smofc_daemon.core.config import CoreConfig
 from smofc_protocol.addressing import MAX_NODE

@@ -12,6 +12,7 @@ import json
 import os
 import socket
 import time
+from dataclasses import asdict
 
 from smofc.sweep.study import CODE, RunSpec
 
@@ -25,7 +26,7 @@ def run(spec: RunSpec) -> dict:
     return {
         "digest": spec.digest,
         "summary": res.summary,
-        "events": json.dumps([e.__dict__ for e in res.events]),
+        "events": json.dumps([asdict(e) for e in res.events]),
         "run_seconds": time.perf_counter() - t0,
         "code": CODE,
         "worker": f"{socket.gethostname()}:{os.getpid()}",  # kept in runs.jsonl, not in the table

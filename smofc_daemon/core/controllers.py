@@ -30,7 +30,9 @@ from smofc_daemon.core.config import ControllerConfig, ModelParams
 
 def spow(x: float, a: float) -> float:
     """|x|^a sign(x)."""
-    return math.copysign(abs(x) ** a, x) if x != 0.0 else 0.0
+    # math.pow, not **: a float's ** is typed Any (a negative base gives a complex), which
+    # the compiled core would box; for |x| > 0 both are the C library's pow()
+    return math.copysign(math.pow(abs(x), a), x) if x != 0.0 else 0.0
 
 
 def sign(x: float) -> float:
@@ -83,6 +85,12 @@ class _Cascade:
         self.di_ref = 0.0  #: filtered di_ref/dt, A/s
         self._sat_i = 0
         self._sat_v = 0
+        # the model's ratios and limits read once: the compiled core reads its own fields
+        # in C, a dataclass's through Python's attribute lookup (the same doubles either way)
+        m = model
+        self._B_J, self._J_Kt, self._R_L, self._Kb_L = m.B / m.J, m.J / m.Kt, m.R / m.L, m.Kb / m.L
+        self._L, self._i_max, self._v_max = m.L, m.max_current_a, m.max_voltage_v
+        self._di_tau = cfg.current.di_ref_filter_s  #: s
 
     def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
         """The voltage for speed reference ``w_ref`` (rad/s; ``dw_ref`` rad/s^2), the speed
@@ -93,7 +101,7 @@ class _Cascade:
         raise NotImplementedError
 
     def _di_ref_update(self) -> None:
-        tau = self.cfg.current.di_ref_filter_s
+        tau = self._di_tau
         raw = (self.i_ref - self._i_ref_prev) / self.h
         self.di_ref += self.h / (tau + self.h) * (raw - self.di_ref)
         self._i_ref_prev = self.i_ref
@@ -110,29 +118,31 @@ class ItsmCascade(_Cascade):
         # the current loop's gains at this period (period_scaling): Gamma_i in the
         # command, Gamma_i in sigma_i's integral, kappa31, kappa32
         self._gi_u, self._gi_s, self._k31, self._k32 = gi.gamma * ku, gi.gamma * ki, gi.k31 * ku, gi.k32 * ku * ki
+        g = cfg.speed
+        self._alpha, self._gamma_w, self._k21, self._k22, self._beta = g.alpha, g.gamma, g.k21, g.k22, gi.beta
 
     def output(self, w_ref: float, dw_ref: float, w_c: float, i: float) -> float:
-        m, g, gi = self.m, self.cfg.speed, self.cfg.current
         e = w_ref - w_c
-        pe = spow(e, g.alpha)
-        s = e + g.gamma * self.I_ew
+        pe = spow(e, self._alpha)
+        gamma_w = self._gamma_w
+        s = e + gamma_w * self.I_ew
         self._e, self._pe, self.sigma_w = e, pe, s
-        u = dw_ref + (m.B / m.J) * w_c + g.gamma * pe + g.k21 * spow(s, 0.5) + g.k22 * self.I_sw
-        self.i_ref, self._sat_i = _clamp(m.J / m.Kt * u, m.max_current_a)
+        u = dw_ref + self._B_J * w_c + gamma_w * pe + self._k21 * spow(s, 0.5) + self._k22 * self.I_sw
+        self.i_ref, self._sat_i = _clamp(self._J_Kt * u, self._i_max)
         ei = self.i_ref - i
-        pei = spow(ei, gi.beta)
+        pei = spow(ei, self._beta)
         si = ei + self._gi_s * self.I_ei
         self._ei, self._pei, self.sigma_i = ei, pei, si
         # di_ref/dt: the filtered difference of i_ref up to the previous sample.
         uv = (
             self.di_ref
-            + (m.R / m.L) * i
-            + (m.Kb / m.L) * w_c
+            + self._R_L * i
+            + self._Kb_L * w_c
             + self._gi_u * pei
             + self._k31 * spow(si, 0.5)
             + self._k32 * self.I_si
         )
-        self.v, self._sat_v = _clamp(m.L * uv, m.max_voltage_v)
+        self.v, self._sat_v = _clamp(self._L * uv, self._v_max)
         return self.v
 
     def update(self) -> None:

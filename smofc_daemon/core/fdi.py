@@ -32,13 +32,18 @@ each with the keys they share (``SHARED_KEYS``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar, Final
 
 from smofc_daemon.core.config import FdiConfig
 from smofc_protocol.protocol import choice_names, enum_codes
 
 #: the feedback modes, by their codes on the wire (CTRL_STATUS.mode and CTRL_HEARTBEAT.mode)
 MODE_NAMES = choice_names("CTRL_STATUS", "mode")
-SENSOR, ESTIMATED, SAFE_STOP = enum_codes("CTRL_STATUS", "mode", "SENSOR", "ESTIMATED", "SAFE_STOP")
+_MODE_CODES = enum_codes("CTRL_STATUS", "mode", "SENSOR", "ESTIMATED", "SAFE_STOP")
+# Final: constants in C where the core is compiled, not a dictionary lookup per use
+SENSOR: Final = _MODE_CODES[0]
+ESTIMATED: Final = _MODE_CODES[1]
+SAFE_STOP: Final = _MODE_CODES[2]
 if choice_names("CTRL_HEARTBEAT", "mode") != MODE_NAMES:
     raise RuntimeError("the DBC's CTRL_STATUS.mode and CTRL_HEARTBEAT.mode value tables disagree")
 
@@ -64,7 +69,7 @@ class ThresholdModel:
     observer-error widening, the instant alarm's reference (a step of the command makes
     |i_hat - i| jump by its timing error on a real bus, and a disconnect is such a step)."""
 
-    KEYS: tuple[str, ...] = ()
+    KEYS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, cfg: FdiConfig):
         self.cfg = cfg
@@ -87,7 +92,7 @@ class AbsoluteThreshold(ThresholdModel):
 class RelativeThreshold(ThresholdModel):
     """A share of |w_ref| with a floor (low speed)."""
 
-    KEYS = ("threshold_percent", "threshold_floor_rpm")
+    KEYS: ClassVar[tuple[str, ...]] = ("threshold_percent", "threshold_floor_rpm")
 
     def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
@@ -99,7 +104,7 @@ class RelativeThreshold(ThresholdModel):
 class AdaptiveThreshold(ThresholdModel):
     """``threshold_rpm`` widened by the bound of the model-uncertainty part of the residual."""
 
-    KEYS = ("speed_uncertainty_percent", "resistance_uncertainty_percent",
+    KEYS: ClassVar[tuple[str, ...]] = ("speed_uncertainty_percent", "resistance_uncertainty_percent",
             "current_transient_rpm_per_a", "current_slow_s", "model_gap_gain", "s_gain_rpm_per_ma", "s_deadband_ma",
             "s_hold_s")
 
@@ -108,26 +113,32 @@ class AdaptiveThreshold(ThresholdModel):
         self.s_env = 0.0  #: envelope of the observer's current error above its deadband, mA
         self.i_slow = 0.0  #: the current low-passed with current_slow_s, A
         self.i_fast = 0.0  #: the current low-passed with residual_filter_s, A
+        # its keys read once (module docstring of compiled.py: fields in C, the same doubles)
+        c = cfg
+        self._deadband, self._hold, self._slow = c.s_deadband_ma, c.s_hold_s, c.current_slow_s
+        self._thr0, self._speed_share = c.threshold_rpm, c.speed_uncertainty_percent / 100.0
+        self._transient, self._gap_gain = c.current_transient_rpm_per_a, c.model_gap_gain
+        self._r_share, self._s_gain = c.resistance_uncertainty_percent / 100.0, c.s_gain_rpm_per_ma
 
     def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
-        c = self.cfg
         # Robust residual evaluation: while the observer is thrown off (a load step,
         # an acceleration it does not model), its estimate is off by about
         # 0.5 rpm/mA of |i_hat - i|; a sensor fault leaves i_hat - i alone (the
         # observer does not see the sensor), so the widening costs no detection.
         # A peak envelope decaying with s_hold_s: the speed error outlasts s.
-        over = max(0.0, abs(s_obs) * 1e3 - c.s_deadband_ma)
-        self.s_env = max(over, self.s_env * (1.0 - h / c.s_hold_s) if h < c.s_hold_s else 0.0)
-        self.i_slow += min(h / c.current_slow_s, 1.0) * (i_meas - self.i_slow)
+        over = max(0.0, abs(s_obs) * 1e3 - self._deadband)
+        hold = self._hold
+        self.s_env = max(over, self.s_env * (1.0 - h / hold) if h < hold else 0.0)
+        self.i_slow += min(h / self._slow, 1.0) * (i_meas - self.i_slow)
         # the bound is evaluated on the residual's time scale: the current low-passed
         # as the residual is (its measurement noise would otherwise widen it always)
         self.i_fast = fd.lowpass(self.i_fast, i_meas, h)
-        self.base = (c.threshold_rpm + c.speed_uncertainty_percent / 100.0 * abs(w_ref_rpm)
-                     + c.current_transient_rpm_per_a * abs(self.i_fast - self.i_slow)
-                     + c.model_gap_gain * model_gap_rpm
-                     + c.resistance_uncertainty_percent / 100.0 * rpm_per_a * abs(self.i_fast))
-        return self.base + c.s_gain_rpm_per_ma * self.s_env
+        self.base = (self._thr0 + self._speed_share * abs(w_ref_rpm)
+                     + self._transient * abs(self.i_fast - self.i_slow)
+                     + self._gap_gain * model_gap_rpm
+                     + self._r_share * rpm_per_a * abs(self.i_fast))
+        return self.base + self._s_gain * self.s_env
 
 
 THRESHOLD_MODELS: dict[str, type[ThresholdModel]] = {
@@ -138,7 +149,7 @@ THRESHOLD_MODELS: dict[str, type[ThresholdModel]] = {
 class Detector:
     """The alarm from the low-passed residual ``r`` and the raw one ``r_raw`` (rpm)."""
 
-    KEYS: tuple[str, ...] = ()
+    KEYS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, cfg: FdiConfig):
         self.cfg = cfg
@@ -164,7 +175,7 @@ class Detector:
 class ThresholdDetector(Detector):
     """The paper's: alarm while r > threshold."""
 
-    KEYS = ("hysteresis",)
+    KEYS: ClassVar[tuple[str, ...]] = ("hysteresis",)
 
     def alarm(self, fd: FaultDetector, r: float, r_raw: float, thr: float, h: float) -> bool:
         self.readmit_level = self.cfg.hysteresis * thr
@@ -180,32 +191,38 @@ class ThresholdDetector(Detector):
 class CusumDetector(Detector):
     """A one-sided CUSUM on the low-passed residual, and (``fast_drift_rpm``) one on the raw."""
 
-    KEYS = ("cusum_drift_rpm", "cusum_h_rpm_s", "fast_drift_rpm", "fast_h_rpm_s")
+    KEYS: ClassVar[tuple[str, ...]] = ("cusum_drift_rpm", "cusum_h_rpm_s", "fast_drift_rpm", "fast_h_rpm_s")
 
     def __init__(self, cfg: FdiConfig):
         super().__init__(cfg)
         self.g = 0.0  #: CUSUM sum, rpm s
         self.g_fast = 0.0  #: the raw residual's CUSUM sum (fast_drift_rpm), rpm s
+        # its keys read once (module docstring of compiled.py: fields in C, the same doubles)
+        c = cfg
+        self._drift, self._thr0, self._h, self._g_max = c.cusum_drift_rpm, c.threshold_rpm, c.cusum_h_rpm_s, \
+            2.0 * c.cusum_h_rpm_s
+        self._fast = c.fast_drift_rpm is not None
+        self._fast_drift = c.fast_drift_rpm if c.fast_drift_rpm is not None else 0.0
+        self._fast_h, self._fast_max = c.fast_h_rpm_s, 2.0 * c.fast_h_rpm_s
 
     def alarm(self, fd: FaultDetector, r: float, r_raw: float, thr: float, h: float) -> bool:
-        c = self.cfg
         # the allowance grows with the adaptive threshold's widening (0 otherwise)
-        nu = c.cusum_drift_rpm + (thr - c.threshold_rpm)
+        nu = self._drift + (thr - self._thr0)
         # back to the sensor only once the residual is inside the allowance again (no
         # evidence of a fault): a fraction of the threshold would re-admit a fault the
         # CUSUM caught at a few rpm, again and again while it grows. Without the
         # observer-error widening: the switch itself, and a late sample on a real bus,
         # throw |i_hat - i| up for a moment (measured: 40 rpm of widening, and a 41 rpm
         # fault re-admitted)
-        self.readmit_level = c.cusum_drift_rpm + (fd.threshold_base - c.threshold_rpm)
-        self.g = min(max(0.0, self.g + (r - nu) * h), 2.0 * c.cusum_h_rpm_s)
+        self.readmit_level = self._drift + (fd.threshold_base - self._thr0)
+        self.g = min(max(0.0, self.g + (r - nu) * h), self._g_max)
         # a residual of several thresholds needs no accumulating (a disconnected sensor)
-        alarm = self.g > c.cusum_h_rpm_s or fd.instant(r_raw)
-        if c.fast_drift_rpm is not None:
+        alarm = self.g > self._h or fd.instant(r_raw)
+        if self._fast:
             # the raw residual's own CUSUM: what the low-pass would delay (a burst)
-            nu_fast = c.fast_drift_rpm + (thr - c.threshold_rpm)
-            self.g_fast = min(max(0.0, self.g_fast + (r_raw - nu_fast) * h), 2.0 * c.fast_h_rpm_s)
-            alarm = alarm or self.g_fast > c.fast_h_rpm_s
+            nu_fast = self._fast_drift + (thr - self._thr0)
+            self.g_fast = min(max(0.0, self.g_fast + (r_raw - nu_fast) * h), self._fast_max)
+            alarm = alarm or self.g_fast > self._fast_h
         self.evidence = self.g > 0.0 or self.g_fast > 0.0
         return alarm
 
@@ -229,7 +246,7 @@ DETECTORS: dict[str, type[Detector]] = {"threshold": ThresholdDetector, "cusum":
 class Policy:
     """The feedback (``fd.mode``) from the alarm; returns the event it caused."""
 
-    KEYS: tuple[str, ...] = ()
+    KEYS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, cfg: FdiConfig):
         self.cfg = cfg
@@ -259,7 +276,7 @@ class PaperPolicy(Policy):
 class RobustPolicy(Policy):
     """Debounce the alarm, re-admit after ``readmit_s`` below the re-admission level, latch."""
 
-    KEYS = ("debounce_s", "readmit_s", "latch")
+    KEYS: ClassVar[tuple[str, ...]] = ("debounce_s", "readmit_s", "latch")
 
     def __init__(self, cfg: FdiConfig):
         super().__init__(cfg)
@@ -317,6 +334,9 @@ class FaultDetector:
         self.alarm = False
         self.alarm_prev = False
         self.events: list[FdiEvent] = []
+        self._tau = cfg.residual_filter_s  #: s
+        self._instant = cfg.instant_factor is not None
+        self._instant_factor = cfg.instant_factor if cfg.instant_factor is not None else 0.0
 
     @property
     def threshold_base(self) -> float:
@@ -333,7 +353,7 @@ class FaultDetector:
         return self.detector.evidence
 
     def lowpass(self, y: float, x: float, h: float) -> float:
-        tau = self.cfg.residual_filter_s
+        tau = self._tau
         return x if tau <= 0.0 else y + min(h / tau, 1.0) * (x - y)
 
     def threshold(self, w_ref_rpm: float, h: float = 0.0, s_obs: float = 0.0, i_meas: float = 0.0,
@@ -380,8 +400,7 @@ class FaultDetector:
     def instant(self, r_raw: float) -> bool:
         """The raw residual past instant_factor thresholds (without the widening): an alarm
         that needs no debounce and no accumulating (a disconnected sensor)."""
-        c = self.cfg
-        return c.instant_factor is not None and r_raw > c.instant_factor * self.model.base
+        return self._instant and r_raw > self._instant_factor * self.model.base
 
     def why(self, r: float, thr: float, r_raw: float) -> str:
         c = self.cfg

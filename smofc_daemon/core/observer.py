@@ -36,46 +36,56 @@ ZOH removes.)
 from __future__ import annotations
 
 import math
-from typing import Protocol
+
+from mypy_extensions import mypyc_attr
 
 from smofc_daemon.core.config import ModelParams, ObserverConfig
 
 
-class SpeedObserver(Protocol):
+@mypyc_attr(allow_interpreted_subclasses=True)
+class SpeedObserver:
     """What the control core and the daemon call on an observer (all of it). Speeds rad/s,
-    currents A, voltages V, times s. Register a new one in :data:`OBSERVERS` and add its
-    name to ``observer.kind``'s choices (core/config.py)."""
+    currents A, voltages V, times s. A new one subclasses this, is registered in
+    :data:`OBSERVERS` and its name added to ``observer.kind``'s choices (core/config.py).
+    A base class rather than a Protocol: the compiled core calls a compiled observer's
+    methods directly in C, and a Python subclass still plugs in (interpreted subclasses
+    allowed)."""
 
-    #: the current error i_hat - i after the last step (A): 0 on the sliding set; how far
-    #: the observer is from converged (the adaptive threshold widens with it)
-    s: float
-
-    def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float): ...
+    def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float) -> None:
+        #: the current error i_hat - i after the last step (A): 0 on the sliding set; how
+        #: far the observer is from converged (the adaptive threshold widens with it)
+        self.s = 0.0
 
     @property
     def w_hat(self) -> float:
         """The speed estimate of the last step, rad/s."""
-        ...
+        raise NotImplementedError
 
     @staticmethod
     def check(model: ModelParams, cfg: ObserverConfig) -> list[str]:
         """Start-up check of the gains: one line per violated condition (empty: fine)."""
+        return []
 
     def set_step(self, h: float) -> None:
         """The next update closes ``h`` s (a multiple of the period after missed samples)."""
+        raise NotImplementedError
 
     def set_delay(self, delay: float) -> None:
         """The last command reached the drive ``delay`` s after its sample."""
+        raise NotImplementedError
 
     def set_electrical(self, R: float, Kb: float) -> None:
         """New R (ohm) and Kb (V s/rad), from online identification."""
+        raise NotImplementedError
 
     def reset(self, i: float, w: float) -> None:
         """Restart from a measured current and speed (after SAFE_STOP)."""
+        raise NotImplementedError
 
     def update(self, i_meas: float, v_held: float, v_before: float | None = None) -> float:
         """One sample: the current now, the command held over the step and the one before
         it (held for the command delay) -> the speed estimate w_hat."""
+        raise NotImplementedError
 
 
 class GainError(ValueError):
@@ -111,7 +121,7 @@ def _check_super_twisting(model: ModelParams, cfg: ObserverConfig) -> list[str]:
     return out
 
 
-class SuperTwistingObserver:
+class SuperTwistingObserver(SpeedObserver):
     """State: i_hat (A) and z (rad/s, = -w_hat). Step: :meth:`update` per sample."""
 
     @staticmethod
@@ -119,7 +129,12 @@ class SuperTwistingObserver:
         return _check_super_twisting(model, cfg)
 
     def __init__(self, model: ModelParams, cfg: ObserverConfig, h: float):
+        super().__init__(model, cfg, h)
         self.cfg = cfg
+        # the gains read once: the compiled core reads its own fields in C, a dataclass's
+        # through Python's attribute lookup (the same doubles either way)
+        self._k1, self._k2, self._k3 = cfg.k1, cfg.k2, cfg.k3
+        self._ff, self._adapt = cfg.acceleration_feedforward, cfg.load_adaptation
         self.h = h
         self.L = model.L
         self.J = model.J
@@ -150,9 +165,9 @@ class SuperTwistingObserver:
         self.set_delay(self.delay)
         g = self._bd * Kb  # replaces h Kb / L of the forward-Euler form
         self._g = g
-        self._c1 = g * self.cfg.k1
-        self._c2 = g * h * self.cfg.k2
-        k3 = self.cfg.k3
+        self._c1 = g * self._k1
+        self._c2 = g * h * self._k2
+        k3 = self._k3
         self._a = 1.0 + self._c1 * k3 + self._c2 * k3 * k3
         self._b = self._c1 + 1.5 * self._c2 * k3
 
@@ -177,9 +192,9 @@ class SuperTwistingObserver:
         """Advance one sample: ``i_meas`` (A) now; ``v_held`` (V) the command of the last
         sample, ``v_before`` the one before it (it held for ``command_delay`` into the
         step; ``None``: ``v_held`` held the whole step). Returns w_hat (rad/s)."""
-        h, cfg = self.h, self.cfg
+        h = self.h
         z = self.z
-        if cfg.acceleration_feedforward:
+        if self._ff:
             w_hat = -z
             i_mid = 0.5 * (i_meas + self._i_prev)
             fric = self.Tc * math.tanh(w_hat / self.eps)
@@ -205,14 +220,14 @@ class SuperTwistingObserver:
             r = (-b + math.sqrt(b * b + 4.0 * a * (aw - 0.5 * c2))) / (2.0 * a)
             sg = 1.0 if w > 0 else -1.0
             s = sg * r * r
-            k3 = cfg.k3
+            k3 = self._k3
             phi2 = sg * (0.5 + 1.5 * k3 * r) + k3 * k3 * s
             self.s = s
-            self.z = z - h * cfg.k2 * phi2
+            self.z = z - h * self._k2 * phi2
             self.i_hat = i_meas + s
-            inj = cfg.k2 * phi2
-        if cfg.acceleration_feedforward and cfg.load_adaptation > 0:
-            self.T_hat -= h * cfg.load_adaptation * self.J * inj
+            inj = self._k2 * phi2
+        if self._ff and self._adapt > 0:
+            self.T_hat -= h * self._adapt * self.J * inj
         return -self.z
 
 

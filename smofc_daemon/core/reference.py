@@ -17,67 +17,82 @@ from smofc_common.units import RAD_S_PER_RPM
 class Reference:
     def __init__(self, cfg: ReferenceConfig):
         self.cfg = cfg
+        # the profile's numbers read once: the compiled core reads its own fields in C, a
+        # dataclass's through Python's attribute lookup (the same doubles either way)
+        self._profile = cfg.profile
+        self._a = cfg.speed_rpm * RAD_S_PER_RPM  #: the profile's speed, rad/s
+        self._start, self._ramp, self._hold = cfg.start_s, cfg.ramp_s, cfg.hold_s
+        self._acc = cfg.accel_rpm_s * RAD_S_PER_RPM  #: rad/s^2
+        self._om = 2 * math.pi / cfg.period_s  #: rad/s
+        self._offset = cfg.offset_rpm * RAD_S_PER_RPM  #: rad/s
+        self._steps = cfg.steps
 
     def __call__(self, t: float) -> tuple[float, float]:
         """(w_ref rad/s, dw_ref/dt rad/s^2) at time ``t`` s."""
-        c = self.cfg
-        a = c.speed_rpm * RAD_S_PER_RPM
-        tau = t - c.start_s
-        p = c.profile
+        return self.at(t)
+
+    def at(self, t: float) -> tuple[float, float]:
+        """:meth:`__call__` by name: what the compiled core calls (a method, called in C;
+        a ``__call__`` goes through Python's call protocol)."""
+        a = self._a
+        tau = t - self._start
+        p = self._profile
+        ramp, hold = self._ramp, self._hold
         if p == "stop" or tau < 0:
             return 0.0, 0.0
         if p == "step":
             return a, 0.0
         if p == "ramp_hold":
-            if tau < c.ramp_s:
-                return a * tau / c.ramp_s, a / c.ramp_s
+            if tau < ramp:
+                return a * tau / ramp, a / ramp
             return a, 0.0
         if p == "trapezoid":
-            cyc = 2 * c.ramp_s + 2 * c.hold_s
+            cyc = 2 * ramp + 2 * hold
             x = tau % cyc
-            if x < c.ramp_s:
-                return a * x / c.ramp_s, a / c.ramp_s
-            if x < c.ramp_s + c.hold_s:
+            if x < ramp:
+                return a * x / ramp, a / ramp
+            if x < ramp + hold:
                 return a, 0.0
-            if x < 2 * c.ramp_s + c.hold_s:
-                return a * (1 - (x - c.ramp_s - c.hold_s) / c.ramp_s), -a / c.ramp_s
+            if x < 2 * ramp + hold:
+                return a * (1 - (x - ramp - hold) / ramp), -a / ramp
             return 0.0, 0.0
         if p == "reversal":
-            acc = c.accel_rpm_s * RAD_S_PER_RPM
+            acc = self._acc
             t_up = a / acc  # 0 -> +a first
             if tau < t_up:
                 return acc * tau, acc
             x = tau - t_up
             t_rev = 2 * a / acc
-            half = c.hold_s + t_rev
+            half = hold + t_rev
             k, y = divmod(x, half)
             sign = 1.0 if int(k) % 2 == 0 else -1.0
-            if y < c.hold_s:
+            if y < hold:
                 return sign * a, 0.0
-            y -= c.hold_s
+            y -= hold
             return sign * (a - acc * y), -sign * acc
         if p == "sine":
-            om = 2 * math.pi / c.period_s
-            return c.offset_rpm * RAD_S_PER_RPM + a * math.sin(om * tau), a * om * math.cos(om * tau)
+            om = self._om
+            return self._offset + a * math.sin(om * tau), a * om * math.cos(om * tau)
         if p == "staircase":
-            n = c.steps
-            k = int(tau // c.hold_s) % (2 * n)
-            level = k + 1 if k < n else 2 * n - k - 1
+            n = self._steps
+            j = int(tau // hold) % (2 * n)
+            level = j + 1 if j < n else 2 * n - j - 1
             return a * level / n, 0.0
         raise ValueError(f"unknown profile {p!r}")
 
 
-class Rejoin:
+class Rejoin(Reference):
     """``ref`` taken up again from the measured speed ``w0`` (rad/s) at ``t0`` (s): a straight
     blend into it over ``duration`` s, so that a restart after a SAFE_STOP asks for no speed
-    step (bumpless); the profile's own time runs on throughout."""
+    step (bumpless); the profile's own time runs on throughout. A Reference itself: the
+    core takes either (and the compiled core checks that it is one)."""
 
     def __init__(self, ref: Reference, w0: float, t0: float, duration: float) -> None:
+        super().__init__(ref.cfg)
         self.ref, self.w0, self.t0, self.duration = ref, w0, t0, duration
-        self.cfg = ref.cfg
 
-    def __call__(self, t: float) -> tuple[float, float]:
-        w, dw = self.ref(t)
+    def at(self, t: float) -> tuple[float, float]:
+        w, dw = self.ref.at(t)
         T = self.duration
         x = (t - self.t0) / T if T > 0 else 1.0
         if x >= 1.0:

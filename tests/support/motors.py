@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import random
 
-from hw.plant import FrictionParams, MotorParams
+from hw.params import FrictionParams, MotorParams
 
 NOMINAL, FRICTION = MotorParams(), FrictionParams()
 #: the issue's accuracy, relative
