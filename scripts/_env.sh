@@ -33,4 +33,10 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[${SMOFC_EXTRAS:-test}]"
   touch "$stamp"
 fi
+# The control core and the plant compiled from their one source (mypyc, which comes with
+# the test extra's mypy; a C compiler): a no-op while the build is fresh, and a build
+# older than its source never runs (smofc_common/compiled.py). Without it the
+# interpreted core runs, the same results slower.
+command -v cc >/dev/null || apt_install gcc || true
+.venv/bin/python scripts/build_core.py >&2 || echo "the compiled core did not build: the interpreted one runs" >&2
 export PATH="$ROOT/.venv/bin:$PATH"

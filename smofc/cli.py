@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import sys
 
+from smofc_common import compiled
 from smofc_common.cli import OneLineParser
 from smofc_common.config import ConfigError
 
@@ -57,6 +58,10 @@ def build_parser(argv: list[str] | None = None) -> OneLineParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    bad = compiled.problem()  # SMOFC_CORE asks for what this process cannot run
+    if bad:
+        sys.stderr.write(f"smofc: {bad}\n")
+        return 2
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(

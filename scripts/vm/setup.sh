@@ -52,7 +52,7 @@ export VNG KERNEL
 # the project's packages (its root, but only these below it: scripts/ runs the guest and
 # .vm/ holds its run directory), its venv and its interpreter's prefix, the install
 # recipe's venv and the system Python's library.
-VM_PACKAGES="smofc smofc_daemon smofc_common smofc_protocol hw tests configs"
+VM_PACKAGES="smofc smofc_daemon smofc_common smofc_protocol hw tests configs build"  # build: the compiled core
 vm_cached_dirs() {
   local d
   echo "$VM_ROOT $VM_PACKAGES"

@@ -3,3 +3,7 @@
 The daemon, the lockstep simulator and the tests all call this code; nothing here
 knows where its measurements come from.
 """
+
+from smofc_common.compiled import attach
+
+attach(__name__, __path__)
