@@ -32,6 +32,7 @@ nav:
       - Quick start: guide/quickstart.md
       - The drive and fault injection: guide/drive.md
       - The control core: guide/core.md
+      - The compiled core: guide/compiled.md
       - The real-time daemon: guide/daemon.md
       - Several axes on one bus: guide/axes.md
       - The Python client: guide/client.md

@@ -1,8 +1,9 @@
 """Lockstep simulator speed: simulated seconds per wall second, JSON.
 
 Side by side in one run: the default scenario set-up (500 us plant sub-steps), the
-real-time drive's 50 us sub-steps, and the loop with the RLS feature on. Target:
->= 100x real time for the default.
+real-time drive's 50 us sub-steps, and the loop with the RLS feature on, on the core this
+process runs (SMOFC_CORE; scripts/bench/compiled_core.py sets both side by side). Target:
+>= 500x real time for the default, compiled.
 Usage: python scripts/bench/sim_speed.py [--scenario fault-free] [--repeat 3]
 """
 
@@ -13,6 +14,7 @@ import json
 import statistics
 
 from smofc.sim.scenario import set_key
+from smofc_common import compiled
 from smofc.sim.lockstep import simulate
 from smofc.sim.scenario import load_scenario
 
@@ -29,7 +31,7 @@ def main() -> int:
     ap.add_argument("--scenario", default="fault-free")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    out = {"scenario": a.scenario, "target_realtime_factor": 100}
+    out = {"scenario": a.scenario, "core": compiled.active(), "target_realtime_factor": 500}
     for name, sets in VARIANTS.items():
         factors = []
         for _ in range(a.repeat):
