@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from hw.config import DriveConfig
 from hw.faults import SensorFaultChannel
+from hw.noise import Gauss
 from hw.plant import Plant
 from smofc_common.units import RPM_PER_RAD_S
 from hw.sensors import CurrentSensor, Encoder
@@ -44,7 +45,8 @@ class DriveIO:
         self.encoder = Encoder(cfg.sensors.encoder_cpr)
         self.current_sensor = CurrentSensor(cfg.sensors, random.Random(cfg.sensors.seed))
         self.faults = SensorFaultChannel(seed=cfg.sensors.seed + 1)
-        self._speed_rng = random.Random(cfg.sensors.seed + 2)  # apart: the current noise sequence stays
+        # apart: the current noise sequence stays; its gauss draws compiled (hw/noise.py)
+        self._speed_gauss = Gauss(random.Random(cfg.sensors.seed + 2))
         self._window = cfg.sensors.speed_window_s  #: s
         self._speed_noise = cfg.sensors.speed_noise_rms_rpm  #: rpm
 
@@ -54,7 +56,7 @@ class DriveIO:
         window = self._window
         count, speed_rpm = self.encoder.sample(st.theta, p.theta_ago(window), window)
         if self._speed_noise > 0:
-            speed_rpm += self._speed_rng.gauss(0.0, self._speed_noise)
+            speed_rpm += self._speed_gauss.draw(0.0, self._speed_noise)
         return Sample(st.t, count, self.faults.apply(st.t, speed_rpm), self.current_sensor.sample(st.i),
                       st.w * RPM_PER_RAD_S, p.voltage_applied, p.current_limited, p.voltage_saturated,
                       p.load_torque)

@@ -21,13 +21,13 @@ ohm, H, N m, rad, rad/s, kg m^2, s.
 
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 
-from hw.params import PlantParams
+from hw.params import LoadEvent, PlantParams
 
 
 def expm(a: np.ndarray) -> np.ndarray:
@@ -43,6 +43,23 @@ def expm(a: np.ndarray) -> np.ndarray:
     for _ in range(squarings):
         result = result @ result
     return result
+
+
+#: Load.kind's codes
+STEP: Final = 0
+PULSE: Final = 1
+PERIODIC: Final = 2
+
+
+class Load:
+    """A load event's fields as the sub-step reads them (hw.params.LoadEvent's, copied
+    once: the compiled plant reads its own fields in C, a dataclass's through Python's
+    attribute lookup)."""
+
+    def __init__(self, ev: LoadEvent) -> None:
+        self.kind = {"step": STEP, "pulse": PULSE}.get(ev.kind, PERIODIC)
+        self.at_s, self.magnitude, self.duration_s, self.period_s = ev.at_s, ev.magnitude, ev.duration_s, ev.period_s
+        self.sine = ev.shape == "sine"
 
 
 @dataclass
@@ -75,6 +92,7 @@ class Plant:
         self._Tc, self._dT, self._ws, self._eps = f.Tc, f.Ts - f.Tc, f.ws, f.eps
         self._has_fric = bool(f.Tc or f.Ts)
         self._has_loads = bool(p.loads)
+        self._loads = tuple(Load(ev) for ev in p.loads)
         self._thermal = th.enabled
         self._alpha, self._T_amb, self._R_th, self._C_th = th.alpha, th.T_amb, th.R_th, th.C_th
         self.state = PlantState(temp=p.thermal.T_start if p.thermal.enabled else p.thermal.T_amb)
@@ -88,18 +106,23 @@ class Plant:
         self.delta = 0.0
         self.load_torque = 0.0
         self._ripple = [(r.amplitude, r.cycles_per_rev, r.phase) for r in p.ripple if r.amplitude > 0]
-        #: shaft angle at the end of each recent sub-step (for fixed-window encoders), rad
-        self.theta_history: collections.deque[float] = collections.deque([0.0], maxlen=1)
+        #: shaft angle at the end of each recent sub-step (for fixed-window encoders), rad: a
+        #: ring of ``len(_hist)``, the latest at ``_hist_at``, ``_hist_n`` of it filled (a
+        #: deque's append was a Python method call per sub-step from the compiled plant)
+        self._hist: list[float] = [0.0]
+        self._hist_at = 0
+        self._hist_n = 1
 
     def keep_history(self, duration: float) -> None:
         """Remember the shaft angle over the last ``duration`` s (whole sub-steps)."""
         n = int(round(duration / self.h)) + 1
-        self.theta_history = collections.deque([self.state.theta], maxlen=n)
+        self._hist = [self.state.theta] * n
+        self._hist_at, self._hist_n = 0, 1
 
     def theta_ago(self, duration: float) -> float:
         """Shaft angle ``duration`` s ago (as far back as the history goes), rad."""
-        n = min(int(round(duration / self.h)), len(self.theta_history) - 1)
-        return self.theta_history[-1 - n]
+        n = min(int(round(duration / self.h)), self._hist_n - 1)
+        return self._hist[(self._hist_at - n) % len(self._hist)]
 
     # ----------------------------------------------------------- parameters
     def _resistance(self) -> float:
@@ -141,18 +164,19 @@ class Plant:
         return sum(a * math.sin(n * theta + ph) for a, n, ph in self._ripple)
 
     def load(self, t: float) -> float:
+        """Load torque of every event at ``t`` s, N m."""
         total = 0.0
-        for ev in self.p.loads:
+        for ev in self._loads:
             if t < ev.at_s:
                 continue
-            if ev.kind == "step":
+            if ev.kind == STEP:
                 total += ev.magnitude
-            elif ev.kind == "pulse":
+            elif ev.kind == PULSE:
                 if t < ev.at_s + ev.duration_s:
                     total += ev.magnitude
             else:
                 phase = 2.0 * math.pi * (t - ev.at_s) / ev.period_s
-                if ev.shape == "sine":
+                if ev.sine:
                     total += ev.magnitude * math.sin(phase)
                 else:
                     total += ev.magnitude if math.sin(phase) >= 0 else -ev.magnitude
@@ -186,7 +210,8 @@ class Plant:
         has_loads = self._has_loads
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._phi
         (g00, g01), (g10, g11), (g20, g21) = self._gam
-        hist = self.theta_history
+        hist, at, filled = self._hist, self._hist_at, self._hist_n
+        cap = len(hist)
         va = v_cmd
         sat = limited = False
         delta = load = i2 = 0.0
@@ -223,7 +248,10 @@ class Plant:
                         p10 * i + p11 * w + p12 * th + g10 * va + g11 * delta,
                         p20 * i + p21 * w + p22 * th + g20 * va + g21 * delta)
             t += h
-            hist.append(th)
+            at = at + 1 if at + 1 < cap else 0
+            hist[at] = th
+            if filled < cap:
+                filled += 1
             i2 += i_old * i_old
         if self._thermal:
             # once per call, not per sub-step: the winding's time constant (R_th C_th, ~100 s)
@@ -233,6 +261,7 @@ class Plant:
             if abs(self.R - self._R_disc) > 1e-3 * self._R_disc:
                 self._discretise()
         st.i, st.w, st.theta, st.t = i, w, th, t
+        self._hist_at, self._hist_n = at, filled
         self.voltage_applied, self.current_limited, self.voltage_saturated = va, limited, sat
         self.delta, self.load_torque = delta, load
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import random
 
+from hw.noise import Gauss
 from hw.params import SensorParams
 
 
@@ -44,9 +45,10 @@ class CurrentSensor:
         self.lsb = 2.0 * p.adc_full_scale_a / (1 << p.adc_bits)
         self.full_scale = p.adc_full_scale_a
         self.rng = rng
+        self._gauss = Gauss(rng)  # rng.gauss's draws, compiled (hw/noise.py)
 
     def sample(self, i: float) -> float:
-        x = i + (self.rng.gauss(0.0, self.noise) if self.noise > 0 else 0.0)
+        x = i + (self._gauss.draw(0.0, self.noise) if self.noise > 0 else 0.0)
         x = max(-self.full_scale, min(self.full_scale - self.lsb, x))
         return round(x / self.lsb) * self.lsb
 

@@ -39,8 +39,13 @@ for name in BUILTIN:
         for key in sorted(res.signals):
             h.update(key.encode() + array("d", res.signals[key]).tobytes())
         summary = {k: v for k, v in res.summary.items() if k not in TIMING_KEYS}
+        # a study's run (its signals not kept): the same summary, events and the columns it keeps
+        lean = simulate(load_scenario(name, preset=preset), signals=False)
+        same = ({k: v for k, v in lean.summary.items() if k not in TIMING_KEYS} == summary
+                and lean.events == res.events and lean.signals == {k: res.signals[k] for k in lean.signals}
+                and sorted(lean.signals) == ["t", "w_hat", "w_ref", "w_true"])
         out[f"{name}/{preset or 'default'}"] = {"summary": summary, "signals": h.hexdigest(),
-                                                "events": [e.kind for e in res.events]}
+                                                "events": [e.kind for e in res.events], "lean_same": same}
 json.dump(out, sys.stdout)
 """
 
@@ -79,12 +84,14 @@ def test_the_build_is_fresh_and_each_choice_loads_what_it_says():
 
 def test_every_scenario_runs_bit_for_bit_the_same_compiled_and_interpreted():
     """Each built-in scenario in full, default and paper settings: the same summary, the
-    same events, the same signals to the last bit (their sha256)."""
+    same events, the same signals to the last bit (their sha256). And on either path a run
+    that keeps only its summary's columns (a study's) has the same summary and events."""
     c, p = run_as("compiled", RUNS), run_as("python", RUNS)
     assert (c.pop("active"), p.pop("active")) == ("compiled", "python")
     assert list(c) == list(p) and len(c) == 12
     for key in c:
         assert c[key] == p[key], key
+        assert c[key]["lean_same"] is True, key
 
 
 def test_the_behaviour_digests_are_the_same_compiled_and_interpreted():
@@ -159,3 +166,10 @@ def test_the_written_out_constructors_take_every_field_in_order(where):
     assert sum(v is None for v in values) <= 1, type_names  # CoreOutput.event (an object) alone
     obj = cls(*values)
     assert [getattr(obj, f.name) for f in fields] == values
+    if name == "CoreOutput":
+        # the record, written out too: every record field, in RECORD's order, of its own type
+        from smofc_daemon.core.core import RECORD, record
+
+        got = record(obj)
+        want = tuple(getattr(obj, n) for n in RECORD)
+        assert got == want and [type(x) for x in got] == [type(x) for x in want]

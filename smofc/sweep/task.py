@@ -22,7 +22,7 @@ def run(spec: RunSpec) -> dict:
     from smofc.sim.lockstep import simulate
 
     t0 = time.perf_counter()
-    res = simulate(spec.scenario)
+    res = simulate(spec.scenario, signals=False)  # a row is its summary and events
     return {
         "digest": spec.digest,
         "summary": res.summary,

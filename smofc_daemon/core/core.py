@@ -16,7 +16,6 @@ reads a clock or a socket. All speeds inside are rad/s; rpm only at the edges.
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass, field, fields
 from typing import Any, Protocol
 
@@ -75,8 +74,16 @@ class CoreOutput:
 RECORD: tuple[str, ...] = tuple(f.name for f in fields(CoreOutput) if f.metadata.get("record"))
 #: the record's units by field
 RECORD_UNITS: dict[str, str] = {f.name: f.metadata["unit"] for f in fields(CoreOutput) if f.metadata.get("record")}
-#: ``record(out)``: the record's values of a CoreOutput, in RECORD order (one C call)
-record = operator.attrgetter(*RECORD)
+
+
+def record(out: CoreOutput) -> tuple[float, float, float, float, float, int, float, float, float, float, float, float,
+                                     float]:
+    """The record's values of ``out``, in RECORD order. Written out, not an attrgetter of
+    RECORD: the compiled core reads its fields in C, an attrgetter through Python's
+    attribute lookup, thirteen of them a tick (a field added to the record goes here too:
+    tests/test_compiled.py checks it)."""
+    return (out.w_ref, out.w_meas, out.w_hat, out.residual, out.threshold, out.mode, out.i_ref, out.i, out.V,
+            out.sigma_w, out.sigma_i, out.R, out.T_winding)
 
 
 class CoreInterface(Protocol):
@@ -154,6 +161,12 @@ class ControlCore:
         # fields in C, a dataclass's through Python's attribute lookup (the same doubles)
         self._R_model, self._Kb_model = cfg.model.R, cfg.model.Kb  #: ohm, V s/rad
         self._T_amb = cfg.thermal.T_amb  #: degC
+        #: the RLS freeze's residual filter coefficient per tick, and its fraction of the threshold
+        self._freeze_a = h / (cfg.rls.freeze_filter_s + h)
+        self._freeze_fraction = cfg.rls.freeze_fraction
+        self._commissioning_s = cfg.rls.commissioning_s  #: s
+        #: the part of a tick the command before the last one holds (its delay), of 1
+        self._delay_share = min(cfg.model.command_delay_s, h) / h
 
     def set_reference(self, reference: Reference) -> None:
         self.reference = reference
@@ -207,7 +220,7 @@ class ControlCore:
         for _ in range(periods - 1):
             w_hat = obs.update(i_meas, self.v_held, self.v_held)
         w_ref, dw_ref = self.reference.at(t)
-        commissioning = self.rls is not None and t < self.cfg.rls.commissioning_s
+        commissioning = self.rls is not None and t < self._commissioning_s
         if self._commissioning and not commissioning and self.rls is not None:
             self.rls.end_commissioning()
         self._commissioning = commissioning
@@ -256,17 +269,15 @@ class ControlCore:
                 self.rls.set_temperature_factor(th.factor)
         moved = False
         if self.rls is not None:
-            cfg = self.cfg
             # Freeze on the filtered residual: single noise peaks must not stop learning,
             # a growing fault must.
-            a = self.h / (cfg.rls.freeze_filter_s + self.h)
-            self.residual_filtered += a * (out.residual - self.residual_filtered)
+            self.residual_filtered += self._freeze_a * (out.residual - self.residual_filtered)
             # ... and while the detector sees any evidence of a fault (the CUSUM charging):
             # a slow fault learnt into R or Kb would both hide in the estimate and widen
             # the adaptive threshold through the model gap
             trusted = out.mode == SENSOR and (self._commissioning or (
-                self.residual_filtered < cfg.rls.freeze_fraction * out.threshold and not self.fdi.evidence))
-            d = min(cfg.model.command_delay_s, self.h) / self.h
+                self.residual_filtered < self._freeze_fraction * out.threshold and not self.fdi.evidence))
+            d = self._delay_share
             v_avg = d * self.v_before + (1.0 - d) * self.v_held
             moved = self.rls.update(out.i, v_avg, self._w_meas, trusted)
         if moved or th is not None:

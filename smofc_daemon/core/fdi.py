@@ -74,6 +74,7 @@ class ThresholdModel:
     def __init__(self, cfg: FdiConfig):
         self.cfg = cfg
         self.base = cfg.threshold_rpm
+        self._thr = cfg.threshold_rpm  # read once (compiled.py's docstring: fields in C, the same doubles)
 
     def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
@@ -85,7 +86,7 @@ class AbsoluteThreshold(ThresholdModel):
 
     def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
-        self.base = self.cfg.threshold_rpm
+        self.base = self._thr
         return self.base
 
 
@@ -94,10 +95,13 @@ class RelativeThreshold(ThresholdModel):
 
     KEYS: ClassVar[tuple[str, ...]] = ("threshold_percent", "threshold_floor_rpm")
 
+    def __init__(self, cfg: FdiConfig):
+        super().__init__(cfg)
+        self._floor, self._percent = cfg.threshold_floor_rpm, cfg.threshold_percent  # its keys, once
+
     def threshold(self, fd: FaultDetector, w_ref_rpm: float, h: float, s_obs: float, i_meas: float,
                   model_gap_rpm: float, rpm_per_a: float) -> float:
-        c = self.cfg
-        self.base = max(c.threshold_floor_rpm, c.threshold_percent / 100.0 * abs(w_ref_rpm))
+        self.base = max(self._floor, self._percent / 100.0 * abs(w_ref_rpm))
         return self.base
 
 

@@ -39,6 +39,8 @@ class ResistanceIdentifier:
         self.updates = 0
         self.lam = cfg.forgetting  #: the forgetting factor in force
         self._max_step: float | None = None  #: largest move a step, fraction of nominal (after commissioning)
+        # the keys a tick reads, once (compiled.py's docstring: fields in C, the same doubles)
+        self._min_current, self._identify_kb, self._bounds = cfg.min_current_a, cfg.identify_kb, cfg.bounds
 
     def end_commissioning(self) -> None:
         """From now on track with ``tracking_forgetting`` (a long memory), and let the
@@ -61,12 +63,12 @@ class ResistanceIdentifier:
         if i_prev is None or not trusted:
             return False
         i_mid = 0.5 * (i + i_prev)
-        if abs(i_mid) < self.cfg.min_current_a:
+        if abs(i_mid) < self._min_current:
             return False
         i_g = i_mid * self.g  # the regressor of R_amb
         y = v_held - self.L * (i - i_prev) / self.h
         lam = self.lam
-        if self.cfg.identify_kb:
+        if self._identify_kb:
             # 2x2 symmetric covariance as scalars: no allocation in the loop's update
             P = self.P
             p00, p01, p11 = P[0][0], P[0][1], P[1][1]
@@ -80,7 +82,7 @@ class ResistanceIdentifier:
             # Covariance windup: at constant speed and current only one direction of (R,
             # Kb) is excited and the forgetting inflates the other without bound; cap each
             # variance at the prior's (0.5 R0)^2, (0.5 Kb0)^2 (the R-only branch does the same).
-            cap = max(p00 / self._p00_max, p11 / self._p11_max, 1.0)
+            cap = max(max(p00 / self._p00_max, p11 / self._p11_max), 1.0)  # max(a, b, c): a generic call
             P[0][0], P[0][1], P[1][0], P[1][1] = p00 / cap, p01 / cap, p01 / cap, p11 / cap
         else:
             p = self.P[0][0]
@@ -89,7 +91,7 @@ class ResistanceIdentifier:
             k = p * i_g / denom
             self.Ra_ls += k * (y - self.Ra_ls * i_g)
             self.P[0][0] = min((p - k * i_g * p) / lam, (0.5 * self.R0) ** 2)
-        b = self.cfg.bounds
+        b = self._bounds
         self.Ra_ls = min(max(self.Ra_ls, self.R0 * (1 - b)), self.R0 * (1 + b))
         self.Kb_ls = min(max(self.Kb_ls, self.Kb0 * (1 - b)), self.Kb0 * (1 + b))
         self.follow()
