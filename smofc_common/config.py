@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -165,12 +166,19 @@ def _refuse_renamed(cls: type, name: str, key: str) -> None:
         raise RenamedKey(key, new)
 
 
+@functools.cache
+def _hints(cls: Any) -> dict[str, Any]:
+    """A config dataclass's field types (resolving them evaluates every annotation: a study
+    builds thousands of configurations of a handful of classes)."""
+    return typing.get_type_hints(cls)
+
+
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     """Build dataclass ``cls`` from ``data``, validating every key and value."""
     prepare = getattr(cls, "prepare", None)
     if prepare is not None:  # e.g. a preset filling the keys data leaves out
         data = prepare(data, prefix)
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for k in data:
         if k not in fields:
@@ -242,7 +250,7 @@ def override(obj: Any, dotted: str, raw: str) -> Any:
         near = difflib.get_close_matches(head, fields.keys(), n=1)
         hint = f"; did you mean '{near[0]}'?" if near else ""
         raise ConfigError(f"{dotted}: unknown key (allowed: {', '.join(fields)}){hint}")
-    hints = typing.get_type_hints(type(obj))
+    hints = _hints(obj.__class__)
     cur = getattr(obj, head)
     if rest:
         if not dataclasses.is_dataclass(cur):

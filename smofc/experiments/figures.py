@@ -28,8 +28,14 @@ def pyplot():
 
 
 def _switches(ax, events):
-    for e in events:
-        ax.axvline(e.t, color="tab:red" if e.kind == "detection" else "tab:green", lw=0.8, ls="--", alpha=0.7)
+    """The switching instants over the panel's height: detections red, the way back green.
+    One collection a colour, not a line an event (the intermittent run has hundreds: an
+    axvline each was a sixth of the paper experiment's time)."""
+    for ts, color in (([e.t for e in events if e.kind == "detection"], "tab:red"),
+                      ([e.t for e in events if e.kind != "detection"], "tab:green")):
+        if ts:
+            ax.vlines(ts, 0.0, 1.0, transform=ax.get_xaxis_transform(), colors=color, lw=0.8, linestyles="--",
+                      alpha=0.7)
 
 
 def _speed(ax, o, title, truth=True):

@@ -127,11 +127,13 @@ class Engine:
 
     # -- work -------------------------------------------------------------------------
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any], label: str, progress: bool = True,
-            skipped: int = 0) -> Iterator[tuple[int, Any]]:
+            skipped: int = 0, size: Callable[[Any], int] | None = None) -> Iterator[tuple[int, Any]]:
         """``(index, fn(item))`` as the runs finish (in any order). A generator: leaving
-        it early (an interruption) cancels what has not run."""
+        it early (an interruption) cancels what has not run. ``size(item)``: the runs an
+        item holds (a batch of them), what the progress bar counts (default 1 each)."""
         items = list(items)
-        bar = Progress(len(items), label, skipped=skipped) if progress else None
+        weigh = size or (lambda item: 1)
+        bar = Progress(sum(weigh(x) for x in items), label, skipped=skipped) if progress else None
         if self.serial:
             for i, item in enumerate(items):
                 try:
@@ -140,7 +142,7 @@ class Engine:
                     raise EngineError(f"{label}: run {i} raised {type(exc).__name__}: {exc}") from exc
                 yield i, result
                 if bar:
-                    bar.step()
+                    bar.step(weigh(item))
             return
         from distributed import as_completed
         from distributed.scheduler import KilledWorker
@@ -163,7 +165,7 @@ class Engine:
                 yield index[fut.key], result
                 fut.release()
                 if bar:
-                    bar.step()
+                    bar.step(weigh(items[index[fut.key]]))
         finally:
             pending = [f for f in futures if not f.done()]
             if pending and self.client is not None:
