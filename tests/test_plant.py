@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 
 import pytest
 
@@ -197,3 +198,19 @@ def test_a_long_advance_is_the_same_arithmetic_as_single_sub_steps():
     assert warm_a.state.temp == pytest.approx(warm_b.state.temp, abs=1e-4)
     assert warm_a.state.w == pytest.approx(warm_b.state.w, rel=1e-3)
     assert a.voltage_applied == pytest.approx(b.voltage_applied) and a.current_limited == b.current_limited
+
+
+def test_the_sensors_gaussian_draws_are_the_standard_librarys_bit_for_bit():
+    """hw/noise.py's Gauss makes random.Random.gauss's draws (the lockstep reports were
+    made with those): the same doubles for the same seed, mean and spread, including a
+    pair's second value pending in the generator when it takes over."""
+    from hw.noise import Gauss
+
+    for seed, pending in ((1, False), (7, True)):
+        ours, theirs = random.Random(seed), random.Random(seed)
+        if pending:
+            ours.gauss()
+            theirs.gauss()  # both hold the pair's second value now
+        g = Gauss(ours)
+        params = [(0.0, 0.005), (100.0, 2.0), (-3.0, 1e-9)] * 3334
+        assert [g.draw(mu, s) for mu, s in params] == [theirs.gauss(mu, s) for mu, s in params]
