@@ -4,6 +4,8 @@ IDs, and nothing misattributed between axes."""
 
 from __future__ import annotations
 
+import logging
+
 import pytest
 
 from smofc_common.config import ConfigError, from_dict
@@ -53,7 +55,8 @@ def test_each_axis_answers_every_sync_on_its_own_ids_and_nothing_crosses():
     assert not any(h.axes.other.errors.values())
 
 
-def test_an_abrupt_fault_on_node_2_switches_node_2_only_within_two_samples():
+def test_an_abrupt_fault_on_node_2_switches_node_2_only_within_two_samples(caplog):
+    caplog.set_level(logging.INFO, logger="smofc.daemon")
     h = three()
     h.run(1500)  # past the default's 3 s commissioning window (rls.commissioning_s)
     h.drives[2].offset_rpm = 200.0
@@ -65,6 +68,9 @@ def test_an_abrupt_fault_on_node_2_switches_node_2_only_within_two_samples():
     assert switched is not None and switched <= 2, switched  # the paper: within two samples
     assert h.by_node[1].core.mode == SENSOR and h.by_node[3].core.mode == SENSOR
     assert h.by_node[1].counters.detections == h.by_node[3].counters.detections == 0
+    # the log says which axis switched (three axes: each line names its own)
+    said = [r.getMessage() for r in caplog.records if " at tick " in r.getMessage()]
+    assert said and all(m.startswith("axis 2: detection at tick ") for m in said), said
 
 
 @pytest.mark.parametrize("together", [False, True])

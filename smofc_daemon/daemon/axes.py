@@ -31,6 +31,9 @@ class Axes:
     def __init__(self, nodes: list[ControllerNode], stop_together: bool):
         self.nodes = nodes
         self.stop_together = stop_together
+        if len(nodes) > 1:
+            for nd in nodes:
+                nd.name_axis()  # several: each line a node logs says which axis
         #: frame id -> the axis it is for
         self.route = {aid: nd for nd in nodes for aid in nd.codec.accept_ids if node_of(aid) == nd.node_id}
         #: frame ids every axis consumes (CTRL_COMMAND to all)

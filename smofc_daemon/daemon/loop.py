@@ -107,14 +107,12 @@ class Daemon:
 
     # ------------------------------------------------------------ reporting
     def _on_transition_of(self, nd: ControllerNode):
-        axis = f"axis {nd.node_id}: " if len(self.nodes) > 1 else ""
-
         def on_transition(old: int, state: int, reason: int) -> None:
             if state == SAFE_STOP:
-                log.warning("%sSAFE_STOP: %s (0 V, enable off); last ticks (k: wake us, read us, answers): %s",
-                            axis, REASONS[reason], self.flight_record())
+                nd.log.warning("SAFE_STOP: %s (0 V, enable off); last ticks (k: wake us, read us, answers): %s",
+                               REASONS[reason], self.flight_record())
             else:
-                log.info("%s%s -> %s", axis, STATE_NAMES[old], STATE_NAMES[state])
+                nd.log.info("%s -> %s", STATE_NAMES[old], STATE_NAMES[state])
             self.notifier.status(self.status_text())
 
         return on_transition

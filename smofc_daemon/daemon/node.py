@@ -68,10 +68,22 @@ class Counters:
     duplicate_answers: int = 0
 
 
+class AxisLog(logging.LoggerAdapter):
+    """The daemon's log with the axis named in front ("axis 2: ") once the loop carries
+    more than one (:meth:`ControllerNode.name_axis`); a single axis's lines are as they were."""
+
+    def __init__(self, logger: logging.Logger):
+        super().__init__(logger, {"prefix": ""})
+
+    def process(self, msg, kwargs):
+        return f"{self.extra['prefix']}{msg}", kwargs
+
+
 class Throttle:
     """At most one log line per ``interval`` s per key; counts what it held back."""
 
-    def __init__(self, interval: float = 5.0):
+    def __init__(self, interval: float = 5.0, logger: logging.Logger | logging.LoggerAdapter | None = None):
+        self.log = logger or log
         self.interval = interval
         self._next: dict[str, float] = {}
         self._held: dict[str, int] = {}
@@ -80,7 +92,7 @@ class Throttle:
         now = time.monotonic()  # only when a line may be logged, never what the loop does
         if now >= self._next.get(key, 0.0):
             held = self._held.pop(key, 0)
-            log.warning(msg + (f" (+{held} more)" if held else ""), *args)
+            self.log.warning(msg + (f" (+{held} more)" if held else ""), *args)
             self._next[key] = now + self.interval
         else:
             self._held[key] = self._held.get(key, 0) + 1
@@ -109,9 +121,11 @@ class ControllerNode:
         self.core = core_factory(cfg.core)
         self.counters = Counters()
         self.assembler = Assembler()
-        self.throttle = Throttle()
+        self.log = AxisLog(log)
+        self.throttle = Throttle(logger=self.log)
         self._clear_target: int | None = None  #: a CLEAR of this tick (its CTRL_COMMAND target)
-        self.supervisor = Supervisor(cfg.loop, self._transition, lambda restart: self._start_core(self._k, restart))
+        self.supervisor = Supervisor(cfg.loop, self._transition, lambda restart: self._start_core(self._k, restart),
+                                     logger=self.log)
         self._k_start = 0
         self._last_v = 0.0
         self._last_cmd_delay: float | None = None
@@ -285,7 +299,7 @@ class ControllerNode:
         """An operator CLEAR to a RUNNING loop: the feedback back to the sensor, if the
         residual allows it."""
         if self.core.mode != ESTIMATED:
-            log.info("clear: nothing to clear (RUNNING on the sensor)")
+            self.log.info("clear: nothing to clear (RUNNING on the sensor)")
             return
         ev, why = self.core.clear((k - self._k_start) * self.cfg.core.period_s)
         if ev is None:
@@ -293,7 +307,7 @@ class ControllerNode:
             self.throttle.warn("clear", "clear refused: the speed sensor is still faulty (%s)", why)
             return
         self.event = EV_READMISSION
-        log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
+        self.log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
 
     def _on_speed_ref(self, done, k: int) -> None:
         header, params = done
@@ -315,7 +329,7 @@ class ControllerNode:
         self._pending_ref = Reference(dataclasses.replace(rc, start_s=0.0))
         if self.state == RUNNING:
             self.core.set_reference(Reference(rc))
-        log.info("reference: %s %s", profile, dict(zip(names, params)))
+        self.log.info("reference: %s %s", profile, dict(zip(names, params)))
 
     # ------------------------------------------------------------------ tick
     def end(self, k: int, now_ns: int, bus_lost: bool = False) -> Frame:
@@ -370,7 +384,7 @@ class ControllerNode:
                 if e.kind == "detection":
                     c.detections += 1
                 self.event = EV_DETECTION if e.kind == "detection" else EV_READMISSION
-                log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
+                self.log.info("%s at tick %d, t = %.3f s: %s", e.kind, e.tick, e.t, e.reason)
         self.out = out
         enable = self.state == RUNNING
         # a tick without its samples (before missing_limit stops the loop): the core says
@@ -458,6 +472,10 @@ class ControllerNode:
         return [cmd, cmd, (codec.ids["CTRL_HEARTBEAT"], codec.pack(
             "CTRL_HEARTBEAT", state=SAFE_STOP, mode=MODE_SAFE_STOP, overruns=overruns & 0xFFFF,
             missed_samples=self.counters.missed_samples & 0xFFFF, reason=R_SHUTDOWN, latched=1))]
+
+    def name_axis(self) -> None:
+        """Name this axis in every line it logs (a loop of several axes: "axis 2: ...")."""
+        self.log.extra["prefix"] = f"axis {self.node_id}: "
 
     def stats(self, bus=None) -> dict:
         """Everything counted (``--stats-json``): counters, frames by kind, supervision."""

@@ -138,8 +138,9 @@ class Supervisor:
     just before RUNNING is entered (the node starts its core there)."""
 
     def __init__(self, loop_cfg, on_transition: Callable[[int, int, int], None],
-                 on_start: Callable[[bool], None]):
+                 on_start: Callable[[bool], None], logger: logging.Logger | logging.LoggerAdapter | None = None):
         self.cfg = loop_cfg
+        self.log = logger or log  #: where its lines go (a node's names its axis)
         self._on_transition = on_transition
         self._on_start = on_start
         self.phase = "INIT"
@@ -205,7 +206,7 @@ class Supervisor:
                 if p is None or abs(uptime_s - (p[0] + (now_ns - p[1]) / 1e9)) > UPTIME_SLACK_S:
                     return False
                 self.reanchored += 1
-                log.info("drive heartbeat: two in a row follow each other, not the one taken before: taken "
+                self.log.info("drive heartbeat: two in a row follow each other, not the one taken before: taken "
                          "(uptime %.2f s)", uptime_s)
         self._hb_pending = None
         self._drive_uptime = uptime_s
@@ -352,7 +353,7 @@ class Supervisor:
             self._drive_cleared_ns = self._now_ns
         self.fired[CLEAR_RULE.on] = self.fired.get(CLEAR_RULE.on, 0) + 1
         self._go(CLEARED, self.reason)
-        log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.start_ticks)
+        self.log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.start_ticks)
         return "accepted"
 
     # --------------------------------------------------------------- moves
@@ -384,8 +385,8 @@ class Supervisor:
             if restart:
                 if automatic:
                     self._t_auto_recovered_ns = self._now_ns
-                log.info("%s: RUNNING again after SAFE_STOP (%s)", "recovered by itself" if automatic else "cleared",
-                         REASONS[old_reason])
+                self.log.info("%s: RUNNING again after SAFE_STOP (%s)",
+                              "recovered by itself" if automatic else "cleared", REASONS[old_reason])
         elif rule.target in (STOP, LATCHED):
             self._stop(reason)
         else:
@@ -405,7 +406,7 @@ class Supervisor:
         elif why:
             target = LATCHED
             if why != "auto_recover off":
-                log.warning("SAFE_STOP (%s) holds until an operator CLEAR: %s", REASONS[reason], why)
+                self.log.warning("SAFE_STOP (%s) holds until an operator CLEAR: %s", REASONS[reason], why)
         else:
             target = RECOVERING
         self._go(target, reason)
