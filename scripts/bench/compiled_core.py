@@ -4,8 +4,9 @@ Each path runs in a process of its own (SMOFC_CORE=python, SMOFC_CORE=compiled; 
 build is scripts/build_core.py's):
 
 - ``sim``: the lockstep simulator's real-time factor on one core, median of ``--repeat``
-  runs of each scenario (the default configuration: fault-free and the reversal profile),
-  and the CPU of one tick split into its parts, timed call by call over the fault-free
+  runs of each scenario (the default configuration: fault-free and the reversal profile;
+  with every signal, as `smofc sim` runs, and keeping only the summary's, as a study's
+  runs do), and the CPU of one tick split into its parts, timed call by call over the fault-free
   run: the drive's sample (plant behind its sensors and fault stage), the control core
   (step and update), the plant (its sub-steps to the next sample) and the loop's own
   bookkeeping. The split's clock reads (~0.1 us each) are in it.
@@ -50,10 +51,10 @@ def child(repeat: int) -> dict:
     from smofc_daemon.core.core import ControlCore, record
 
     out: dict = {"active": compiled.active(), "scenarios": {}}
-    for name in SCENARIOS:
+    for name, signals in [(n, True) for n in SCENARIOS] + [(f"{n}, summary only", False) for n in SCENARIOS]:
         factors = []
         for _ in range(repeat):
-            s = simulate(load_scenario(name)).summary
+            s = simulate(load_scenario(name.split(",")[0]), signals=signals).summary
             factors.append(s["sim_seconds"] / s["wall_seconds"])
         out["scenarios"][name] = {"realtime_factor_median": round(statistics.median(factors), 1),
                                   "realtime_factor_max": round(max(factors), 1)}
@@ -124,7 +125,7 @@ def main() -> int:
     py, cc = res["python"], res["compiled"]
     res["ratios_compiled_over_python"] = {
         **{f"realtime_factor_{s}": round(cc["scenarios"][s]["realtime_factor_median"]
-                                         / py["scenarios"][s]["realtime_factor_median"], 2) for s in SCENARIOS},
+                                         / py["scenarios"][s]["realtime_factor_median"], 2) for s in cc["scenarios"]},
         **{f"cpu_{k}": round(py["us_per_tick"][k] / cc["us_per_tick"][k], 2) for k in py["us_per_tick"]},
     }
     if a.experiments:

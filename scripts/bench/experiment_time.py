@@ -1,8 +1,7 @@
 """How long `smofc experiment paper` takes, and how well it uses the cores (JSON).
 
-the whole command under 2 minutes on this 2-core machine. Runs it once with all
-cores and once with one (`--workers 1`, the same work serially) and reports wall and CPU
-seconds and the speed-up.
+Runs it once with all cores and once with one (`--workers 1`, the same work serially)
+and reports wall and CPU seconds and the speed-up.
 
 Usage: python scripts/bench/experiment_time.py [--out DIR] [--skip-serial]
 """

@@ -28,14 +28,12 @@ def pyplot():
 
 
 def _switches(ax, events):
-    """The switching instants over the panel's height: detections red, the way back green.
-    One collection a colour, not a line an event (the intermittent run has hundreds: an
-    axvline each was a sixth of the paper experiment's time)."""
-    for ts, color in (([e.t for e in events if e.kind == "detection"], "tab:red"),
-                      ([e.t for e in events if e.kind != "detection"], "tab:green")):
-        if ts:
-            ax.vlines(ts, 0.0, 1.0, transform=ax.get_xaxis_transform(), colors=color, lw=0.8, linestyles="--",
-                      alpha=0.7)
+    """The switching instants over the panel's height: detections red, the way back green,
+    drawn in the events' order. One collection, not a line an event (the intermittent and
+    4 rpm runs have hundreds: an axvline each was a sixth of the paper experiment's time)."""
+    if events:
+        ax.vlines([e.t for e in events], 0.0, 1.0, transform=ax.get_xaxis_transform(), lw=0.8, linestyles="--",
+                  alpha=0.7, colors=["tab:red" if e.kind == "detection" else "tab:green" for e in events])
 
 
 def _speed(ax, o, title, truth=True):
