@@ -41,7 +41,10 @@ guest_part() {
   local grc=0
   bash scripts/install-service.sh venv || grc=$?
   # shellcheck disable=SC2046,SC2086 # one word per module
-  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -q -p no:cacheprovider --durations=20 -m "$marks" \
+  # -v: each test named as it starts (guest.log, live in the run's directory, then says
+  # which one a stuck guest was in); a test past 600 s dumps every thread's stack
+  bash scripts/vm/run.sh --systemd .venv/bin/python -m pytest -v -p no:cacheprovider --durations=20 \
+    -o faulthandler_timeout=600 -m "$marks" \
     $(grep -l "mark\.systemd" tests/test_*.py) $modules || grc=$?
   return $grc
 }

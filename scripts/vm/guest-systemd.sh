@@ -46,8 +46,12 @@ fi
 export SMOFC_GUEST=1 SMOFC_GUEST_SYSTEMD=1 PYTHONDONTWRITEBYTECODE=1 SMOFC_VM_OUT=$keep
 mkdir -p "$SMOFC_VM_OUT"
 cd "$(cd "$HERE/../.." && pwd)"
-rc=0
-bash -c "$cmd" || rc=$?
+# the command's output also into the run's directory as it comes (guest.log): a guest
+# stopped by run.sh's time limit never reaches the console's dump below, and that file
+# then says which test it was in
+rc_file=/run/smofc-vm.rc
+{ rc=0; bash -c "$cmd" || rc=$?; echo "$rc" > "$rc_file"; } 2>&1 | tee -a "$SMOFC_VM_OUT/guest.log"
+rc=$(cat "$rc_file" 2>/dev/null || echo 1)
 if [ "$rc" != 0 ]; then
   echo "== journal of the smofc units =="
   journalctl --no-pager -o short-monotonic -u smofc-drive.service -u smofc.service | tail -n 80

@@ -72,6 +72,10 @@ fi
 if [ ! -f "$out/rc" ]; then
   echo "scripts/vm/run.sh: the guest ended without the command's exit code after $(( $(date +%s) - t0 )) s; console:" >&2
   tail -n 40 "$out/console.log" >&2
+  if [ -s "$out/guest.log" ]; then  # --systemd: the command's output as far as it came
+    echo "scripts/vm/run.sh: the command's output so far ($out/guest.log):" >&2
+    tail -n 80 "$out/guest.log" >&2
+  fi
   exit 3
 fi
 rc=$(cat "$out/rc")

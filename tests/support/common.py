@@ -38,9 +38,10 @@ def vcan0_up() -> bool:
 
 
 #: a test longer than this fails, naming itself (a hang must not hold CI until its limit);
-#: the longest test here takes ~95 s (tests/test_identify.py), the guest's ~120 s natively
-#: x 17-25
-TEST_TIMEOUT_S = 3000.0 if GUEST else 300.0
+#: the longest test here takes ~95 s (tests/test_identify.py); in the guest the whole run
+#: of its 22 tests takes ~480 s, and a stuck one must fail inside the guest's own limit
+#: (scripts/vm/run.sh, SMOFC_VM_TIMEOUT 1500 s) for the rest to run and report
+TEST_TIMEOUT_S = 900.0 if GUEST else 300.0
 
 
 def require_vcan0() -> str:
