@@ -34,6 +34,11 @@ class DriveSection:
                                             "due within this long", min=0, max=100000)
     # so that a controller sharing this CPU reads the answers before our bookkeeping runs
     yield_after_answers: bool = param(True, doc="sched_yield() right after the SYNC's answers")
+    # the command in flight must still find the plant before its bus time; each step is a
+    # wake-up: where commands take milliseconds to come (an emulated guest), a step a
+    # fraction of the period keeps the drives from taking the CPUs with wake-ups
+    idle_step_us: float = param(1000.0, "us", "awaiting the cycle's command, integrate the plant this far behind "
+                                              "now, waking this often", gt=0, max=100000)
 
 
 @dataclass

@@ -60,9 +60,6 @@ F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CM
     "injection refused", "plant state non-finite", "command out of range")
 
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
-#: how far behind now idle integration stays while the cycle's command is awaited (it is
-#: in flight: it must still find the plant before its bus time), s
-IDLE_LAG_S = 0.001
 #: longest sleep of the shell (the SYNC itself wakes it), s
 MAX_SLEEP_S = 0.05
 
@@ -105,6 +102,10 @@ class DriveNode:
         self._trip_logged = False
         self.sync_clock = SyncClock()
         self._presync = cfg.drive.presync_us * 1e-6
+        #: how far behind now idle integration stays while the cycle's command is awaited (it
+        #: is in flight: it must still find the plant before its bus time), and how often it
+        #: wakes meanwhile, s
+        self._idle_step = cfg.drive.idle_step_us * 1e-6
         #: the latched sample for the next SYNC: (instant, [(id, payload with counter 0 as
         #: int, counter's bit position, length)], sample flags) or None
         self._latch: tuple | None = None
@@ -150,14 +151,14 @@ class DriveNode:
     def advance_idle(self, now: float) -> None:
         """Integrate while waiting for frames, so that a SYNC finds little left to do; the
         voltage is held until the next command anyway, this changes only when the work
-        is done. Waiting for the cycle's command, stay ``IDLE_LAG_S`` behind now (the
+        is done. Waiting for the cycle's command, stay ``idle_step_us`` behind now (the
         command may be on the bus, not yet read: it must find the plant before its bus
         time); with it in, follow now; from ``presync_us`` before the next SYNC is due,
         integrate up to that instant and latch the sample. Never past a watchdog expiry."""
         self.finish_sync()
         expiry = self._expiry()
         cmd_in = self.command_in
-        target = now if cmd_in else now - IDLE_LAG_S
+        target = now if cmd_in else now - self._idle_step
         if expiry is not None and target > expiry:
             target = expiry
         if target - self.plant.state.t >= self.plant.h:
@@ -172,14 +173,14 @@ class DriveNode:
     def next_deadline(self) -> float:
         """The next time the shell must wake without a frame: heartbeat, watchdog
         expiry, the latch before the next SYNC, or (awaiting the cycle's command) the
-        lagging integration's next millisecond."""
+        lagging integration's next step (idle_step_us)."""
         self.finish_sync()
         t = self.next_heartbeat
         expiry = self._expiry()
         if expiry is not None:
             t = min(t, expiry)
         if not self.command_in:
-            return min(t, self.plant.state.t + IDLE_LAG_S + 0.001)
+            return min(t, self.plant.state.t + self._idle_step + self._idle_step)
         if self._latch is None:
             t_latch = self.sync_clock.next_sync()
             if t_latch is not None:

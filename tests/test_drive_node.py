@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -219,14 +220,21 @@ def test_a_sync_off_the_grid_is_counted_and_a_late_one_sampled_at_its_arrival():
     assert node.last_sample_t == pytest.approx(0.2061, abs=5e-5)
 
 
-def test_look_ahead_waits_for_the_cycles_command_and_stops_at_the_watchdog():
-    node = DriveNode(DriveConfig())
+@pytest.mark.parametrize("idle_step_us", [1000.0, 5000.0])
+def test_look_ahead_waits_for_the_cycles_command_and_stops_at_the_watchdog(idle_step_us):
+    cfg = DriveConfig()
+    cfg = dataclasses.replace(cfg, drive=dataclasses.replace(cfg.drive, idle_step_us=idle_step_us))
+    node = DriveNode(cfg)
+    step = idle_step_us * 1e-6
     for k in range(50):
         cycle(node, k, k * 0.002, 3.0)
-    # SYNC 50 answered, its command not yet in: the plant stays IDLE_LAG_S behind now
+    # SYNC 50 answered, its command not yet in: the plant stays idle_step_us behind now, and
+    # the drive wakes again a step after that (the default 1 ms; the guest's 5 ms)
     node.handle(C.encode("SYNC", counter=50), 0.1)
-    node.advance_idle(0.1019)
-    assert node.plant.state.t <= 0.1019 - 0.001 + 1e-9
+    now = 0.1 + 1.9 * step
+    node.advance_idle(now)
+    assert now - step - node.plant.h - 1e-9 <= node.plant.state.t <= now - step + 1e-9  # within a sub-step
+    assert node.next_deadline() == pytest.approx(min(node.plant.state.t + 2 * step, node.next_heartbeat))
     # no command for cmd_timeout_s: the look-ahead never integrates the old voltage past
     # the expiry (the watchdog cuts at its own time, exactly)
     t_last = 49 * 0.002 + 3e-4

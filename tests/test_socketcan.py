@@ -16,11 +16,14 @@ native default, stopped the loop); the drive and the daemon run under
 SCHED_FIFO at the shipped units' priorities (70, 80), since a tool starting beside the
 loop otherwise takes the guest's CPU from it for over 100 ms (measured: `smofc status`
 stopped the loop on missing samples); the
-plant's sub-step is 1 ms, not 50 us, and the drive latches its sample 5 ms before the
-SYNC, not 2 (measured side by side in one guest, scripts/bench/guest_period.py: 1
-overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms, the drive at 0.46 of a CPU, against
-10 overruns, 10.8 ms and 0.71 at 200 us and 2 ms; the guest's Python runs 17-25x
-slower than here, from day to day). The speed bounds there are drawn in exact time at
+plant's sub-step is 1 ms, not 50 us, waiting for the cycle's command (5-20 ms to come there)
+the drive integrates 5 ms behind now and wakes that often, not every millisecond (three
+drives under SCHED_FIFO waking every millisecond took both guest CPUs: twice in this day's
+CI runs every drive of the three-axis test stalled for over 1.5 s and tripped its watchdog),
+and the drive latches its sample 5 ms before the SYNC, not 2 (measured side by side in one
+guest, scripts/bench/guest_period.py: 1 overrun in 1,500 ticks, SYNC -> answers p99 7.0 ms,
+the drive at 0.46 of a CPU, against 10 overruns, 10.8 ms and 0.71 at 200 us and 2 ms; the
+guest's Python runs 17-25x slower than here, from day to day). The speed bounds there are drawn in exact time at
 that period and sub-step (at the bounds below). On a kernel with vcan0
 the shipped configs run unchanged at 2 ms with the local-bus tests' bounds. The loop's
 timing claims are those of the native benchmarks; these tests are about function.

@@ -50,7 +50,8 @@ def _scaled(role: str) -> dict:
     t = GUEST_TIMING[role]
     if role == "drive":
         return deep_merge(t, {"drive": {"cmd_timeout_s": t["drive"]["cmd_timeout_s"] * SCALE,
-                                        "presync_us": t["drive"]["presync_us"] * SCALE, "send_truth": False}})
+                                        "presync_us": t["drive"]["presync_us"] * SCALE,
+                                        "idle_step_us": t["drive"]["idle_step_us"] * SCALE, "send_truth": False}})
     lp = t["loop"]
     return deep_merge(t, {"core": {"period_s": t["core"]["period_s"] * SCALE, "fdi": STALL_FDI},
                           # room for the guest's stalls (module docstring): 50 samples, 2.5 s

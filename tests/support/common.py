@@ -75,7 +75,13 @@ class Procs:
                 p.wait(timeout)
             except subprocess.TimeoutExpired:
                 os.kill(p.pid, signal.SIGKILL)
-                p.wait()
+                try:
+                    p.wait(KILL_WAIT_S)
+                except subprocess.TimeoutExpired:
+                    # not even SIGKILL ends it: stuck in the kernel (seen once in the guest:
+                    # a drive that outlived its test and hung the rest); say so, do not hang
+                    raise AssertionError(f"pid {p.pid} ({' '.join(map(str, p.args))[:120]}) survived SIGKILL "
+                                         f"for {KILL_WAIT_S:g} s: {_proc_state(p.pid)}") from None
         return p.returncode
 
     def stop_all(self) -> None:
@@ -91,6 +97,23 @@ class Procs:
                     os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+#: how long a SIGKILLed process may take to be gone (a big Python process's teardown in
+#: the emulated guest: ~1 s)
+KILL_WAIT_S = 30.0
+
+
+def _proc_state(pid: int) -> str:
+    """A process's state and kernel wait channel, from /proc (why it does not die)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+        with open(f"/proc/{pid}/wchan") as f:
+            wchan = f.read().strip()
+        return f"state {state}, waiting in {wchan or '-'}"
+    except OSError as exc:
+        return f"its /proc entry unreadable ({exc})"
 
 
 def _alive(pid: int) -> bool:

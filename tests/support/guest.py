@@ -15,7 +15,7 @@ from tests.support.common import GUEST
 GUEST_FDI = {"cusum_drift_rpm": 5.0, "fast_drift_rpm": 20.0}
 #: the guest's period and what scales with it (module docstring); none natively
 GUEST_TIMING = {
-    "drive": {"drive": {"cmd_timeout_s": 0.6, "presync_us": 5000}, "realtime": {"priority": 70},
+    "drive": {"drive": {"cmd_timeout_s": 0.6, "presync_us": 5000, "idle_step_us": 5000}, "realtime": {"priority": 70},
               "plant": {"substep_us": 1000}},
     "daemon": {"core": {"period_s": 0.02, "fdi": GUEST_FDI}, "loop": {"collect_window_s": 0.012, "missing_limit": 25,
                                                   "drive_heartbeat_timeout_s": 2.0},
