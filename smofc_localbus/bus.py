@@ -83,11 +83,6 @@ _SNDBUF = 1 << 20
 _STAT_S = 0.01
 _FOLLOWUP_S = 0.02
 _RESCAN_S = 2.0
-#: the link read last is tried first for at most _HOT_READS records within _HOT_S of
-#: that read: a frame's partner sent right after it (the second answer of a pair), not
-#: the next tick's first frame, which an idle link makes an EAGAIN and an exception
-_HOT_READS = 16
-_HOT_S = 0.0003
 _SEND_FLAGS = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
@@ -213,9 +208,6 @@ class LocalBus(BusABC):
         self._routes: dict[tuple[int, bool], tuple[list, int]] = {}
         self._flt_path = self._dir / f"{self._name}.flt"
         self._rx: collections.deque[Frame] = collections.deque()
-        self._hot: socket.socket | None = None  #: the link read last, when it was the only one ready
-        self._hot_left = 0
-        self._hot_until = 0.0
         self._rx_filter = compile_filters(can_filters)
         self._dir_mtime = -1
         self._dir_fd = os.open(self._dir, os.O_RDONLY | os.O_DIRECTORY)
@@ -559,8 +551,6 @@ class LocalBus(BusABC):
 
     def _close_incoming(self, fd: int) -> None:
         conn = self._incoming.pop(fd, None)
-        if conn is self._hot:
-            self._hot = None
         if conn is not None:
             try:
                 self._epoll.unregister(fd)
@@ -594,15 +584,6 @@ class LocalBus(BusABC):
         nothing read."""
         lfd = self._listener.fileno()
         rx = self._rx
-        hot = self._hot
-        if hot is not None and self._hot_left > 0 and time.monotonic() < self._hot_until:
-            self._hot_left -= 1
-            # The link we read last, alone: its next record is likely there already (the
-            # second answer of a pair); one recv, no wait, no epoll call.
-            wire = _recv_record(hot)
-            if wire and self._take(wire):
-                return True
-            self._hot = None  # empty (or closed: epoll reports that below)
         if deadline == 0.0:
             try:
                 events = self._epoll.poll(0)
@@ -618,11 +599,7 @@ class LocalBus(BusABC):
             if conn is not None:
                 wire = _recv_record(conn)
                 if wire:
-                    if self._take(wire):
-                        # at most _HOT_READS in a row from one link: a flood on it must
-                        # not keep the others waiting
-                        self._hot, self._hot_left = conn, _HOT_READS
-                        self._hot_until = time.monotonic() + _HOT_S
+                    self._take(wire)
                 elif wire is not None or ev & (select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR):
                     self._close_incoming(fd)
         elif events:
