@@ -34,6 +34,7 @@ released only by CLEAR.
 from __future__ import annotations
 
 import logging
+from typing import Any
 from dataclasses import dataclass
 
 import can
@@ -58,6 +59,9 @@ DISABLED, ENABLED, WATCHDOG, ESTOP, FAULT = enum_codes("DRIVE_HEARTBEAT", "state
 F_CURRENT_LIMIT, F_VOLTAGE_SAT, F_BAD_FRAME, F_INJECT_REFUSED, F_NONFINITE, F_CMD_RANGE = flag_masks(
     "DRIVE_HEARTBEAT", "error_flags", "current limit active", "voltage saturated", "bad frame seen",
     "injection refused", "plant state non-finite", "command out of range")
+
+#: an answer frame before its counter is put in: (id, payload as an int, the counter's bit, length)
+AnswerFrame = tuple[int, int, int, int]
 
 CONSUMED = {"SYNC", "VOLTAGE_CMD", "FAULT_INJECT", "CTRL_COMMAND"}
 #: longest sleep of the shell (the SYNC itself wakes it), s
@@ -108,8 +112,9 @@ class DriveNode:
         self._idle_step = cfg.drive.idle_step_us * 1e-6
         #: the latched sample for the next SYNC: (instant, [(id, payload with counter 0 as
         #: int, counter's bit position, length)], sample flags) or None
-        self._latch: tuple | None = None
-        self._sync_pending: tuple | None = None  #: a SYNC answered, its bookkeeping not yet done
+        self._latch: tuple[float, list[AnswerFrame], int] | None = None
+        #: a SYNC answered from the latch, its bookkeeping not yet done: (counter, bus time, the latch)
+        self._sync_pending: tuple[int, float, tuple[float, list[AnswerFrame], int]] | None = None
         self.last_sample_t: float | None = None  #: plant time of the last sample sent, s
         ids = self.codec.ids
         self._id_sync, self._id_cmd = ids["SYNC"], ids["VOLTAGE_CMD"]
@@ -220,7 +225,7 @@ class DriveNode:
             self._on_ctrl_command(v, now)
         return []
 
-    def _sample_frames(self, counter: int) -> tuple[list[tuple[int, int, int, int]], int]:
+    def _sample_frames(self, counter: int) -> tuple[list[AnswerFrame], int]:
         """Sample the sensors at the plant's present: the answer frames (payload as an
         int, to take the counter later) and the heartbeat flags the sample raises."""
         sm = self.io.sample()
@@ -281,7 +286,7 @@ class DriveNode:
         self._flags_since_hb |= sflags
         self.sync_clock.observe(counter, now)
 
-    def _on_command(self, v: dict, now: float) -> None:
+    def _on_command(self, v: dict[str, Any], now: float) -> None:
         if int(v["enable"]) and self._cmd_counter is not None and int(v["counter"]) == self._cmd_counter \
                 == self.sync_counter:
             # One SYNC, one command: a second one with the cycle's counter is a second
@@ -315,7 +320,7 @@ class DriveNode:
         else:
             self.state, self.v_cmd = DISABLED, 0.0
 
-    def _on_inject(self, v: dict, now: float) -> None:
+    def _on_inject(self, v: dict[str, Any], now: float) -> None:
         done = self.assembler.feed(v)
         if done is None:
             return
@@ -339,7 +344,7 @@ class DriveNode:
         self.faults.schedule(spec)
         log.info("fault %s %s scheduled at t = %.3f s", spec.kind, spec.params, spec.start)
 
-    def _on_ctrl_command(self, v: dict, now: float) -> None:
+    def _on_ctrl_command(self, v: dict[str, Any], now: float) -> None:
         if int(v["target"]) not in (0, 2):  # ALL or DRIVE
             return
         cmd = self._cmd_kind.get(int(v["command"]))
@@ -406,7 +411,7 @@ class DriveNode:
                                           duplicate_cmd=self.counters.duplicate_cmd & m16)),
         ]
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Everything counted, for ``--stats-json`` (tests and the soak read it)."""
         self.finish_sync()
         from dataclasses import asdict

@@ -5,6 +5,10 @@ Two parts, each a sha256 (JSON on stdout):
 - ``node``: the ControllerNode in exact time (tests/support/node_harness.py), 3,000 ticks
   with auto_recover off and on: missing samples, a sensor offset, the drive's own ESTOP,
   a lost bus, CLEARs and ESTOPs. Everything the node sent, its transitions and its stats.
+- ``drive``: the DriveNode in exact time, 1,500 cycles: SYNCs with jitter, latched and
+  at bus time, commands (stale, duplicate, enable off), a watchdog trip and its
+  acknowledgement, ESTOP and CLEAR, an injected fault, malformed frames, heartbeats.
+  Every frame it sent, its state each cycle and its stats.
 - ``sim``: ``smofc sim`` on 8 scenario/part combinations (the paper preset, the threshold
   detector with the relative and the absolute threshold, a latched policy...): each run's
   signals.csv and summary.json without its wall-time lines.
@@ -66,6 +70,52 @@ def node_digest() -> str:
     return h.hexdigest()
 
 
+def drive_digest() -> str:
+    import random
+
+    from hw.config import DriveConfig
+    from hw.drive import DriveNode
+    from smofc_protocol.protocol import Codec, multiframe
+
+    c = Codec()
+    node = DriveNode(DriveConfig())
+    rnd = random.Random(7)
+    h = hashlib.sha256()
+
+    def feed(frame, t: float) -> None:
+        out = node.handle_frame(frame.arbitration_id, bytes(frame.data), 0, t)
+        node.finish_sync()
+        h.update(repr((round(t, 9), out)).encode())
+
+    for k in range(1500):
+        t = k * 0.002 + rnd.uniform(0.0, 3e-4)  # the master's wake-up jitter
+        node.advance_idle(t - 2e-4)
+        feed(c.encode("SYNC", counter=k & 0xFFFF), t)
+        if not 700 <= k < 720:  # a silent controller: the watchdog trips
+            enable = 0 if k in (720, 900) else 1
+            feed(c.encode("VOLTAGE_CMD", voltage=6.0 * ((k // 150) % 3 - 1), counter=k & 0xFFFF, enable=enable),
+                 t + 3e-4)
+        if k % 97 == 5:
+            feed(c.encode("VOLTAGE_CMD", voltage=1.0, counter=(k - 1) & 0xFFFF, enable=1), t + 4e-4)  # stale
+        if k % 131 == 7:
+            feed(c.encode("VOLTAGE_CMD", voltage=2.0, counter=k & 0xFFFF, enable=1), t + 5e-4)  # a duplicate
+        if k == 400:
+            for f in multiframe(c, "FAULT_INJECT", 3, {"kind": 1, "delay": 0.05}, []):
+                feed(f, t + 6e-4)
+        if k == 1000:
+            feed(c.encode("CTRL_COMMAND", command=2, target=2), t + 6e-4)  # ESTOP
+        if k == 1100:
+            feed(c.encode("CTRL_COMMAND", command=1, target=0), t + 6e-4)  # CLEAR
+        if k % 211 == 3:
+            node.handle_frame(c.ids["SYNC"], b"\x01", 0, t + 7e-4)  # a SYNC of the wrong length
+            node.handle_frame(0x7F3, bytes(8), 0, t + 7e-4)  # an id of nobody's
+            node.handle_frame(c.ids["VOLTAGE_CMD"], bytes(8), 1, t + 7e-4)  # an extended frame
+        node.advance_idle(t + 1.2e-3)
+        h.update(repr((node.state, node.poll(t + 1.5e-3), node.next_deadline())).encode())
+    h.update(repr(node.stats()).encode())
+    return h.hexdigest()
+
+
 def sim_digest() -> str:
     h = hashlib.sha256()
     with tempfile.TemporaryDirectory() as tmp:
@@ -81,4 +131,4 @@ def sim_digest() -> str:
 
 
 if __name__ == "__main__":
-    print(json.dumps({"node": node_digest(), "sim": sim_digest()}))
+    print(json.dumps({"node": node_digest(), "drive": drive_digest(), "sim": sim_digest()}))

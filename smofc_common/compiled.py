@@ -1,7 +1,8 @@
 """The compiled core: which implementation of the core and the plant a process runs.
 
 The control core (``smofc_daemon.core``), the drive's plant side (``hw.plant``,
-``hw.noise``, ``hw.sensors``, ``hw.faults``, ``hw.drive_io``), the units and the
+``hw.noise``, ``hw.sensors``, ``hw.faults``, ``hw.drive_io``), the drive node's logic
+(``hw.drive``, ``hw.sync_clock``), the units and the
 simulator's loop and summary (``smofc.sim.steps``, ``smofc.sim.summary``): :data:`MODULES`,
 one source, this tree's Python. ``scripts/build_core.py`` compiles those modules with
 mypyc into ``build/compiled/`` and records the sha256 of every source it compiled
@@ -41,8 +42,8 @@ BUILD_DIR = ROOT / "build" / "compiled"
 MODULES = (
     "smofc_common.units", "smofc_daemon.core.core", "smofc_daemon.core.observer", "smofc_daemon.core.fdi",
     "smofc_daemon.core.controllers", "smofc_daemon.core.reference", "smofc_daemon.core.rls",
-    "smofc_daemon.core.thermal", "hw.noise", "hw.plant", "hw.sensors", "hw.faults", "hw.drive_io", "smofc.sim.steps",
-    "smofc.sim.summary",
+    "smofc_daemon.core.thermal", "hw.noise", "hw.plant", "hw.sensors", "hw.faults", "hw.drive_io", "hw.sync_clock",
+    "hw.drive", "smofc.sim.steps", "smofc.sim.summary",
 )
 #: the shared library's name (mypyc's group): it sits in BUILD_DIR / "group"
 GROUP = "smofc_compiled"
