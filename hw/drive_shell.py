@@ -12,12 +12,13 @@ import gc
 import logging
 import os
 import time
+from typing import Any
 
 import can
 
 from hw.config import DriveConfig
 from hw.drive import MAX_SLEEP_S, DriveNode
-from smofc_common.frameio import FrameIO
+from smofc_common.frameio import Frame, FrameIO
 from smofc_common.sdnotify import Notifier
 from smofc_common.timing import LoopTiming
 from smofc_protocol.protocol import bus_counters
@@ -49,7 +50,7 @@ class DriveShell:
         self._wd_every = wd / 2e6 if wd else 0.0  # half of WatchdogSec, s
         self._next_wd = 0.0
         self._t0 = time.monotonic()  # run() starts the clock again
-        self._pending = None  #: a frame read by the last look before judging the watchdog
+        self._pending: Frame | None = None  #: a frame read by the last look before judging the watchdog
 
     def now(self) -> float:
         """Drive time: s since the shell started (CLOCK_MONOTONIC)."""
@@ -166,7 +167,7 @@ class DriveShell:
         log.info("drive stopped at 0 V; SYNC read latency %s, answer time %s", self.latency.read.summary(),
                  self.latency.exec.summary())
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Everything counted (``--stats-json``): the node's, the transport's, the timing."""
         return {**self.node.stats(), "bus": {**bus_counters(self.bus), **self.io.counters()},
                 "timing": {"sync_read": self.latency.read.summary(), "sync_to_answers": self.latency.exec.summary(),

@@ -22,7 +22,7 @@ For a remote frame ``flags >> 8`` is the length it asks for.
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import errno
 import time
@@ -111,11 +111,15 @@ class FrameIO:
         self.health = BusHealth()
         #: the SocketCAN raw path, when the bus is one (its link state and drops)
         self.socketcan: SocketcanFrames | None = None
-        self.native = native and hasattr(bus, "send_frame") and hasattr(bus, "recv_frame")
+        # the local bus hands out its links (`raw`, compiled with the core) for the hot path:
+        # their methods are called directly, not through the bus's forwarding ones
+        raw = getattr(bus, "raw", None)
+        path: Any = raw if raw is not None and hasattr(raw, "recv_frame") else bus
+        self.native = native and hasattr(path, "send_frame") and hasattr(path, "recv_frame")
         if self.native:
-            self.send = bus.send_frame  # type: ignore[attr-defined]
-            self._recv = bus.recv_frame  # type: ignore[attr-defined]
-            self.send_many = getattr(bus, "send_frames", self._send_each)
+            self.send = path.send_frame
+            self._recv = path.recv_frame
+            self.send_many = getattr(path, "send_frames", self._send_each)
         elif native and is_socketcan(bus):
             self.native = True
             self.socketcan = sc = SocketcanFrames(bus, rcvbuf)
@@ -130,9 +134,8 @@ class FrameIO:
         self._last_key = (False, False, False, False)
         #: the transport's own upkeep at a moment the loop chooses (localbus: membership);
         #: nothing for a bus without it
-        self.maintain = getattr(bus, "maintain", None) if self.native else None
-        if self.maintain is None:
-            self.maintain = _nothing
+        upkeep = getattr(path, "maintain", None) if self.native else None
+        self.maintain: Callable[[], None] = upkeep if upkeep is not None else _nothing
 
     def recv(self, timeout: float | None) -> Frame | None:
         """The next frame that is not an error frame (those go to :attr:`health`), within
