@@ -16,8 +16,9 @@ stack also SAFE_STOPs, the longest WAIT_DRIVE and the state transitions; then th
 stack / bare-Python floor (the mean of its two runs, which bracket the stack's in time;
 each run's ratio and C's are listed too) and the loop's targets against the floor.
 
-``--neighbour bursty|busy --procs N`` runs ``noisy_neighbour.py`` for the whole run, so
-the floor and the stack see the same neighbour.
+``--neighbour bursty|busy|idle-spin --procs N`` runs ``noisy_neighbour.py`` for the whole run,
+so the floor and the stack see the same neighbour (``idle-spin --procs 2``: the CPUs never
+halt, what the idle wake-ups cost both).
 
 Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 60] [--c-seconds 20]
            [--period-us 2000] [--neighbour bursty --procs 1] [--axes 1,2,4,8] [--out FILE.json]
@@ -406,7 +407,7 @@ def main() -> int:
     ap.add_argument("--c-seconds", type=float, default=20.0, help="each C run (a reference)")
     ap.add_argument("--period-us", type=int, default=2000)
     ap.add_argument("--window-us", type=int, default=None, help="collect window (default: the stack's, 0.6 period)")
-    ap.add_argument("--neighbour", choices=["none", "bursty", "busy"], default="none")
+    ap.add_argument("--neighbour", choices=["none", "bursty", "busy", "idle-spin"], default="none")
     ap.add_argument("--procs", type=int, default=1)
     ap.add_argument("--no-c", action="store_true", help="skip the C floor")
     ap.add_argument("--stack-only", action="store_true", help="only the stack (a quick look; no ratios)")
