@@ -91,7 +91,9 @@ class CoreInterface(Protocol):
     ask of a core, and all they ask: ControlCore, and the commissioning's sequence behind
     the same node (identify/experiments.py), implement it."""
 
-    reference: Reference | None  #: the speed reference in use (a restart rejoins it)
+    @property
+    def reference(self) -> Reference | None:
+        """The speed reference in use (a restart rejoins it)."""
 
     def step(self, t: float, w_meas: float, i_meas: float, command_delay: float | None = None,
              periods: int = 1) -> CoreOutput:
@@ -306,10 +308,11 @@ class ControlCore:
             self.rls.set_temperature_factor(self.thermal.factor)
         self._apply_electrical()
 
-    def take_winding(self, old: "ControlCore", t: float) -> None:
+    def take_winding(self, old: CoreInterface, t: float) -> None:
         """A restart at ``t`` (s) after ``old`` stopped: the winding keeps its heat, less
-        what it lost at 0 V since old's last step."""
-        if self.thermal is not None and old.thermal is not None:
+        what it lost at 0 V since old's last step (a core of another kind has no winding
+        model to take it from)."""
+        if self.thermal is not None and isinstance(old, ControlCore) and old.thermal is not None:
             self.thermal.T = old.thermal.T
             self.thermal.cool(t - old.t_last)
             self._set_temperature()

@@ -19,6 +19,8 @@ cause. ESTOP goes to all (a broadcast CTRL_COMMAND); CLEAR to one node or all.
 
 from __future__ import annotations
 
+from typing import Any
+
 from smofc_protocol.addressing import node_of
 from smofc_protocol.protocol import Codec
 from smofc_daemon.daemon.node import ControllerNode, Frame
@@ -87,7 +89,7 @@ class Axes:
     def after(self, k: int, command_delay: float) -> list[Frame]:
         return [f for nd in self.nodes for f in nd.after(k, command_delay)]
 
-    def periodic(self, now_ns: int, timing) -> list[Frame]:
+    def periodic(self, now_ns: int, timing: Any) -> list[Frame]:
         return [f for nd in self.nodes for f in nd.periodic(now_ns, timing)]
 
     @property

@@ -30,11 +30,11 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 from smofc_protocol.protocol import Assembler, Codec, bus_counters, cycle_time_s
 from smofc_common.units import RAD_S_PER_RPM
-from smofc_daemon.core.core import ControlCore, CoreOutput
+from smofc_daemon.core.core import ControlCore, CoreInterface, CoreOutput
 from smofc_daemon.core.fdi import ESTIMATED, MODE_NAMES, SAFE_STOP as MODE_SAFE_STOP
 from smofc_daemon.core.reference import PROFILE_PARAMS, Reference, Rejoin, reference_from_params
 from smofc_daemon.daemon.config import DaemonConfig
@@ -68,27 +68,29 @@ class Counters:
     duplicate_answers: int = 0
 
 
-class AxisLog(logging.LoggerAdapter):
+class AxisLog(logging.LoggerAdapter):  # type: ignore[type-arg]  # generic only in the stubs
     """The daemon's log with the axis named in front ("axis 2: ") once the loop carries
     more than one (:meth:`ControllerNode.name_axis`); a single axis's lines are as they were."""
 
     def __init__(self, logger: logging.Logger):
-        super().__init__(logger, {"prefix": ""})
+        super().__init__(logger, {})
+        self.prefix = ""
 
-    def process(self, msg, kwargs):
-        return f"{self.extra['prefix']}{msg}", kwargs
+    def process(self, msg: Any, kwargs: Any) -> tuple[Any, Any]:
+        return f"{self.prefix}{msg}", kwargs
 
 
 class Throttle:
     """At most one log line per ``interval`` s per key; counts what it held back."""
 
-    def __init__(self, interval: float = 5.0, logger: logging.Logger | logging.LoggerAdapter | None = None):
+    def __init__(self, interval: float = 5.0,
+                 logger: logging.Logger | logging.LoggerAdapter | None = None):  # type: ignore[type-arg]
         self.log = logger or log
         self.interval = interval
         self._next: dict[str, float] = {}
         self._held: dict[str, int] = {}
 
-    def warn(self, key: str, msg: str, *args) -> None:
+    def warn(self, key: str, msg: str, *args: Any) -> None:
         now = time.monotonic()  # only when a line may be logged, never what the loop does
         if now >= self._next.get(key, 0.0):
             held = self._held.pop(key, 0)
@@ -103,7 +105,7 @@ class ControllerNode:
 
     def __init__(self, cfg: DaemonConfig, codec: Codec | None = None,
                  on_transition: Callable[[int, int, int], None] | None = None,
-                 core_factory: Callable[..., ControlCore] = ControlCore, node: int = 1):
+                 core_factory: Callable[..., CoreInterface] = ControlCore, node: int = 1):
         self.cfg = cfg
         #: builds what runs each tick from cfg.core: the control core, or another step
         #: function with its interface (smofc_daemon.identify's experiments)
@@ -118,7 +120,8 @@ class ControllerNode:
         #: called as on_transition(old state, new state, reason) (the shell logs, notifies)
         self.on_transition = on_transition
         self.period_ns = int(round(cfg.core.period_s * 1e9))
-        self.core = core_factory(cfg.core)
+        #: typed by its interface: commissioning runs its experiments here (identify/experiments.py)
+        self.core: CoreInterface = core_factory(cfg.core)
         self.counters = Counters()
         self.assembler = Assembler()
         self.log = AxisLog(log)
@@ -137,8 +140,8 @@ class ControllerNode:
         self.last_counter = 0  #: the counter of the last SYNC
         self._next_hb_ns = 0
         #: this tick: the samples in (values), the core's output, what the loop measured
-        self._enc: dict | None = None
-        self._cur: dict | None = None
+        self._enc: dict[str, Any] | None = None
+        self._cur: dict[str, Any] | None = None
         self.out: CoreOutput | None = None
         self.w_meas_rpm = NAN
         self.i_meas = NAN
@@ -222,7 +225,9 @@ class ControllerNode:
         self._k_last_sample = None
         if restart:
             t = (k - self._k_start) * self.cfg.core.period_s
-            self.core.set_reference(Rejoin(old.reference, w, t, self.cfg.loop.restart_ramp_s))
+            ref = old.reference
+            if ref is not None:  # a sequence without one (commissioning's) has nothing to rejoin
+                self.core.set_reference(Rejoin(ref, w, t, self.cfg.loop.restart_ramp_s))
             if old is not None:
                 self.core.take_winding(old, t)  # the copper stays warm through a stop
         else:
@@ -254,7 +259,7 @@ class ControllerNode:
             self.handle(d[0], d[1], now_ns)
         return self._enc is not None and self._cur is not None
 
-    def _sample(self, enc: bool, v: dict) -> bool:
+    def _sample(self, enc: bool, v: dict[str, Any]) -> bool:
         """A decoded DRIVE_ENCODER (``enc``) or DRIVE_CURRENT: this tick's sample if its
         counter is this tick's SYNC's, else stale. True once both samples are in."""
         if v["counter"] == self.last_counter:
@@ -271,7 +276,7 @@ class ControllerNode:
             self.counters.stale_frames += 1
         return self._enc is not None and self._cur is not None
 
-    def handle(self, name: str, v: dict, now_ns: int) -> None:
+    def handle(self, name: str, v: dict[str, Any], now_ns: int) -> None:
         """A decoded frame that is not one of this tick's samples."""
         if name in ("DRIVE_ENCODER", "DRIVE_CURRENT"):
             self._sample(name == "DRIVE_ENCODER", v)
@@ -309,7 +314,7 @@ class ControllerNode:
         self.event = EV_READMISSION
         self.log.info("clear accepted: feedback back to the sensor at tick %d (residual %.2f rpm)", k, ev.residual_rpm)
 
-    def _on_speed_ref(self, done, k: int) -> None:
+    def _on_speed_ref(self, done: tuple[dict[str, Any], list[float]], k: int) -> None:
         header, params = done
         if not self.cfg.security.accept_remote_reference:
             self.counters.refused_commands += 1
@@ -340,14 +345,15 @@ class ControllerNode:
         enc, cur = self._enc, self._cur
         have = enc is not None and cur is not None
         implausible = False
-        if have and (abs(enc["speed_meas"]) > lp.max_speed_rpm or abs(cur["current"]) > lp.max_current_a):
+        if enc is not None and cur is not None and (abs(enc["speed_meas"]) > lp.max_speed_rpm
+                                                    or abs(cur["current"]) > lp.max_current_a):
             # beyond what this motor or the ADC can produce: a broken frame source, not a
             # speed; not used, counted, and like a missing sample it leads to SAFE_STOP
             c.implausible_samples += 1
             implausible = True
             have = False
-        self.w_meas_rpm = enc["speed_meas"] if have else NAN
-        self.i_meas = cur["current"] if have else NAN
+        self.w_meas_rpm = enc["speed_meas"] if have and enc is not None else NAN
+        self.i_meas = cur["current"] if have and cur is not None else NAN
         if not have:
             c.missed_samples += 1
         clear = self.supervisor.tick(k, now_ns, have, implausible, bus_lost, self._clear_target, self.peer_stopped)
@@ -439,7 +445,7 @@ class ControllerNode:
                                                       rls_r=r_hat if r_hat is not None else 0.0))]
 
     # ------------------------------------------------------------ periodic
-    def periodic(self, now_ns: int, timing) -> list[Frame]:
+    def periodic(self, now_ns: int, timing: Any) -> list[Frame]:
         """CTRL_HEARTBEAT, CTRL_TIMING, CTRL_DIAG every HEARTBEAT_PERIOD_NS (``timing``: the shell's
         smofc_common.timing.LoopTiming)."""
         if now_ns < self._next_hb_ns:
@@ -475,9 +481,9 @@ class ControllerNode:
 
     def name_axis(self) -> None:
         """Name this axis in every line it logs (a loop of several axes: "axis 2: ...")."""
-        self.log.extra["prefix"] = f"axis {self.node_id}: "
+        self.log.prefix = f"axis {self.node_id}: "
 
-    def stats(self, bus=None) -> dict:
+    def stats(self, bus: Any = None) -> dict[str, Any]:
         """Everything counted (``--stats-json``): counters, frames by kind, supervision."""
         wait = self.supervisor.wait_drive_s()
         return {"node": self.node_id, "counters": dataclasses.asdict(self.counters), **self.codec.counts(),
