@@ -59,9 +59,8 @@ from can import BusABC, Message
 
 from smofc_common.frameio import F_BRS as _F_BRS, F_ERR as _F_ERR, F_ESI as _F_ESI, F_EXT as _F_EXT
 from smofc_common.frameio import F_FD as _F_FD, F_OWN as _F_OWN, F_RTR as _F_RTR, Frame, message_flags
-from smofc_localbus.links import WIRE_HEADER, Links, compile_filters, matches
+from smofc_localbus.links import MAX_DATA, WIRE_HEADER, Links, compile_filters, matches
 
-_MAX_DATA = 64
 _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_.-]{1,48}$")
 
 __all__ = ["WIRE_HEADER", "LocalBus", "compile_filters", "default_bus_dir", "matches"]
@@ -146,7 +145,7 @@ class LocalBus(BusABC):
     # --------------------------------------------------------- python-can API
     def send(self, msg: Message, timeout: float | None = None) -> None:
         data = bytes(msg.data or b"")
-        if len(data) > (_MAX_DATA if (msg.is_fd and self._fd_allowed) else 8):
+        if len(data) > (MAX_DATA if (msg.is_fd and self._fd_allowed) else 8):
             raise can.CanOperationError(f"localbus: {len(data)} data bytes do not fit a frame")
         if msg.is_fd and not self._fd_allowed:
             raise can.CanOperationError("localbus: CAN FD frame on a bus opened without fd=True")

@@ -33,11 +33,12 @@ Peer = tuple[str, socket.socket]
 
 #: Wire header: send time (CLOCK_REALTIME, s), arbitration id, flags, data length.
 WIRE_HEADER: Final = struct.Struct("<dIBB")
-_HDR: Final = 14
-_MAX_DATA: Final = 64
+_HDR: Final = 14  #: WIRE_HEADER.size, as a C constant of the compiled module (checked below)
+#: data bytes a frame may carry (CAN FD's 64; classic frames 8)
+MAX_DATA: Final = 64
 #: frames a sender may put in one record (send_frames)
 _MAX_BATCH: Final = 8
-_RECV_SIZE: Final = _MAX_BATCH * (_HDR + _MAX_DATA) + 1
+_RECV_SIZE: Final = _MAX_BATCH * (_HDR + MAX_DATA) + 1
 _SNDBUF: Final = 1 << 20
 #: Membership (who is on the channel, their filters) is the channel directory. A sender
 #: looks at the directory's mtime (fstat of an open descriptor: no path walk) at most every
@@ -50,6 +51,8 @@ _FOLLOWUP_S: Final = 0.02
 _RESCAN_S: Final = 2.0
 _SEND_FLAGS: Final = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 _HANGUP: Final = select.EPOLLHUP | select.EPOLLRDHUP | select.EPOLLERR
+if WIRE_HEADER.size != _HDR:
+    raise ImportError(f"localbus: wire header is {WIRE_HEADER.size} bytes, _HDR says {_HDR}")
 
 
 def compile_filters(filters: Any) -> Compiled:
@@ -383,7 +386,7 @@ class Links:
         if n < _HDR:
             return None
         ts, arb, flags, dlc = WIRE_HEADER.unpack_from(wire)
-        if not flags & _F_RTR and n == _HDR + dlc and dlc <= _MAX_DATA:
+        if not flags & _F_RTR and n == _HDR + dlc and dlc <= MAX_DATA:
             return [(ts, arb, flags, wire[_HDR:])]  # one frame: the usual record
         out = []
         off = 0
@@ -397,7 +400,7 @@ class Links:
                 off += _HDR
                 continue
             end = off + _HDR + dlc
-            if dlc > _MAX_DATA or end > n:
+            if dlc > MAX_DATA or end > n:
                 return None
             out.append((ts, arb, flags, wire[off + _HDR:end]))
             off = end
