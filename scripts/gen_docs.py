@@ -6,7 +6,8 @@ Usage: python scripts/gen_docs.py [--check]
   config dataclasses' ``param`` metadata (default, unit, allowed values, doc);
 - docs/reference/cli.md: every ``smofc`` command's ``--help``, from its argparse parser;
 - docs/reference/protocol.md: the frame table, from smofc_protocol/imdu_template.dbc (and
-  smofc_protocol/imdu.dbc, the DBC of nodes 1..8, rendered from it);
+  smofc_protocol/imdu.dbc, the DBC of nodes 1..8, rendered from it; smofc_protocol/layouts.py,
+  every message's encode and decode, rendered from it to be compiled with the core);
 - docs/guide/drive.md: the fault table, from hw/faults.py FAULT_KINDS.
 
 Each goes between its markers in the page. With ``--check``, writes nothing and exits 1
@@ -33,6 +34,7 @@ os.environ["COLUMNS"] = "100"
 
 from hw.faults import FAULT_CODES, FAULT_KINDS  # noqa: E402
 from smofc_protocol.addressing import BROADCAST, DBC_PATH, NODE_OR_ALL, addressing, render_dbc  # noqa: E402
+from smofc_protocol.frame_layout import RENDERED, render_module  # noqa: E402
 from smofc_protocol.protocol import load_dbc  # noqa: E402
 
 
@@ -247,6 +249,12 @@ def main() -> int:
         stale.append("../" + str(DBC_PATH.relative_to(ROOT)))
         if not check:
             DBC_PATH.write_text(dbc)
+    # the DBC's encode and decode as one module, compiled with the core
+    mod, rendered = render_module(load_dbc()), ROOT / RENDERED
+    if rendered.read_text() != mod:
+        stale.append("../" + RENDERED)
+        if not check:
+            rendered.write_text(mod)
     if check and stale:
         print("generated documentation is stale (python scripts/gen_docs.py rewrites it): "
               + ", ".join(f"docs/{p}" for p in stale), file=sys.stderr)

@@ -4,7 +4,7 @@ The control core (``smofc_daemon.core``), the drive's plant side (``hw.plant``,
 ``hw.noise``, ``hw.sensors``, ``hw.faults``, ``hw.drive_io``), the drive node's logic
 (``hw.drive``, ``hw.sync_clock``, ``hw.drive_shell``), the daemon's controller nodes
 (``smofc_daemon.daemon.node``, ``.axes``), the real-time frame path (``smofc_common.frameio``,
-``smofc_localbus.links``), the units and the
+``smofc_localbus.links``), the DBC's encoders and decoders (``smofc_protocol.layouts``), the units and the
 simulator's loop and summary (``smofc.sim.steps``, ``smofc.sim.summary``): :data:`MODULES`,
 one source, this tree's Python. ``scripts/build_core.py`` compiles those modules with
 mypyc into ``build/compiled/`` and records the sha256 of every source it compiled
@@ -46,8 +46,7 @@ MODULES = (
     "smofc_daemon.core.controllers", "smofc_daemon.core.reference", "smofc_daemon.core.rls",
     "smofc_daemon.core.thermal", "hw.noise", "hw.plant", "hw.sensors", "hw.faults", "hw.drive_io", "hw.sync_clock",
     "hw.drive", "hw.drive_shell", "smofc_common.frameio", "smofc_localbus.links", "smofc_daemon.daemon.node",
-    "smofc_daemon.daemon.axes", "smofc.sim.steps",
-    "smofc.sim.summary",
+    "smofc_daemon.daemon.axes", "smofc_protocol.layouts", "smofc.sim.steps", "smofc.sim.summary",
 )
 #: the shared library's name (mypyc's group): it sits in BUILD_DIR / "group"
 GROUP = "smofc_compiled"

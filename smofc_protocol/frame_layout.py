@@ -27,15 +27,16 @@ and the caller keeps cantools for it.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Final
 
 from cantools.database.can import Database, Message, Signal
 
-_F32 = struct.Struct("<f")
-_F64 = struct.Struct("<d")
+_F32: Final = struct.Struct("<f")
+_F64: Final = struct.Struct("<d")
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,24 @@ def _signal_layout(s: Signal) -> SignalLayout | None:
 
 
 def compile_message(m: Message) -> MessageLayout | None:
-    """Compile a cantools message, or ``None`` if it uses what we do not compile."""
+    """Compile a cantools message, or ``None`` if it uses what we do not compile. The pair
+    comes from :mod:`smofc_protocol.layouts` (rendered from the DBC, compiled with the core)
+    when that holds this very source, else the source is run here."""
+    sigs_t = _signals(m)
+    if sigs_t is None:
+        return None
+    src = generate(m.name, m.length, sigs_t)
+    fns = _rendered(m.name, src)
+    if fns is None:
+        # one namespace, as a module's: the functions find the constants the source defines
+        ns: dict[str, Any] = dict(_ENV)
+        exec(compile(src, f"<frame layout {m.name}>", "exec"), ns)  # noqa: S102 - our own generated code
+        fns = ns[f"encode_{m.name}"], ns[f"decode_{m.name}"]
+    return MessageLayout(m.name, m.frame_id, m.length, sigs_t, fns[0], fns[1], src)
+
+
+def _signals(m: Message) -> tuple[SignalLayout, ...] | None:
+    """The layouts of ``m``'s signals, or ``None`` if it uses what we do not compile."""
     if m.is_multiplexed() or m.is_container:
         return None
     sigs = []
@@ -97,59 +115,78 @@ def compile_message(m: Message) -> MessageLayout | None:
         if lay is None:
             return None
         sigs.append(lay)
-    sigs_t = tuple(sigs)
-    src, env = _generate(m.name, m.length, sigs_t)
-    ns: dict[str, Any] = {}
-    exec(compile(src, f"<frame layout {m.name}>", "exec"), env, ns)  # noqa: S102 - our own generated code
-    return MessageLayout(m.name, m.frame_id, m.length, sigs_t, ns["encode"], ns["decode"], src)
+    return tuple(sigs)
 
 
-def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[str, dict[str, Any]]:
-    """Source of encode() and decode() for one message, and the names it needs."""
-    env: dict[str, Any] = {"_isfinite": math.isfinite, "_f32": _F32, "_f64": _F64, "_round": round}
-    enc = [f"def encode({', '.join(s.name for s in sigs)}):", "    x = 0"]
+#: what the generated source refers to beyond builtins (smofc_protocol.layouts imports the same)
+_ENV: dict[str, Any] = {"Any": Any, "Final": Final, "isfinite": math.isfinite, "_F32": _F32, "_F64": _F64}
+
+
+def _rendered(name: str, src: str) -> tuple[Callable[..., bytes], Callable[[bytes], Any]] | None:
+    """The pair of ``name`` from :mod:`smofc_protocol.layouts` if it was rendered from ``src``
+    (its sha256 recorded there), else ``None``: a DBC edited since the render still decodes
+    by its own layout, only not compiled (``scripts/gen_docs.py`` renders it again)."""
+    from smofc_protocol import layouts
+
+    if layouts.DIGESTS.get(name) != hashlib.sha256(src.encode()).hexdigest():
+        return None
+    return getattr(layouts, f"encode_{name}"), getattr(layouts, f"decode_{name}")
+
+
+def generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> str:
+    """Source of ``encode_<name>()`` and ``decode_<name>()`` for one message (and the
+    module-level constants they use), typed for mypyc."""
+    consts: list[str] = []
+    # every value a float (an int is taken as one): mypyc then works on doubles, not objects
+    params = [f"{s.name}: float" for s in sigs]
+    head = f"def encode_{name}({', '.join(params)}) -> bytes:"
+    if len(head) > 110:
+        head = f"def encode_{name}(\n" + "".join(f"    {p},\n" for p in params) + ") -> bytes:"
+    enc = [head, "    x = 0"]
     for s in sigs:
         v, mask = s.name, (1 << s.length) - 1
-        enc.append(f"    if not _isfinite({v}):")
+        enc.append(f"    if not isfinite({v}):")
         enc.append(f"        raise ValueError('{name}.{v}: ' + repr({v}) + ' is not finite')")
         if s.minimum is not None:
-            enc.append(f"    if {v} < {s.minimum!r}:")
-            enc.append(f"        {v} = {s.minimum!r}")
+            enc.append(f"    if {v} < {float(s.minimum)!r}:")
+            enc.append(f"        {v} = {float(s.minimum)!r}")
         if s.maximum is not None:
-            enc.append(f"    if {v} > {s.maximum!r}:")
-            enc.append(f"        {v} = {s.maximum!r}")
+            enc.append(f"    if {v} > {float(s.maximum)!r}:")
+            enc.append(f"        {v} = {float(s.maximum)!r}")
+        r = f"r_{v}"
         if s.is_float:
-            f = "_f32" if s.length == 32 else "_f64"
+            f = "_F32" if s.length == 32 else "_F64"
             enc.append(f"    x |= int.from_bytes({f}.pack(({v} - {s.offset!r}) / {s.scale!r}), 'little') << {s.start}")
             continue
         if s.integer:
-            enc.append(f"    r = _round({v})")
+            enc.append(f"    {r}: int = round({v})")
         elif isinstance(s.scale, int) and isinstance(s.offset, int):
             # cantools' LinearIntegerConversion: exact when the division is exact
-            enc.append(f"    q, rem = divmod({v} - {s.offset}, {s.scale})")
-            enc.append(f"    r = _round(q if rem == 0 else ({v} - {s.offset}) / {s.scale})")
+            enc.append(f"    q_{v}, rem_{v} = divmod({v} - {s.offset}, {s.scale})")
+            enc.append(f"    {r}: int = round(q_{v} if rem_{v} == 0 else ({v} - {s.offset}) / {s.scale})")
         else:
-            enc.append(f"    r = _round(({v} - {s.offset!r}) / {s.scale!r})")
+            enc.append(f"    {r}: int = round(({v} - {s.offset!r}) / {s.scale!r})")
         lo, hi = _raw_bounds(s)
         if not (s.minimum is not None and s.maximum is not None
                 and lo <= _to_raw(s, s.minimum) and _to_raw(s, s.maximum) <= hi):
             # a range that does not fit the bits (not in this DBC): the raw value saturates too
-            enc.append(f"    if r < {lo}:")
-            enc.append(f"        r = {lo}")
-            enc.append(f"    elif r > {hi}:")
-            enc.append(f"        r = {hi}")
-        enc.append(f"    x |= (r & {mask:#x}) << {s.start}")
+            enc.append(f"    if {r} < {lo}:")
+            enc.append(f"        {r} = {lo}")
+            enc.append(f"    elif {r} > {hi}:")
+            enc.append(f"        {r} = {hi}")
+        enc.append(f"    x |= ({r} & {mask:#x}) << {s.start}")
     enc.append(f"    return x.to_bytes({length}, 'little')")
 
     # decode: raw values out of place; choices first, then finiteness and ranges, in the
     # order smofc_protocol.protocol.Codec has always counted them (a frame wrong in two ways counts once)
-    dec = ["def decode(data):", f"    if len(data) != {length}:", "        return 'bad_length'",
-           "    x = int.from_bytes(data, 'little')"]
+    dec = [f"def decode_{name}(data: bytes) -> dict[str, Any] | str:", f"    if len(data) != {length}:",
+           "        return 'bad_length'", "    x = int.from_bytes(data, 'little')"]
+    val = []
     for n, s in enumerate(sigs):
         r, mask = f"r{n}", (1 << s.length) - 1
         if s.is_float:
-            f, nb = ("_f32", 4) if s.length == 32 else ("_f64", 8)
-            dec.append(f"    {r} = {f}.unpack(((x >> {s.start}) & {mask:#x}).to_bytes({nb}, 'little'))[0]")
+            f, nb = ("_F32", 4) if s.length == 32 else ("_F64", 8)
+            dec.append(f"    {r}: float = {f}.unpack(((x >> {s.start}) & {mask:#x}).to_bytes({nb}, 'little'))[0]")
             continue
         dec.append(f"    {r} = (x >> {s.start}) & {mask:#x}")
         if s.signed:
@@ -157,16 +194,19 @@ def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[s
             dec.append(f"        {r} -= {1 << s.length:#x}")
     for n, s in enumerate(sigs):
         if s.choices is not None:
-            env[f"_choices{n}"] = s.choices
-            dec.append(f"    if r{n} not in _choices{n}:")
+            c = f"_CHOICES_{name}_{n}"
+            consts.append(f"{c}: Final = frozenset({{{', '.join(str(k) for k in sorted(s.choices))}}})")
+            dec.append(f"    if r{n} not in {c}:")
             dec.append("        return 'unknown_kind'")
     for n, s in enumerate(sigs):
         r = f"r{n}"
         if s.is_float:
-            dec.append(f"    if not _isfinite({r}):")
+            dec.append(f"    if not isfinite({r}):")
             dec.append("        return 'bad_value'")
         if not s.integer and not (s.is_float and s.scale == 1 and s.offset == 0):
-            dec.append(f"    {r} = {r} * {s.scale!r} + {s.offset!r}")
+            dec.append(f"    v{n} = {r} * {s.scale!r} + {s.offset!r}")
+            r = f"v{n}"
+        val.append(r)
         # Half an LSB of slack, as smofc_protocol.protocol.Codec: the DBC's limits are the scaled end
         # points. A check the bits alone cannot fail is left out.
         lo, hi = _raw_bounds(s)
@@ -180,8 +220,12 @@ def _generate(name: str, length: int, sigs: tuple[SignalLayout, ...]) -> tuple[s
             if s.is_float or hi * s.scale + s.offset > bound:
                 dec.append(f"    if {r} > {bound!r}:")
                 dec.append("        return 'bad_value'")
-    dec.append("    return {" + ", ".join(f"'{s.name}': r{n}" for n, s in enumerate(sigs)) + "}")
-    return "\n".join(enc + [""] + dec) + "\n", env
+    items = [f"'{s.name}': {val[n]}" for n, s in enumerate(sigs)]
+    ret = "    return {" + ", ".join(items) + "}"
+    if len(ret) > 118:
+        ret = "    return {\n" + "".join(f"        {i},\n" for i in items) + "    }"
+    dec.append(ret)
+    return "\n".join(consts + (["", ""] if consts else []) + enc + ["", ""] + dec) + "\n"
 
 
 def _raw_bounds(s: SignalLayout) -> tuple[int, int]:
@@ -203,3 +247,30 @@ def compile_database(db: Database) -> dict[str, MessageLayout]:
         if lay is not None:
             out[m.name] = lay
     return out
+
+
+#: the rendered module (scripts/gen_docs.py writes it, the suite checks it is current)
+RENDERED = "smofc_protocol/layouts.py"
+
+
+def render_module(db: Database) -> str:
+    """The text of :data:`RENDERED`: the source :func:`generate` gives for every message of
+    ``db`` that compiles, and the sha256 of each, so that the core's build compiles the
+    DBC's layouts with it and :func:`compile_message` knows they are current."""
+    parts, digests = [], []
+    for m in sorted(db.messages, key=lambda m: m.name):
+        sigs = _signals(m)
+        if sigs is None:
+            continue
+        src = generate(m.name, m.length, sigs)
+        parts.append(src)
+        digests.append(f"    {m.name!r}: {hashlib.sha256(src.encode()).hexdigest()!r},")
+    head = (
+        '"""The encode and decode of every message of the DBC without multiplexing: rendered from\n'
+        "smofc_protocol/imdu_template.dbc by smofc_protocol.frame_layout (``python scripts/gen_docs.py``);\n"
+        "do not edit. It is compiled with the core; ``Codec`` takes a message's pair from here only\n"
+        'when DIGESTS holds the sha256 of the source the DBC gives for it now."""\n\n'
+        "import struct\nfrom math import isfinite\nfrom typing import Any, Final\n\n"
+        '_F32: Final = struct.Struct("<f")\n_F64: Final = struct.Struct("<d")\n'
+    )
+    return head + "".join("\n\n" + p for p in parts) + "\n\nDIGESTS: Final = {\n" + "\n".join(digests) + "\n}\n"

@@ -1,19 +1,25 @@
-"""The layouts compiled from the DBC agree with cantools bit for bit (smofc_protocol/frame_layout.py)."""
+"""The layouts compiled from the DBC agree with cantools bit for bit (smofc_protocol/frame_layout.py),
+and the ones the codec runs are the rendered module's (smofc_protocol/layouts.py, compiled with the core)."""
 
 from __future__ import annotations
 
+import hashlib
 import math
+import random
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from smofc_protocol import frame_layout, layouts
 from smofc_protocol.frame_layout import compile_message
 from smofc_protocol.protocol import Codec
 
 #: computation only, no real-time process: scripts/test.sh runs these on both CPUs (-n 2)
 pytestmark = pytest.mark.lockstep
 
+ROOT = Path(__file__).resolve().parents[1]
 CODEC = Codec()
 COMPILED = sorted(CODEC.layouts)
 OURS, THEIRS = Codec(), Codec()  # counters cleared per example
@@ -25,6 +31,31 @@ def test_every_message_without_multiplexing_is_compiled():
     # the multiplexed ones stay on cantools
     assert compile_message(CODEC.by_name["FAULT_INJECT"]) is None
     assert compile_message(CODEC.by_name["SPEED_REF"]) is None
+
+
+def test_the_codec_runs_the_rendered_pairs_and_a_stale_render_is_not_run(monkeypatch):
+    """Every compiled message's encode and decode are smofc_protocol.layouts' (so the checks
+    against cantools below test what the daemon and the drive run, compiled in the suite);
+    a message whose render is not the source the DBC gives now runs that source instead."""
+    for name, lay in CODEC.layouts.items():
+        assert lay.encode is getattr(layouts, f"encode_{name}"), name
+        assert lay.decode is getattr(layouts, f"decode_{name}"), name
+        assert layouts.DIGESTS[name] == hashlib.sha256(lay.source.encode()).hexdigest(), name
+    # every render stale: each message runs its own source, with the same results
+    monkeypatch.setattr(layouts, "DIGESTS", {})
+    rng = random.Random(5)
+    for name in COMPILED:
+        m, ours = CODEC.by_name[name], CODEC.layouts[name]
+        stale = compile_message(m)
+        assert stale.encode is not ours.encode and stale.decode is not ours.decode, name
+        for _ in range(200):
+            values = {s.name: rng.uniform(s.minimum, s.maximum) if s.scale != 1 or s.is_float
+                      else rng.randint(int(s.minimum), int(s.maximum)) for s in m.signals}
+            assert stale.encode(**values) == ours.encode(**values), (name, values)
+            data = bytes(rng.getrandbits(8) for _ in range(m.length))
+            assert stale.decode(data) == ours.decode(data), (name, data)
+    # the module is what the DBC renders (scripts/gen_docs.py --check says so too)
+    assert frame_layout.render_module(CODEC.db) == (ROOT / frame_layout.RENDERED).read_text()
 
 
 def _value_for(sig, draw):
