@@ -3,8 +3,9 @@
 The control core (``smofc_daemon.core``), the drive's plant side (``hw.plant``,
 ``hw.noise``, ``hw.sensors``, ``hw.faults``, ``hw.drive_io``), the drive node's logic
 (``hw.drive``, ``hw.sync_clock``, ``hw.drive_shell``), the daemon's controller nodes
-(``smofc_daemon.daemon.node``, ``.axes``), the real-time frame path (``smofc_common.frameio``,
-``smofc_localbus.links``), the DBC's encoders and decoders (``smofc_protocol.layouts``), the units and the
+and their supervision (``smofc_daemon.daemon.node``, ``.axes``, ``.supervision``), the
+real-time frame path (``smofc_common.frameio``, ``smofc_localbus.links``) and its timing
+histograms (``smofc_common.timing``), the DBC's encoders and decoders (``smofc_protocol.layouts``), the units and the
 simulator's loop and summary (``smofc.sim.steps``, ``smofc.sim.summary``): :data:`MODULES`,
 one source, this tree's Python. ``scripts/build_core.py`` compiles those modules with
 mypyc into ``build/compiled/`` and records the sha256 of every source it compiled
@@ -45,8 +46,9 @@ MODULES = (
     "smofc_common.units", "smofc_daemon.core.core", "smofc_daemon.core.observer", "smofc_daemon.core.fdi",
     "smofc_daemon.core.controllers", "smofc_daemon.core.reference", "smofc_daemon.core.rls",
     "smofc_daemon.core.thermal", "hw.noise", "hw.plant", "hw.sensors", "hw.faults", "hw.drive_io", "hw.sync_clock",
-    "hw.drive", "hw.drive_shell", "smofc_common.frameio", "smofc_localbus.links", "smofc_daemon.daemon.node",
-    "smofc_daemon.daemon.axes", "smofc_protocol.layouts", "smofc.sim.steps", "smofc.sim.summary",
+    "hw.drive", "hw.drive_shell", "smofc_common.frameio", "smofc_common.timing", "smofc_localbus.links",
+    "smofc_daemon.daemon.supervision", "smofc_daemon.daemon.node", "smofc_daemon.daemon.axes",
+    "smofc_protocol.layouts", "smofc.sim.steps", "smofc.sim.summary",
 )
 #: the shared library's name (mypyc's group): it sits in BUILD_DIR / "group"
 GROUP = "smofc_compiled"

@@ -1,24 +1,27 @@
-"""Running timing statistics without per-tick allocation: fixed 10 us histograms."""
+"""Running timing statistics without per-tick allocation: fixed 10 us histograms.
+
+Compiled with the core (``smofc_common.compiled``): the loop adds seven samples a tick and
+a drive two (0.2 us each interpreted, a Python call; from C a native one)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Final
 
-BIN_US = 10
-BINS = 2000  # 0 .. 20 ms; the last bin holds everything beyond
+BIN_US: Final = 10
+BINS: Final = 2000  # 0 .. 20 ms; the last bin holds everything beyond
 #: bins per block: a quantile walks the block totals, then one block (at most 20 + 100
 #: steps), not up to 2,000 bins. The loop reads two p99s every heartbeat (CTRL_TIMING);
 #: walked bin by bin, a p99 of 8 ms cost 800 steps, 6.6 ms a call in the emulated guest,
 #: on the tick that sends the heartbeat
-BLOCK = 100
+BLOCK: Final = 100
 
 
 class Histogram:
     __slots__ = ("bins", "blocks", "n", "max_us")
 
     def __init__(self) -> None:
-        self.bins = [0] * BINS
-        self.blocks = [0] * (BINS // BLOCK)
+        self.bins: list[int] = [0] * BINS
+        self.blocks: list[int] = [0] * (BINS // BLOCK)
         self.n = 0
         self.max_us = 0.0
 

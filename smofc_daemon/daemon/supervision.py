@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
+from smofc_daemon.daemon.config import LoopConfig
 from smofc_protocol.protocol import choice_names, enum_codes
 
 log = logging.getLogger("smofc.daemon")
@@ -137,9 +138,13 @@ class Supervisor:
     codes) is called on each change of the wire's state or reason; ``on_start(restart)``
     just before RUNNING is entered (the node starts its core there)."""
 
-    def __init__(self, loop_cfg, on_transition: Callable[[int, int, int], None],
-                 on_start: Callable[[bool], None], logger: logging.Logger | logging.LoggerAdapter | None = None):
+    def __init__(self, loop_cfg: LoopConfig, on_transition: Callable[[int, int, int], None],
+                 on_start: Callable[[bool], None], logger: logging.Logger | logging.LoggerAdapter[Any] | None = None):
         self.cfg = loop_cfg
+        # what a tick reads, its own fields (compiled, a dataclass's field is a Python lookup)
+        self._hb_timeout_s: float = loop_cfg.drive_heartbeat_timeout_s
+        self._missing_limit: int = loop_cfg.missing_limit
+        self._start_ticks: int = loop_cfg.start_ticks
         self.log = logger or log  #: where its lines go (a node's names its axis)
         self._on_transition = on_transition
         self._on_start = on_start
@@ -195,7 +200,7 @@ class Supervisor:
         restarted drive starts again from 0."""
         if self.drive_hb_ns is not None and self._drive_uptime is not None:
             silent = (now_ns - self.drive_hb_ns) / 1e9
-            if silent <= self.cfg.drive_heartbeat_timeout_s and \
+            if silent <= self._hb_timeout_s and \
                     abs(uptime_s - (self._drive_uptime + silent)) > UPTIME_SLACK_S:
                 # Not the taken one's sequence. Two in a row that follow each other are
                 # one drive's sequence, and the taken one was what was stale: a heartbeat
@@ -235,7 +240,7 @@ class Supervisor:
             self.missing_in_row += 1
             self.implausible_in_row += implausible
         age = self._hb_age
-        if have and age is not None and age <= self.cfg.drive_heartbeat_timeout_s and not bus_lost:
+        if have and age is not None and age <= self._hb_timeout_s and not bus_lost:
             self.good_in_row += 1
         else:
             self.good_in_row = 0
@@ -275,17 +280,17 @@ class Supervisor:
     # --------------------------------------------------------------- guards
     def _hb_live(self) -> bool:
         age = self._hb_age
-        return age is not None and age <= self.cfg.drive_heartbeat_timeout_s
+        return age is not None and age <= self._hb_timeout_s
 
     def _on_bus_lost(self) -> bool:
         return self._bus_lost
 
     def _on_samples_missing(self) -> bool:
-        return self.missing_in_row >= self.cfg.missing_limit
+        return self.missing_in_row >= self._missing_limit
 
     def _on_heartbeat_lost(self) -> bool:
         age = self._hb_age
-        return age is not None and age > self.cfg.drive_heartbeat_timeout_s
+        return age is not None and age > self._hb_timeout_s
 
     def _on_drive_latched(self) -> bool:
         return self.drive_state is not None and self.drive_state not in DRIVE_OK_STATES
@@ -295,7 +300,7 @@ class Supervisor:
                 and not (self.reason == R_DRIVE_LATCHED and self.phase == LATCHED) and not self._drive_state_stale())
 
     def _ready(self) -> bool:
-        return self.good_in_row > self.cfg.start_ticks
+        return self.good_in_row > self._start_ticks
 
     def _on_init(self) -> bool:
         return True
@@ -308,7 +313,8 @@ class Supervisor:
         return self._ready() and (self.drive_state in DRIVE_OK_STATES or self.drive_state == DRIVE_WATCHDOG) \
             and not self._peer_stopped
 
-    _on_cleared = _on_recovered
+    def _on_cleared(self) -> bool:
+        return self._on_recovered()
 
     def _drive_state_stale(self) -> bool:
         """A CLEAR to all released the drive's latch too, and no drive heartbeat came since:
