@@ -69,24 +69,36 @@ class Procs:
         return p
 
     def stop(self, p: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> int:
-        if p.poll() is None:
-            os.kill(p.pid, sig)
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.kill(p.pid, signal.SIGKILL)
-                try:
-                    p.wait(KILL_WAIT_S)
-                except subprocess.TimeoutExpired:
-                    # not even SIGKILL ends it: stuck in the kernel (seen once in the guest:
-                    # a drive that outlived its test and hung the rest); say so, do not hang
-                    raise AssertionError(f"pid {p.pid} ({' '.join(map(str, p.args))[:120]}) survived SIGKILL "
-                                         f"for {KILL_WAIT_S:g} s: {_proc_state(p.pid)}") from None
+        """Stop one process: ``sig``, then SIGKILL after ``timeout`` s (:meth:`stop_many`)."""
+        self.stop_many([p], sig, timeout)
         return p.returncode
 
+    def stop_many(self, procs: list[subprocess.Popen], sig: int = signal.SIGTERM, timeout: float = 5.0) -> None:
+        """Stop these together: ``sig`` to each (and SIGCONT, so that one a test froze with
+        SIGSTOP handles it: a drive then leaves at 0 V), then SIGKILL to each left after
+        ``timeout`` s; every one signalled before any is waited for, every one waited for
+        before any is reported. One after the other, a process that would not die held the
+        rest: in a CI run a frozen drive of the guest's three-axis test, SIGKILLed, was still
+        running (state R) 30 s later, and the two live drives, to be stopped after it, were
+        left running into the next tests, whose frames they spoiled. There the drives are
+        SCHED_FIFO and use both of the guest's CPUs; what is left running when one will not
+        die is reported (:func:`_census`)."""
+        live = [p for p in procs if p.poll() is None]
+        for p in live:
+            _signal(p.pid, sig)
+            _signal(p.pid, signal.SIGCONT)
+        left = _wait_all(live, timeout)
+        for p in left:
+            _signal(p.pid, signal.SIGKILL)
+        left = _wait_all(left, KILL_WAIT_S)
+        if left:
+            # not even SIGKILL ends them: say how each stands and what else runs, do not hang
+            raise AssertionError(f"survived SIGKILL for {KILL_WAIT_S:g} s: "
+                                 + "; ".join(f"pid {p.pid} ({' '.join(map(str, p.args))[:120]}): {_proc_state(p.pid)}"
+                                             for p in left) + f"; beside them: {_census()}")
+
     def stop_all(self) -> None:
-        for p in reversed(self.procs):
-            self.stop(p)
+        self.stop_many(list(reversed(self.procs)))
         for pid in self.pids:  # they exit by themselves once their parent is gone; make sure
             if wait_for(lambda pid=pid: not _alive(pid), 10.0):
                 continue
@@ -99,21 +111,75 @@ class Procs:
                 pass
 
 
+def _signal(pid: int, sig: int) -> None:
+    try:
+        os.kill(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def _wait_all(procs: list[subprocess.Popen], timeout: float) -> list[subprocess.Popen]:
+    """Wait up to ``timeout`` s in all for these to end; those still running."""
+    end = time.monotonic() + timeout
+    left = []
+    for p in procs:
+        try:
+            p.wait(max(end - time.monotonic(), 0.0))
+        except subprocess.TimeoutExpired:
+            left.append(p)
+    return left
+
+
 #: how long a SIGKILLed process may take to be gone (a big Python process's teardown in
 #: the emulated guest: ~1 s)
 KILL_WAIT_S = 30.0
 
 
 def _proc_state(pid: int) -> str:
-    """A process's state and kernel wait channel, from /proc (why it does not die)."""
+    """A process's state, wait channel, scheduling and CPU time, and its kernel stack where
+    readable (root), from /proc: why it does not die."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            state = f.read().rsplit(")", 1)[1].split()[0]
+            st = f.read().rsplit(")", 1)[1].split()
         with open(f"/proc/{pid}/wchan") as f:
             wchan = f.read().strip()
-        return f"state {state}, waiting in {wchan or '-'}"
     except OSError as exc:
         return f"its /proc entry unreadable ({exc})"
+    # stat fields after the name: state 0, utime 11, stime 12, rt_priority 37, policy 38
+    tick = os.sysconf("SC_CLK_TCK")
+    out = (f"state {st[0]}, waiting in {wchan or '-'}, policy {st[38]} rt priority {st[37]}, "
+           f"CPU {(int(st[11]) + int(st[12])) / tick:.1f} s")
+    try:
+        with open(f"/proc/{pid}/stack") as f:
+            out += ", kernel stack " + " < ".join(line.split()[-1] for line in f.read().splitlines()[:8])
+    except OSError:
+        pass
+    return out
+
+
+def _census() -> str:
+    """The load and every runnable or real-time process (pid, name, state, policy, rt
+    priority, CPU time s), from /proc."""
+    rows = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                raw = f.read()
+        except OSError:
+            continue
+        name = raw[raw.index("(") + 1:raw.rindex(")")]
+        st = raw.rsplit(")", 1)[1].split()
+        if st[0] == "R" or st[38] != "0":
+            rows.append(f"{d} {name} {st[0]} pol {st[38]} rt {st[37]} cpu "
+                        f"{(int(st[11]) + int(st[12])) / os.sysconf('SC_CLK_TCK'):.1f}")
+    try:
+        with open("/proc/loadavg") as f:
+            load = f.read().strip()
+    except OSError:
+        load = "?"
+    return f"loadavg {load}; " + ", ".join(rows)
 
 
 def _alive(pid: int) -> bool:
