@@ -115,7 +115,7 @@ def test_three_axes_over_socketcan_keep_to_their_node_ids(tmp_path):
         # latency reached 0.93 s at a SIGKILL, every axis lost its samples at once and
         # stopped on samples_missing). The local-bus test kills it (tests/test_axes_stack.py).
         if GUEST:
-            os.kill(drives[3].pid, signal.SIGSTOP)  # killed (SIGKILL works on it) at the end
+            os.kill(drives[3].pid, signal.SIGSTOP)  # continued and stopped with the rest at the end
         else:
             procs.stop(drives[3], signal.SIGKILL)
         reasons = Codec(listen=EVERY_NODE).choices("CTRL_HEARTBEAT", "reason")
