@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from tests.support.common import Procs, wait_for
+from tests.support.common import wait_for
 
 #: a process that notes when SIGTERM reaches it (CLOCK_MONOTONIC, the same clock in every
 #: process) and carries on: only SIGKILL ends it
@@ -33,12 +33,12 @@ time.sleep(600)
 
 
 @pytest.mark.quick
-def test_every_process_is_signalled_before_any_is_waited_for_and_a_frozen_one_still_leaves(tmp_path):
+def test_every_process_is_signalled_before_any_is_waited_for_and_a_frozen_one_still_leaves(procs, tmp_path):
     """Two processes that ignore SIGTERM, and one frozen with SIGSTOP: each is gone, the
     stubborn ones by SIGKILL, the frozen one by the SIGTERM it handles once continued. The
     SIGTERMs reached the stubborn ones together: stopped one after the other, the second
-    would have had its SIGTERM only after the first's `timeout` had passed."""
-    procs = Procs(tmp_path)
+    would have had its SIGTERM only after the first's `timeout` had passed. (The fixture's
+    teardown stops them too should an assertion fail first.)"""
     notes = [tmp_path / f"term-{i}" for i in range(2)]
     stubborn = [procs.start([sys.executable, "-c", STUBBORN, str(n)], name=f"stubborn{i}")
                 for i, n in enumerate(notes)]
@@ -57,8 +57,8 @@ def test_every_process_is_signalled_before_any_is_waited_for_and_a_frozen_one_st
 
 
 @pytest.mark.quick
-def test_stop_all_stops_every_process_of_the_test(tmp_path):
-    procs = Procs(tmp_path)
+def test_stop_all_stops_every_process_of_the_test(procs, tmp_path):
+    """What the fixture's teardown calls, called here (once more at teardown: a no-op)."""
     ups = [tmp_path / f"p{i}.up" for i in range(3)]
     ps = [procs.start([sys.executable, "-c", CLEAN, str(u)], name=f"p{i}") for i, u in enumerate(ups)]
     assert wait_for(lambda: all(u.exists() for u in ups), 20.0)
