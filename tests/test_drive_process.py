@@ -104,10 +104,19 @@ def procs_start_inject(args, channel):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
 
 
+def _pairs(samples) -> list[tuple[float, float, float]]:
+    """(time, speed_meas, speed_true) of each sample with both frames."""
+    return [(s.t, s.frames["DRIVE_ENCODER"]["speed_meas"], s.frames["DRIVE_TRUTH"]["speed_true"])
+            for s in samples if "DRIVE_ENCODER" in s.frames and "DRIVE_TRUTH" in s.frames]
+
+
 def _effect_run(procs, tmp_path, channel, args, voltage=lambda k, s: 3.0, duration=3.5):
+    """The drive spun up for 0.8 s, then ``smofc inject ARGS`` started and ``duration`` s
+    more; returns the samples of the spin-up (all before the injection: its process is
+    started after them), those after, and the last heartbeat."""
     p, node = start_drive(procs, tmp_path, channel)
     with node:
-        node.run_sync(0.8, voltage=voltage)  # spin up
+        before = node.run_sync(0.8, voltage=voltage)  # spin up
         inj = procs_start_inject(args, channel)
         procs.procs.append(inj)
         samples = node.run_sync(duration, voltage=voltage, counter0=1000)
@@ -115,9 +124,7 @@ def _effect_run(procs, tmp_path, channel, args, voltage=lambda k, s: 3.0, durati
         hb = node.wait_for("DRIVE_HEARTBEAT", 1.0)
     assert inj.returncode == 0, err
     assert out.startswith("injected"), (out, err)
-    pairs = [(s.t, s.frames["DRIVE_ENCODER"]["speed_meas"], s.frames["DRIVE_TRUTH"]["speed_true"])
-             for s in samples if "DRIVE_ENCODER" in s.frames and "DRIVE_TRUTH" in s.frames]
-    return pairs, hb
+    return _pairs(before), _pairs(samples), hb
 
 
 def _onset(pairs, pred):
@@ -146,12 +153,16 @@ def _onset(pairs, pred):
 )
 def test_each_fault_kind_shows_in_speed_meas(bus_env, channel, procs, tmp_path, kind, args, check):
     voltage = (lambda k, s: 3.0 + 2.0 * math.sin(k * 0.004)) if kind == "stuck" else (lambda k, s: 3.0)
-    pairs, hb = _effect_run(procs, tmp_path, channel, args, voltage=voltage)
+    before, pairs, hb = _effect_run(procs, tmp_path, channel, args, voltage=voltage)
     # Healthy: within two encoder counts; when the speed swings (stuck), the windowed
     # reading also lags the instantaneous truth by |dw/dt| window/2 (~600 rpm/s x 1 ms).
     tol = 2 * COUNT_RPM + (1.0 if kind == "stuck" else 0.0)
     healthy = lambda m, w: abs(m - w) < tol  # noqa: E731
-    assert all(healthy(m, w) for _, m, w in pairs[:50]), "the reading was faulty before the injection"
+    # The last 50 of the spin-up: before the injection's process was started. (The first 50
+    # after its start were taken for healthy once; under SCHED_FIFO the drive's answers
+    # carried a fault 22 ms into them: how long a CLI takes to inject is no bound.)
+    assert len(before) > 200 and all(healthy(m, w) for _, m, w in before[-50:]), \
+        "the reading was faulty before the injection"
     code = {"abrupt": 1, "abrupt-offset": 1, "intermittent": 3, "drift": 4, "gain": 5, "noise": 6, "stuck": 7}[kind]
     assert hb["fault_kind"] == code
     if check is not None:
@@ -187,7 +198,8 @@ def test_incipient_fault_follows_eq3(bus_env, channel, procs, tmp_path):
     The onset is not known to the test (the CLI's start-up time): it is estimated from the
     data, which leaves the shape, the rate and the amplitude to check."""
     sf, u = 1.0, 20.0
-    pairs, hb = _effect_run(procs, tmp_path, channel, ["incipient", "--slope", str(sf), "--u", str(u)], duration=3.5)
+    _, pairs, hb = _effect_run(procs, tmp_path, channel, ["incipient", "--slope", str(sf), "--u", str(u)],
+                               duration=3.5)
     assert hb["fault_kind"] == 2
     big = [(t, m - w) for t, m, w in pairs if m - w > 20]
     assert len(big) > 300
