@@ -10,13 +10,14 @@ SMOFC_EXTRAS=test
 source "$(dirname "$0")/_env.sh"
 OUT=${OUT:-out/demo}
 CONFIG=${CONFIG:-configs/demo.yaml}  # the daemon's (scripts/bench/demo_stops.py runs variants)
+DRIVE_CONFIG=${DRIVE_CONFIG:-}        # the drive's (default: its built-in defaults)
 mkdir -p "$OUT"
 export SMOFC_BUS_DIR=${SMOFC_BUS_DIR:-$(mktemp -d /tmp/smofc-demo-XXXX)}
 source "$(dirname "$0")/_procs.sh"
 rm -f "$OUT/run.log" "$OUT/demo.rrd"
 python -m can.logger -i localbus -c imdu -f "$OUT/run.log" >/dev/null 2>&1 &
 pids+=($!)
-smofc drive 2> "$OUT/drive.log" &
+smofc drive ${DRIVE_CONFIG:+--config "$DRIVE_CONFIG"} 2> "$OUT/drive.log" &
 pids+=($!)
 sleep 1
 smofc run --config "$CONFIG" --rerun "save=$OUT/demo.rrd" 2> "$OUT/daemon.log" &

@@ -2,8 +2,10 @@
 
 Runs the demo ``--runs`` times for each variant, alternating (so that both see the same
 minutes of this VM): the shipped ``configs/demo.yaml``, and the same with each
-``--variant KEY=VALUE[,KEY=VALUE]`` merged in. Per run: the SAFE_STOPs by cause, and the
-report's detection delay, RMS and peak error, overruns and missed samples.
+``--variant KEY=VALUE[,KEY=VALUE]`` merged in (a key ``drive:KEY`` goes to the drive's
+config instead, e.g. ``realtime.priority=80,drive:realtime.priority=70``: the units'
+scheduling). Per run: the SAFE_STOPs by cause, and the report's detection delay, RMS and
+peak error, overruns and missed samples.
 
 Usage: python scripts/bench/demo_stops.py [--runs 6] [--variant loop.missing_limit=3] [--out FILE.json]
 """
@@ -30,21 +32,33 @@ from benchout import emit  # noqa: E402
 from smofc_common.config import deep_merge  # noqa: E402
 
 
-def _config(variant: str, tmp: Path, n: int) -> Path:
+def _config(variant: str, tmp: Path, n: int) -> tuple[Path, Path | None]:
+    """The daemon's config (demo.yaml with the variant's keys) and the drive's (its
+    ``drive:`` keys over the built-in defaults; None without any)."""
     cfg = yaml.safe_load((ROOT / "configs" / "demo.yaml").read_text())
+    drive: dict = {}
     for kv in filter(None, variant.split(",")):
         key, value = kv.split("=", 1)
         change: object = yaml.safe_load(value)
-        for part in reversed(key.split(".")):
+        to_drive = key.startswith("drive:")
+        for part in reversed(key.removeprefix("drive:").split(".")):
             change = {part: change}
-        cfg = deep_merge(cfg, change)
+        if to_drive:
+            drive = deep_merge(drive, change)
+        else:
+            cfg = deep_merge(cfg, change)
     p = tmp / f"variant{n}.yaml"
     p.write_text(yaml.safe_dump(cfg))
-    return p
+    d = None
+    if drive:
+        d = tmp / f"variant{n}-drive.yaml"
+        d.write_text(yaml.safe_dump(drive))
+    return p, d
 
 
-def one(config: Path, out: Path) -> dict:
-    env = {**os.environ, "OUT": str(out), "CONFIG": str(config)}
+def one(configs: tuple[Path, Path | None], out: Path) -> dict:
+    config, drive = configs
+    env = {**os.environ, "OUT": str(out), "CONFIG": str(config), "DRIVE_CONFIG": str(drive or "")}
     t = time.monotonic()
     r = subprocess.run(["bash", str(ROOT / "scripts" / "demo.sh")], env=env, cwd=ROOT, capture_output=True,
                        text=True, timeout=300)

@@ -23,6 +23,11 @@ halt, what the idle wake-ups cost both).
 Usage: python scripts/bench/floor.py [--stack-seconds 60] [--floor-seconds 60] [--c-seconds 20]
            [--period-us 2000] [--neighbour bursty --procs 1] [--axes 1,2,4,8] [--out FILE.json]
 
+``--fifo MASTER,DRIVE``: SCHED_FIFO at these priorities for both, the floor's master and
+answerers and the stack's daemon and drives (``realtime.priority``), as the systemd units
+run them (``configs/systemd``: 80 and 70); without it the floor takes the stack's default
+``realtime.priority`` of each (0: normal scheduling at the default nice).
+
 ``--axes N[,N...]``: N answerers in the bare floor (a socketpair each: one send per
 receiver, as the local bus fans a frame out), N ``smofc drive --node i`` and ``axes:`` nodes
 1..N in the stack; SYNC -> answers is then SYNC -> every axis's answers, a missed window
@@ -150,10 +155,18 @@ def _py_drive(s: socket.socket, node: int = 1) -> None:
             os._exit(0)
 
 
-def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes: int = 1) -> dict:
+def _fifo(priority: int) -> None:
+    """SCHED_FIFO at ``priority`` for this process (0: leave it as it is)."""
+    if priority:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes: int = 1,
+                fifo: tuple[int, int] = (0, 0)) -> dict:
     """The bare exchange with ``axes`` answerers: one socketpair each (the local bus fans a
     frame out the same way, one send per receiver); the master sends SYNC to each, waits
-    for every answer, then sends each its command."""
+    for every answer, then sends each its command. ``fifo``: the master's and the
+    answerers' SCHED_FIFO priorities (0: normal scheduling)."""
     ticks = int(seconds * 1e6 / period_us)
     pairs = [socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET) for _ in range(axes)]
     pids = []
@@ -168,6 +181,7 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes:
                 os.setpriority(os.PRIO_PROCESS, 0, nice)
             except OSError:
                 pass
+            _fifo(fifo[1])
             _py_drive(b, n)
         pids.append(pid)
     socks = [a for a, _b in pairs]
@@ -178,6 +192,7 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes:
         os.setpriority(os.PRIO_PROCESS, 0, nice)
     except OSError:
         pass
+    _fifo(fifo[0])
     import gc
 
     gc.disable()
@@ -240,6 +255,8 @@ def bare_python(seconds: float, period_us: int, window_us: int, nice: int, axes:
         for a in socks:
             a.close()
         gc.enable()
+        if fifo[0]:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         try:
             os.setpriority(os.PRIO_PROCESS, 0, old)
         except OSError:
@@ -419,8 +436,24 @@ def main() -> int:
     ap.add_argument("--axes", default="1", metavar="N[,N...]",
                     help="axes on the one SYNC: N answerers in the floor, N drives in the stack; a list runs each "
                          "(the C floor with one axis only)")
+    ap.add_argument("--fifo", default=None, metavar="MASTER,DRIVE",
+                    help="SCHED_FIFO priorities (0: normal scheduling) of the floor's master and answerers and "
+                         "the stack's daemon and drives (realtime.priority), e.g. 80,70 as the systemd units; "
+                         "default: the stack's default realtime.priority of each")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
+    from hw.config import DriveConfig
+    from smofc_daemon.daemon.config import DaemonConfig as _Daemon
+
+    # the floor under the stack's own default scheduling, as with nice
+    fifo = (_Daemon().realtime.priority, DriveConfig().realtime.priority)
+    if a.fifo:
+        parts = a.fifo.split(",")
+        if len(parts) != 2 or not all(p.strip().isdigit() and 0 <= int(p) <= 99 for p in parts):
+            ap.error(f"--fifo {a.fifo!r}: two priorities 0..99 (0: normal scheduling), MASTER,DRIVE")
+        fifo = (int(parts[0]), int(parts[1]))
+        a.run_set.append(f"realtime.priority={fifo[0]}")
+        a.drive_set.append(f"realtime.priority={fifo[1]}")
     axes_list = [int(x) for x in a.axes.split(",")]
     if a.floor_seconds is None:
         a.floor_seconds = a.stack_seconds
@@ -450,6 +483,7 @@ def main() -> int:
         "window_us": window_us,
         "nice": nice,
         "neighbour": {"mode": a.neighbour, "procs": a.procs if nb else 0},
+        "sched_fifo": {"master": fifo[0], "drive": fifo[1]},
         "stack_config": "built-in defaults" if a.period_us == 2000 else f"defaults, core.period_s {a.period_us} us",
     }
     drive_cfg, run_cfg = _sets(a.drive_set), _sets(a.run_set)
@@ -463,11 +497,11 @@ def main() -> int:
         exe = None if a.no_c or axes_list != [1] else build_c("floor_exchange.c", tmp)
         by_axes = {}
         for n in axes_list:
-            floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice, n)]
+            floors = [bare_python(a.floor_seconds, a.period_us, window_us, nice, n, fifo)]
             cs = [] if exe is None else [bare_c(exe, a.c_seconds, a.period_us, window_us, nice)]
             st = stack(a.stack_seconds, a.period_us, tmp, f"default-{n}", run_config=run_cfg, drive_config=drive_cfg,
                        axes=n)
-            floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice, n))
+            floors.append(bare_python(a.floor_seconds, a.period_us, window_us, nice, n, fifo))
             if exe is not None:
                 cs.append(bare_c(exe, a.c_seconds, a.period_us, window_us, nice))
             by_axes[n] = {"bare_python": floors, "c": cs, "stack": st, "compare": compare(st, floors, cs)}
