@@ -15,7 +15,7 @@ loop:
   max_speed_rpm: 6000.0    # a sample beyond this is not physical: dropped, counted (implausible)
   max_current_a: 10.0      # A, the ADC's full scale
 realtime:
-  priority: 0              # SCHED_FIFO priority, applied when permitted (0: normal; see README)
+  priority: 80             # SCHED_FIFO, applied when permitted (0: normal scheduling); above the drive's 70
   nice: -10                # CFS nice value under normal scheduling
   cpus: []
   lock_memory: false       # mlockall

@@ -55,7 +55,7 @@ drive:
   yield_after_answers: true  # sched_yield() after the SYNC's answers (a controller on this CPU reads them first)
 
 realtime:                 # the daemon's shape (configs/default.yaml)
-  priority: 0             # SCHED_FIFO priority; 0 = normal scheduling (best on our VM, docs: Performance)
+  priority: 70            # SCHED_FIFO, applied when permitted (0: normal scheduling); below the daemon's 80
   nice: -10               # CFS nice value under normal scheduling
   cpus: []                # CPU affinity (empty: all); with a polling daemon pin the two apart
   lock_memory: false      # mlockall

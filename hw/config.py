@@ -41,14 +41,20 @@ class DriveSection:
                                               "now, waking this often", gt=0, max=100000)
 
 
+#: the drive's SCHED_FIFO priority: below the daemon's (smofc_daemon.daemon.config.DAEMON_PRIORITY)
+DRIVE_PRIORITY = 70
+
+
 @dataclass
 class DriveConfig:
     can: dict[str, Any] = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
     plant: PlantParams = field(default_factory=PlantParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     drive: DriveSection = field(default_factory=DriveSection)
-    #: the daemon's shape; the drive keeps the kernel's timer slack
-    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(timer_slack_ns=KERNEL_TIMER_SLACK_NS))
+    #: the daemon's shape; the drive keeps the kernel's timer slack, and runs SCHED_FIFO
+    #: below the daemon that waits for its answers (as the systemd units)
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=DRIVE_PRIORITY,
+                                                                            timer_slack_ns=KERNEL_TIMER_SLACK_NS))
 
     def validate(self, prefix: str) -> None:
         check_can_section(self.can)

@@ -23,8 +23,11 @@ KERNEL_TIMER_SLACK_NS = 50_000
 class RealtimeConfig:
     """``realtime:``, the same for the daemon and the drive."""
 
-    # 0: normal scheduling, the measured best on our 2-vCPU VM (docs: Performance)
-    priority: int = param(0, "", "SCHED_FIFO priority (0: normal scheduling)", min=0, max=99)
+    # each program's config gives its own: the daemon 80, the drive 70, as the systemd
+    # units (the loop above the drive it waits for); measured best on this 2-vCPU VM
+    # beside a neighbour (docs: Performance)
+    priority: int = param(0, "", "SCHED_FIFO priority, applied when permitted (0: normal scheduling)", min=0,
+                          max=99)
     # another process's start-up burst must not starve the loop
     nice: int = param(-10, "", "CFS nice value under normal scheduling", min=-20, max=19)
     cpus: list[int] = param([], "", "CPU affinity (empty: all); pin the daemon and the drive apart when one polls")

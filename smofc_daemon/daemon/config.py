@@ -85,11 +85,16 @@ class AxisConfig:
     core: dict = param({}, doc="this axis's core: keys; the rest from the top-level core: (its own preset: from it)")
 
 
+#: the daemon's SCHED_FIFO priority: above the drives' (hw.config.DRIVE_PRIORITY), as its unit's
+DAEMON_PRIORITY = 80
+
+
 @dataclass
 class DaemonConfig:
     can: dict = param(DEFAULT_CAN, doc="keyword arguments of can.Bus")
     loop: LoopConfig = field(default_factory=LoopConfig)
-    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    #: SCHED_FIFO 80, above the drive's 70 (the systemd unit's; docs: Performance)
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=DAEMON_PRIORITY))
     security: SecurityConfig = field(default_factory=SecurityConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     core: CoreConfig = field(default_factory=CoreConfig)
