@@ -47,6 +47,9 @@ def build(jobs: int) -> float:
     sources = {m: C.digest(C.source_of(m)) for m in C.MODULES}
     C.BUILD_DIR.parent.mkdir(parents=True, exist_ok=True)
     new = Path(tempfile.mkdtemp(prefix="compiled.", dir=C.BUILD_DIR.parent))
+    # mkdtemp makes it the builder's alone (0700): the build is for every user of the tree,
+    # as the sources are (another user's process would fail to read it)
+    new.chmod(0o755)
     with tempfile.TemporaryDirectory(prefix="mypyc.", dir=C.BUILD_DIR.parent) as tmp:
         paths = [str(C.source_of(m).relative_to(ROOT)) for m in C.MODULES]
         env = dict(os.environ, SMOFC_CORE="python")

@@ -17,7 +17,8 @@ of the ``.py`` files, with the same names, classes and results); otherwise from 
 ``SMOFC_CORE`` chooses, for the whole process and the processes it starts:
 
 - ``auto`` (or unset): compiled when the build is fresh, else interpreted. A build older
-  than its source is never run: one line on stderr says which file changed, once;
+  than its source is never run: one line on stderr says which file changed, once (as for
+  a build this process may not read: another user's);
 - ``python``: interpreted, whatever is built;
 - ``compiled``: compiled, or the interpreted core with :func:`problem` saying why not:
   ``smofc`` then refuses to start (one line, exit 2), a benchmark checks :func:`active`.
@@ -69,14 +70,15 @@ def digest(path: Path) -> str:
 def check(build_dir: Path = BUILD_DIR, root: Path = ROOT) -> str:
     """Why the build in ``build_dir`` cannot run for the sources under ``root`` ('' if it can)."""
     manifest = build_dir / "manifest.json"
-    if not manifest.is_file():
-        return f"not built ({manifest} missing: scripts/build_core.py builds it)"
     try:
+        if not manifest.is_file():
+            return f"not built ({manifest} missing: scripts/build_core.py builds it)"
         m = json.loads(manifest.read_text())
         sources: dict[str, str] = m["sources"]
         suffix = m["ext_suffix"]
-    except (ValueError, KeyError, TypeError) as e:
-        return f"{manifest} unreadable ({e!r})"
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        # OSError: another user's build this process may not read
+        return f"unreadable ({manifest}: {e!r})"
     here = sysconfig.get_config_var("EXT_SUFFIX")
     if suffix != here:
         return f"built for another Python ({suffix}, this one loads {here})"
@@ -111,7 +113,7 @@ def decide() -> tuple[bool, str]:
     if _decision is None:
         c = choice()
         why = "SMOFC_CORE=python" if c == "python" else ("SMOFC_CORE not allowed" if not c else check())
-        if why and c == "auto" and why.startswith(("older", "built")):
+        if why and c == "auto" and why.startswith(("older", "built", "unreadable")):
             print(f"smofc: the compiled core is {why}; running the interpreted one", file=sys.stderr)
         _decision = (not why, why)
     return _decision
