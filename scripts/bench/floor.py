@@ -443,10 +443,11 @@ def main() -> int:
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args()
     from hw.config import DriveConfig
-    from smofc_daemon.daemon.config import DaemonConfig as _Daemon
+    from smofc_daemon.daemon.config import DaemonConfig, LoopConfig
 
-    # the floor under the stack's own default scheduling, as with nice
-    fifo = (_Daemon().realtime.priority, DriveConfig().realtime.priority)
+    # the floor under the stack's own default scheduling: its nice and its priorities
+    nice = DaemonConfig().realtime.nice
+    fifo = (DaemonConfig().realtime.priority, DriveConfig().realtime.priority)
     if a.fifo:
         parts = a.fifo.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and 0 <= int(p) <= 99 for p in parts):
@@ -458,14 +459,8 @@ def main() -> int:
     if a.floor_seconds is None:
         a.floor_seconds = a.stack_seconds
 
-    from smofc_common.rt import RealtimeConfig
-    from smofc_daemon.daemon.config import DaemonConfig, LoopConfig
-
-    nice = RealtimeConfig().nice
-    from hw.config import DriveSection
-
     MISSING_LIMIT[0] = LoopConfig().missing_limit
-    CMD_TIMEOUT_US[0] = DriveSection().cmd_timeout_s * 1e6
+    CMD_TIMEOUT_US[0] = DriveConfig().drive.cmd_timeout_s * 1e6
     PERIOD_US[0] = a.period_us
     window_us = a.window_us or (
         int(LoopConfig().collect_window_s * 1e6) if a.period_us == 2000 else int(0.6 * a.period_us)
@@ -525,7 +520,6 @@ def main() -> int:
                               "exec_p99_us": r["stack"]["exec"]["p99_us"],
                               "cpu_us_per_tick": r["stack"]["master"]["cpu_us_per_tick"]}
                           for n, r in by_axes.items()}
-    del DaemonConfig
     return _emit(out, a.out)
 
 

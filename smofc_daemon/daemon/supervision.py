@@ -343,11 +343,11 @@ class Supervisor:
         if self.phase not in CLEAR_RULE.sources:
             return ""
         present = ""
-        if not (self.missing_in_row < self.cfg.missing_limit and self._hb_live() and not self._bus_lost):
+        if not (self.missing_in_row < self._missing_limit and self._hb_live() and not self._bus_lost):
             # judged as the supervision judges a running loop: samples within
             # missing_limit ticks, not on this very tick (on a loaded host the tick a
             # CLEAR lands on can miss its window while the samples flow)
-            present = f"no samples in the last {self.cfg.missing_limit} ticks with a live drive heartbeat"
+            present = f"no samples in the last {self._missing_limit} ticks with a live drive heartbeat"
         elif self.drive_state not in DRIVE_OK_STATES + (DRIVE_WATCHDOG,) and target != 0:
             present = f"the drive is latched (state {self.drive_state}): clear it too (--target all)"
         if present:
@@ -359,7 +359,7 @@ class Supervisor:
             self._drive_cleared_ns = self._now_ns
         self.fired[CLEAR_RULE.on] = self.fired.get(CLEAR_RULE.on, 0) + 1
         self._go(CLEARED, self.reason)
-        self.log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self.cfg.start_ticks)
+        self.log.info("clear accepted (%s): RUNNING after %d good samples", REASONS[self.reason], self._start_ticks)
         return "accepted"
 
     # --------------------------------------------------------------- moves
