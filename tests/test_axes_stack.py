@@ -15,26 +15,30 @@ import pytest
 
 from smofc_common.config import load_yaml
 from smofc_protocol.addressing import DBC_PATH
+from tests.support.bus_node import BusNode
 from tests.support.common import ROOT, run_cli
 from tests.support.stack import RUNNING, SAFE_STOP, start_daemon, start_drive
 
 NODES = (1, 2, 3)
+#: what the tap reads (of every node): the stack's other frames it does not look at, a
+#: third of them (every drive's DRIVE_CURRENT, the daemon's CTRL_SIGNALS)
+TAPPED = ("SYNC", "VOLTAGE_CMD", "DRIVE_ENCODER", "CTRL_STATUS", "CTRL_HEARTBEAT")
 #: past the 3 s ramp of axis 3 and the default's 3 s commissioning window (rls.commissioning_s)
 SETTLED_S = 4.0
 
 
 def _stack(procs, tmp_path, channel, stop_together: bool, telemetry: dict | None = None):
     drives = {}
-    tap = None
+    # the tap reads through the loops' own frame path (raw: no can.Message per frame): it
+    # must keep up with the stack's 6,500 frames/s beside its real-time processes, or the
+    # senders drop what it did not read (the daemon's bus.tx_dropped, asserted 0 below)
+    tap = BusNode(channel, raw=True, listen=NODES, names=TAPPED)
     for n in NODES:
         # no DRIVE_TRUTH: a third fewer frames for the tap to read on two cores
         p, t = start_drive(procs, tmp_path, channel, {"drive": {"cmd_timeout_s": 0.1, "send_truth": False}},
                            name=f"drive{n}", node_id=n, listen=NODES)
         drives[n] = p
-        if tap is None:
-            tap = t
-        else:
-            t.close()
+        t.close()
     cfg = load_yaml(ROOT / "configs/axes3.yaml")
     cfg["loop"] = {"stop_together": stop_together}
     if telemetry:
@@ -58,15 +62,16 @@ def test_a_fault_on_node_2_stays_node_2_s_and_a_killed_drive_stops_only_its_axis
     with tap:
         tap.pump(time.monotonic() + SETTLED_S)
         tap.clear()
-        r = run_cli(["inject", "abrupt", "--node", "2", "--can-channel", channel, "--no-confirm"])
+        r = run_cli(["inject", "abrupt", "--node", "2", "--can-channel", channel, "--no-confirm"], tap=tap)
         assert r.returncode == 0, r.stderr
         tap.pump(time.monotonic() + 2.0)
         syncs = [v["counter"] for _, v in tap.seen["SYNC"]]
         pos = {c: i for i, c in enumerate(syncs)}
+        # each axis's commands against its SYNCs, judged below once the daemon's count of
+        # frames its receivers lost says the tap heard everything
+        cmds = {n: {v["counter"] for _, v in tap.by_node[("VOLTAGE_CMD", n)]} for n in NODES}
+        answered = {n: sum(1 for c in syncs if c in cmds[n]) for n in NODES}
         for n in NODES:
-            # each axis's command answers its SYNCs (the issue's 99.9 %, per axis)
-            cmds = {v["counter"] for _, v in tap.by_node[("VOLTAGE_CMD", n)]}
-            assert sum(1 for c in syncs if c in cmds) >= 0.999 * len(syncs), n
             modes = {v["mode"] for _, v in tap.by_node[("CTRL_STATUS", n)]}
             assert modes == ({0, 1} if n == 2 else {0}), (n, modes)  # only node 2 ever switches
         enc2 = [(v["counter"], v["speed_meas"]) for _, v in tap.by_node[("DRIVE_ENCODER", 2)] if v["counter"] in pos]
@@ -75,7 +80,7 @@ def test_a_fault_on_node_2_stays_node_2_s_and_a_killed_drive_stops_only_its_axis
                       if v["mode"] == 1 and v["counter"] in pos)
         assert 0 <= switch - first_bad <= 2, (first_bad, switch)  # within 2 samples
 
-        r = run_cli(["status", "--json", "--can-channel", channel])
+        r = run_cli(["status", "--json", "--can-channel", channel], tap=tap)
         ax = {a["node"]: a for a in json.loads(r.stdout)["axes"]}
         assert r.returncode == 0 and sorted(ax) == list(NODES), r.stdout
         assert [ax[n]["mode"] for n in NODES] == ["SENSOR", "ESTIMATED", "SENSOR"]
@@ -88,6 +93,11 @@ def test_a_fault_on_node_2_stays_node_2_s_and_a_killed_drive_stops_only_its_axis
     s = json.loads(stats.read_text())
     by = {a["node"]: a for a in s["axes"]}
     assert [by[n]["counters"]["syncs"] for n in NODES] == [s["ticks"]] * 3
+    # no receiver's queue was ever full, the tap's included (the local bus counts what a
+    # slow reader lost at its sender): what the tap did not hear was not sent
+    assert s["bus"]["tx_dropped"] == 0, s["bus"]
+    # each axis's command answered its SYNCs (the issue's 99.9 %, per axis)
+    assert all(answered[n] >= 0.999 * len(syncs) for n in NODES), (answered, len(syncs))
     # no answer of one axis counted as another's: each axis decoded at most one answer of each
     # kind per SYNC, never two for one (duplicate_answers), and a stale one (late: its
     # counter an earlier SYNC's) only for a tick that axis missed

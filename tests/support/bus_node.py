@@ -10,7 +10,7 @@ import can
 
 from smofc_common.frameio import NOT_DATA, FrameIO, message_flags
 
-from smofc_protocol.addressing import BROADCAST, node_of
+from smofc_protocol.addressing import BROADCAST, NODE_MASK, base_of, node_of
 from smofc_protocol.protocol import Codec
 
 
@@ -21,6 +21,10 @@ RCVBUF = 16 << 20
 
 
 _UNDECODED = object()  #: a recorded frame not decoded yet
+#: a pump decodes what it read every so many frames: two seconds of a three-axis stack
+#: decoded at once when the test looked (~13,000 frames) kept the tap from reading for
+#: 0.2-0.6 s, past the ~0.4 s of the local bus's sender queue to it
+_DECODE_BATCH = 256
 
 
 @dataclass
@@ -36,12 +40,18 @@ class BusNode:
     where Python runs ~17x slower, must keep up with a stack it only partly reads."""
 
     def __init__(self, channel: str, interface: str = "localbus", raw: bool = False,
-                 listen: tuple[int, ...] | None = None, **kw):
+                 listen: tuple[int, ...] | None = None, names: tuple[str, ...] | None = None, **kw):
         """``raw``: read through the loops' own frame path (FrameIO: no can.Message per
         frame), for a tap that must keep up where Python is slow (the SocketCAN guest): on
         SocketCAN with a receive buffer of RCVBUF, and what the kernel still dropped for it
         counted in :attr:`dropped`; ``listen``: the nodes whose frames are decoded (default
-        node 1), each recorded in ``by_node`` too."""
+        node 1), each recorded in ``by_node`` too; ``names``: only these messages are read
+        (of every node: the bus's filters, which the local bus's senders apply too, so a
+        tap is not sent what it does not look at)."""
+        if names is not None:
+            ids = Codec().ids
+            kw["can_filters"] = [{"can_id": base_of(ids[n]), "can_mask": 0x7FF & ~NODE_MASK, "extended": False}
+                                 for n in names]
         self.bus = can.Bus(interface=interface, channel=channel, **kw)
         self.io = FrameIO(self.bus, rcvbuf=RCVBUF) if raw else None
         self._codec = Codec(listen=listen)
@@ -88,8 +98,11 @@ class BusNode:
         self.bus.shutdown()
 
     def clear(self) -> None:
-        """Forget what was seen (frames and their stamps)."""
-        self._flush()
+        """Forget what was seen (frames and their stamps). Frames read and not yet looked
+        at go undecoded: decoding a few seconds of a three-axis stack's frames only to
+        forget them (~25,000 at 4 s) kept a tap from reading for most of a second, and the
+        local bus's senders dropped what it did not read meanwhile."""
+        self._raw = []
         self._seen.clear()
         self._stamps.clear()
         self._by_node.clear()
@@ -108,6 +121,8 @@ class BusNode:
         while (left := until - time.monotonic()) > 0:
             if self._read(left) is None:
                 return
+            if len(self._raw) >= _DECODE_BATCH:
+                self._flush()
 
     def window(self, seconds: float, settle: float = 0.0) -> float:
         """Record a fresh window: what is queued is read and forgotten, then ``seconds`` of
@@ -189,13 +204,33 @@ class BusNode:
             self._keep(d, msg.timestamp, msg.arbitration_id)
         return d
 
-    def wait_for(self, name: str, timeout: float, pred=lambda v: True):
-        deadline = time.monotonic() + timeout
+    def wait_for(self, name: str, timeout: float, pred=lambda v: True, lag: float = 0.0):
+        """The next ``name`` frame that satisfies ``pred`` within ``timeout`` s (None: none).
+        ``lag``: how late this tap may read, s. The timeout is then the bus's, judged by the
+        frames' stamps (their bus-entry times): a frame sent within ``timeout`` s of the
+        call counts when it is read up to ``lag`` s later, and a frame sent after that ends
+        the wait. A tap in the guest, beside the stack's real-time processes on two emulated
+        CPUs, reads seconds behind the bus (a tool's run leaves it ~20 s of frames to read):
+        what the test judges is when the stack sent, not when the tap got to it."""
+        if lag <= 0.0:
+            deadline = time.monotonic() + timeout
+            while (left := deadline - time.monotonic()) > 0:
+                got = self._next_of(name, left)
+                if got is False:
+                    break
+                d = got[1]
+                if d is not None and pred(d[1]):
+                    return d[1]
+            return None
+        bus_deadline = time.time() + timeout  # the stamps' clock (CLOCK_REALTIME)
+        deadline = time.monotonic() + timeout + lag
         while (left := deadline - time.monotonic()) > 0:
             got = self._next_of(name, left)
             if got is False:
                 break
-            d = got[1]
+            rec, d = got
+            if rec[1] > bus_deadline:
+                break
             if d is not None and pred(d[1]):
                 return d[1]
         return None

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -200,10 +201,27 @@ def write_config(tmp_path: Path, name: str, data: dict) -> Path:
     return p
 
 
-def run_cli(args: list[str], timeout: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy()
-    )
+def run_cli(args: list[str], timeout: float = 30.0, tap=None) -> subprocess.CompletedProcess:
+    """``smofc ARGS`` to its end. ``tap``: a test's bus node that goes on reading the bus
+    meanwhile (its ``pump``), as a CAN tool beside a tool would: a local-bus tap that stops
+    reading for a tool's ~1 s start-up fills its senders' queues to it, and they drop its
+    frames (counted at the sender: the daemon's ``bus.tx_dropped``)."""
+    if tap is None:
+        return subprocess.run(
+            SMOFC + args, capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=os.environ.copy()
+        )
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        p = subprocess.Popen(SMOFC + args, stdout=out, stderr=err, text=True, cwd=ROOT, env=os.environ.copy())
+        deadline = time.monotonic() + timeout
+        while p.poll() is None:
+            if time.monotonic() > deadline:
+                p.kill()
+                p.wait()
+                raise subprocess.TimeoutExpired(SMOFC + args, timeout)
+            tap.pump(time.monotonic() + 0.02)
+        out.seek(0)
+        err.seek(0)
+        return subprocess.CompletedProcess(SMOFC + args, p.returncode, out.read(), err.read())
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, needle: str) -> None:
