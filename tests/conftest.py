@@ -8,10 +8,16 @@ import uuid
 
 import pytest
 
-from tests.support.common import TEST_TIMEOUT_S, Procs, require_vcan0
+from tests.support.common import GUEST, TEST_TIMEOUT_S, Procs, require_vcan0
 
 
 def pytest_configure(config):
+    if GUEST:
+        from tests.support.guest import tap_realtime
+
+        why = tap_realtime()  # the taps keep up with the stack they watch (tests/support/guest.py)
+        if why:
+            print(why)
     config.addinivalue_line("markers", "vcan: needs SocketCAN with vcan0 up; scripts/test.sh runs these in the guest "
                                        "(scripts/vm/run.sh) where this kernel has none")
     config.addinivalue_line("markers", "systemd: needs systemd as PID 1 (scripts/vm/run.sh --systemd boots it)")

@@ -108,7 +108,8 @@ def test_three_axes_over_socketcan_keep_to_their_node_ids(tmp_path):
         tap.clear()
         tap.pump(time.monotonic() + 2.0)
         modes = {n: {v["mode"] for _, v in tap.by_node[("CTRL_STATUS", n)]} for n in NODES}
-        assert modes == {1: {0}, 2: {1}, 3: {0}}, modes
+        assert modes == {1: {0}, 2: {1}, 3: {0}}, (modes, open(daemon.log_path).read()[-3000:],
+                                                   [open(p.log_path).read()[-1000:] for p in drives.values()])
         # node 3's drive silenced: every axis stops (stop_together), the others naming
         # axis_stopped. In the guest it is frozen (SIGSTOP), not killed: a process torn down
         # there stalls the guest's other processes (measured: the other drives' SYNC read

@@ -21,10 +21,6 @@ RCVBUF = 16 << 20
 
 
 _UNDECODED = object()  #: a recorded frame not decoded yet
-#: a pump decodes what it read every so many frames: two seconds of a three-axis stack
-#: decoded at once when the test looked (~13,000 frames) kept the tap from reading for
-#: 0.2-0.6 s, past the ~0.4 s of the local bus's sender queue to it
-_DECODE_BATCH = 256
 
 
 @dataclass
@@ -121,8 +117,6 @@ class BusNode:
         while (left := until - time.monotonic()) > 0:
             if self._read(left) is None:
                 return
-            if len(self._raw) >= _DECODE_BATCH:
-                self._flush()
 
     def window(self, seconds: float, settle: float = 0.0) -> float:
         """Record a fresh window: what is queued is read and forgotten, then ``seconds`` of

@@ -22,3 +22,25 @@ GUEST_TIMING = {
                "realtime": {"priority": 80}},
 }
 PERIOD = 0.02 if GUEST else 0.002
+#: the guest's test process (its taps) under SCHED_FIFO at this priority, below the stack's
+#: (drive 70, daemon 80: it never delays them), its children back to normal scheduling
+#: (SCHED_RESET_ON_FORK: a tool's start is not made real-time). A rig's bus logger beside a
+#: real-time loop runs so too. At normal priority the tap shared what CPU the stack left
+#: with each tool's ~20 s of imports and fell behind the bus: in runs of these tests it had
+#: not read, within its waits, an ESTOP's SAFE_STOP heartbeat (sent 2.4 s after the stop),
+#: an abrupt fault's switch (the daemon switched 54 ms after the injection and held 40 s)
+#: nor an incipient fault's detection (30 s)
+TAP_PRIORITY = 60
+
+
+def tap_realtime() -> str:
+    """Put this thread under SCHED_FIFO at TAP_PRIORITY, children reset; '' or the one line
+    of why not."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(TAP_PRIORITY))
+    except OSError as e:
+        return f"the guest's taps stay under normal scheduling: SCHED_FIFO {TAP_PRIORITY} refused ({e})"
+    return ""
+
