@@ -1,23 +1,26 @@
 """Three axes on SocketCAN (vcan0): three `smofc drive --node N` and one `smofc run` with
 configs/axes3.yaml's axes, the can: section swapped for configs/can-socketcan.yaml's, in the
-guest where this kernel has no vcan (scripts/test.sh). Each program's kernel filters are
-its own node's IDs; a fault injected on node 2 switches node 2 only; node 3's drive killed
-stops every axis (stop_together, the default).
+guest where this kernel has no vcan (scripts/test.sh). Each program's kernel filters are its
+own node's IDs; a fault injected on node 2 switches node 2 only; node 3's drive killed stops
+every axis (stop_together, the default).
 
 In the guest the stack runs at 2.5 times tests/test_socketcan.py's guest period, 50 ms, with
 what scales with it: three drives and the loop there are four Python processes on two
 emulated CPUs, and they use both whole (measured over 3.6 s: 6.2 s of CPU for the three
 drives, and a normal-priority process beside them waited 1-4 s for a 0.1 s sleep). Every
-5-10 s the drives there answered nothing for 1.1-1.7 s (their SYNC read latency's
-maximum), past the 25 missing samples (1.25 s) of the guest's timing, and the axes stopped
-on samples_missing in two runs of three; here the loop stops after 50 (2.5 s), past the
-longest stall measured. After such a stall the healthy axes' residuals reached 10.6-12.1
-rpm (a CI run: two axes at once, as the stall began, and one 2 s later), past the guest's
-allowance of 5 rpm (GUEST_FDI), and they switched to their estimates; here the allowance is
-15 rpm and the threshold 30 rpm (STALL_FDI), past those transients, while node 2's abrupt
-fault (a residual of 175-191 rpm) is still detected at once (instant_factor: 4 thresholds, 128
-rpm), and a fault that reached another node's drive would be too. The test is of function:
-the addressing over SocketCAN, not the loop's timing or the detector's margins."""
+5-10 s the drives there answered nothing for 1.1-1.7 s (their SYNC read latency's maximum:
+vcan's deliveries waiting in ksoftirqd, a normal-priority thread, behind the SCHED_FIFO
+stack; the guest now runs it at SCHED_FIFO 90, scripts/vm/guest-rt.sh, and the longest read
+was 66-273 ms in three runs), past the 25 missing samples (1.25 s) of the guest's timing,
+and the axes stopped on samples_missing in two runs of three; here the loop stops after 50
+(2.5 s), past the longest stall measured. After such a stall the healthy axes' residuals
+reached 10.6-12.1 rpm (a CI run: two axes at once, as the stall began, and one 2 s later),
+past the guest's allowance of 5 rpm (GUEST_FDI), and they switched to their estimates; here
+the allowance is 15 rpm and the threshold 30 rpm (STALL_FDI), past those transients, while
+node 2's abrupt fault (a residual of 175-191 rpm) is still detected at once (instant_factor:
+4 thresholds, 128 rpm), and a fault that reached another node's drive would be too. The test
+is of function: the addressing over SocketCAN, not the loop's timing or the detector's
+margins."""
 
 from __future__ import annotations
 

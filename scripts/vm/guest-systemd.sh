@@ -28,6 +28,7 @@ for d in /etc /var /tmp /usr/local /root; do
   mount -t overlay overlay -o "lowerdir=$d,upperdir=$w/upper,workdir=$w/work" "$d"
 done
 bash "$HERE/guest-cache.sh" "$out"
+bash "$HERE/guest-rt.sh"
 # The run's directory (run.sh's --rwdir, virtme-ng's first init mount): mounted here
 # for the logs the tests keep there (SMOFC_VM_OUT), since the console's init that would
 # mount it runs late or not at all. The command's output and exit code still take the
