@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -206,18 +207,9 @@ class BusNode:
         the wait. A tap in the guest, beside the stack's real-time processes on two emulated
         CPUs, reads seconds behind the bus (a tool's run leaves it ~20 s of frames to read):
         what the test judges is when the stack sent, not when the tap got to it."""
-        if lag <= 0.0:
-            deadline = time.monotonic() + timeout
-            while (left := deadline - time.monotonic()) > 0:
-                got = self._next_of(name, left)
-                if got is False:
-                    break
-                d = got[1]
-                if d is not None and pred(d[1]):
-                    return d[1]
-            return None
-        bus_deadline = time.time() + timeout  # the stamps' clock (CLOCK_REALTIME)
-        deadline = time.monotonic() + timeout + lag
+        # the stamps' clock is CLOCK_REALTIME; without a lag the tap's own clock alone decides
+        bus_deadline = time.time() + timeout if lag > 0.0 else math.inf
+        deadline = time.monotonic() + timeout + max(lag, 0.0)
         while (left := deadline - time.monotonic()) > 0:
             got = self._next_of(name, left)
             if got is False:
