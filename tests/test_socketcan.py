@@ -58,10 +58,11 @@ DRIVE_ESTOP, DRIVE_WATCHDOG = 3, 2
 #: a tool's run: its start (imports) and its own listening
 TOOL_S = 120.0 if GUEST else 30.0
 #: how late the tap may read a state's heartbeat, s, past the state's own bound (which is
-#: judged by the frames' bus stamps: BusNode.wait_for). In the guest the tap is a
-#: normal-priority process beside the stack's SCHED_FIFO ones on two emulated CPUs: in a CI
-#: run it had not yet read the SAFE_STOP heartbeats sent 2.4 s after an ESTOP when the
-#: 5 s of its wait, which began with ~20 s of a tool's run still to read, were over
+#: judged by the frames' bus stamps: BusNode.wait_for). In the guest the tap shares two
+#: emulated CPUs with the stack's SCHED_FIFO processes (it runs below them,
+#: tests/support/guest.py): at normal priority, in a CI run, it had not yet read the
+#: SAFE_STOP heartbeats sent 2.4 s after an ESTOP when the 5 s of its wait, which began
+#: with ~20 s of a tool's run still to read, were over
 TAP_LAG_S = 30.0 if GUEST else 2.0
 #: the true speed's bound, fault-free on the sensor: 10 % of the reference at 2 ms (the
 #: local-bus stack test, tests/test_daemon.py); in the guest 1.5x the worst in exact time at
