@@ -300,6 +300,14 @@ LONG = {"base": "incipient", "duration_s": 30, "set": {"fault.at_s": 3},
         "axes": {"fault.slope": {"from": 0.5, "to": 1.3, "steps": 8}}, "seeds": 2}
 
 
+#: the killed-worker study: long enough that runs remain for the survivor after the second
+#: worker's first run. With LONG's 16 a CI run had w2 start so late, beside the guest, that
+#: w1 had done 15 when w2 had done one: the one run left was the one in flight, and what
+#: the survivor took after it could not be judged
+KILLED = {**LONG, "seeds": 4}
+KILLED_RUNS = 8 * 4
+
+
 def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path):
     f = study_file(tmp_path, LONG)
     out = tmp_path / "out"
@@ -361,7 +369,7 @@ def test_a_killed_worker_loses_no_run_and_doubles_none(tmp_path):
     try:
         start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], "scheduler")
         assert wait_for(lambda: _listening(port), 30, 0.1), (tmp_path / "scheduler.log").read_text()
-        f = study_file(tmp_path, LONG)
+        f = study_file(tmp_path, KILLED)
         out = tmp_path / "out"
         # submitted before any worker exists: the command says so and waits
         sweep = start_sweep([str(f), "--out", str(out), "--scheduler", addr], tmp_path / "sweep.log")
@@ -379,14 +387,14 @@ def test_a_killed_worker_loses_no_run_and_doubles_none(tmp_path):
         w2.wait(10)
         sweep.wait(180)
         assert sweep.returncode == 0, (tmp_path / "sweep.log").read_text()
-        assert before < 16, "the study ended before the worker was killed"
+        assert before < KILLED_RUNS - 1, "the study ended before the worker was killed"
         lines = store_lines(out)
-        assert len(lines) == 16 and len({x["digest"] for x in lines}) == 16
+        assert len(lines) == KILLED_RUNS and len({x["digest"] for x in lines}) == KILLED_RUNS
         assert {x["worker"].rsplit(":", 1)[1] for x in lines[before + 1:]} == {str(w1.pid)}  # the rest on the survivor
         t = table(out)
-        assert len(t["seed"]) == 16 and all(x is not None for x in t["detection_delay_s"])
+        assert len(t["seed"]) == KILLED_RUNS and all(x is not None for x in t["detection_delay_s"])
         info = json.loads(sweep.stdout.read())
-        assert info["engine"] == "dask" and info["ran"] == 16
+        assert info["engine"] == "dask" and info["ran"] == KILLED_RUNS
     finally:
         for p in reversed(started):
             stop(p)
